@@ -1,0 +1,8 @@
+"""hosmc controller: the ARBFNN-CROSMC, DROSMC and PID laws (pure Python/numpy) and their pythonfmu slave."""
+from .laws import (ArbfnnController, Controller, ControllerError, ControlOutput, DrosmcController, PidController,
+                   make_controller)
+from .parameters import LAW_ARBFNN, LAW_DROSMC, LAW_PID, default_values, parameter_specs, validate
+
+__all__ = ["ArbfnnController", "Controller", "ControllerError", "ControlOutput", "DrosmcController",
+           "PidController", "make_controller", "LAW_ARBFNN", "LAW_DROSMC", "LAW_PID", "default_values",
+           "parameter_specs", "validate"]

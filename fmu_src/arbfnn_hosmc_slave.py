@@ -1,0 +1,149 @@
+"""pythonfmu slave ArbfnnHosmc: a thin FMI 2.0 co-simulation wrapper around fmu_src.laws.
+
+The system order n is structural (it fixes the number of ports); `hosmc build --n N` sets it by rewriting
+the default of `__init__`'s n. Errors are logged with the FMI logger (naming the variable) and the call
+returns False; nothing is raised across the FMI boundary (pythonfmu turns exceptions into fmi2Fatal).
+"""
+
+import json
+from dataclasses import asdict
+
+from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+from pythonfmu.enums import Fmi2Status
+
+from fmu_src.laws import ControllerError, ControlOutput, make_controller
+from fmu_src.parameters import R_MAX, default_values, parameter_specs, validate
+
+_ZERO_OUTPUT = ControlOutput(0.0, 0.0, 0.0, (0.0,) * R_MAX, 0.0, 0.0, 0.0, 0.0, False)
+
+
+class ArbfnnHosmc(Fmi2Slave):
+    """Adaptive RBF-neural-network r-th order sliding-mode controller (with DROSMC and PID baselines)."""
+
+    author = "hosmc developers"
+    description = ("ARBFNN-CROSMC r-th order sliding-mode controller for n-th order SISO plants, with the DROSMC "
+                   "(eq. 18) and PID baselines; sampled: u(t_k) from the inputs at t_k, held over the step")
+    version = "0.1.0"
+
+    def __init__(self, n: int = 2, **kwargs):
+        super().__init__(**kwargs)
+        self.n = n
+        self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.001)
+        self.params = default_values(n)
+        self.variable_meta: dict[str, dict] = {}  # unit, min, max: copied into modelDescription.xml at build
+        self._x = [0.0] * n
+        self._yd = [0.0] * (n + 1)
+        self._out = _ZERO_OUTPUT
+        self._pending: dict[str, float] = {}
+        self._failure: str | None = None
+        self.controller = None
+        for spec in parameter_specs(n):
+            self._register_parameter(spec)
+        for i in range(n):
+            self._register_input(f"x[{i + 1}]", self._x, i, f"Measured state y^({i}) (d^{i}y/dt^{i})")
+        for i in range(n + 1):
+            self._register_input(f"yd[{i + 1}]", self._yd, i, f"Reference derivative y_d^({i})")
+        self._register_output("u", lambda o: o.u, "Control input, held over the step (saturated to u_max)")
+        self._register_output("e", lambda o: o.e, "Tracking error e = y - y_d at the step's start")
+        self._register_output("sigma", lambda o: o.sigma, "Right-hand side of eq. 4: sigma = e^(n-1) + "
+                                                           "sum lambda_i e^(i) + lambda_I int e")
+        for j in range(R_MAX):
+            self._register_output(f"s_{j}", lambda o, j=j: o.s[j] if j < len(o.s) else 0.0,
+                                  f"Sliding variable s^({j}) (0 when j >= r)")
+        self._register_output("drive", lambda o: o.drive, "Variable the reaching law acts on: s^(r-1), or zeta")
+        self._register_output("f_hat", lambda o: o.f_hat, "Estimated f: W_f' Psi (ARBFNN) or nominal f_n (DROSMC)")
+        self._register_output("g_hat", lambda o: o.g_hat, "Estimated g: g_0 + W_g' Psi (ARBFNN) or g_n (DROSMC)")
+        self._register_output("varsigma_hat", lambda o: o.varsigma_hat, "Estimated lumped uncertainty (eq. 39)")
+        self.register_variable(Boolean("saturated", causality=Fmi2Causality.output,
+                                       variability=Fmi2Variability.discrete,
+                                       description="True when |u| was clipped to u_max at the last step",
+                                       getter=lambda: self._out.saturated))
+
+    # --- registration -------------------------------------------------------------------------------
+    def _register_parameter(self, spec) -> None:
+        kind = Integer if spec.kind == "integer" else Real
+        variability = Fmi2Variability.tunable if spec.tunable else Fmi2Variability.fixed
+
+        def setter(value, name=spec.name):
+            if self.controller is None:
+                self.params[name] = value
+            else:
+                self._pending[name] = value
+
+        self.register_variable(kind(spec.name, causality=Fmi2Causality.parameter, variability=variability,
+                                    description=spec.description,
+                                    getter=lambda name=spec.name: self._pending.get(name, self.params[name]),
+                                    setter=setter))
+        self.variable_meta[spec.name] = {"unit": spec.unit, "min": spec.min, "max": spec.max}
+
+    def _register_input(self, name: str, store: list, index: int, description: str) -> None:
+        self.register_variable(Real(name, causality=Fmi2Causality.input, description=description,
+                                    getter=lambda: store[index], setter=lambda v: store.__setitem__(index, v)))
+
+    def _register_output(self, name: str, read, description: str) -> None:
+        self.register_variable(Real(name, causality=Fmi2Causality.output, description=description,
+                                    getter=lambda: read(self._out)))
+
+    # --- FMI callbacks ------------------------------------------------------------------------------
+    def _fail(self, message: str) -> bool:
+        self.log(f"{self.instance_name}: {message}", Fmi2Status.error)
+        return False
+
+    def exit_initialization_mode(self):
+        problems = validate(self.params, self.n)
+        if problems:
+            self._failure = "; ".join(str(p) for p in problems)
+            return self._fail(self._failure)
+        self.controller = make_controller(self.n, self.params)
+        return True
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        if self._failure is not None:
+            return self._fail(f"not initialised: {self._failure}")
+        if self.controller is None:
+            return self._fail("doStep called before exitInitializationMode")
+        if self._pending:
+            changes, self._pending = self._pending, {}
+            try:
+                self.controller.retune(changes)
+            except ControllerError as err:
+                return self._fail(f"parameter {err.variable} = {err.value!r} refused at t = {current_time:g}: "
+                                  f"{err.reason} (previous values kept)")
+            self.params.update(changes)
+        try:
+            self._out = self.controller.step(self._x, self._yd, step_size)
+        except ControllerError as err:
+            return self._fail(f"at t = {current_time:g} s: {err} (state and output kept from the last good step)")
+        return True
+
+    # --- state: the registered variables and every internal array ----------------------------------
+    def _get_fmu_state(self) -> dict:
+        return {"params": dict(self.params), "pending": dict(self._pending), "x": list(self._x),
+                "yd": list(self._yd), "out": asdict(self._out), "failure": self._failure,
+                "controller": None if self.controller is None else self.controller.get_state()}
+
+    def _set_fmu_state(self, state: dict) -> None:
+        self.params = dict(state["params"])
+        self._pending = dict(state["pending"])
+        self._x[:] = state["x"]
+        self._yd[:] = state["yd"]
+        out = dict(state["out"])
+        out["s"] = tuple(out["s"])
+        self._out = ControlOutput(**out)
+        self._failure = state["failure"]
+        if state["controller"] is None:
+            self.controller = None
+        else:
+            if self.controller is None:
+                self.controller = make_controller(self.n, self.params)
+            else:
+                self.controller.retune({k: v for k, v in self.params.items()})
+            self.controller.set_state(state["controller"])
+
+    @staticmethod
+    def _fmu_state_to_bytes(state: dict) -> bytes:
+        return json.dumps(state).encode("utf-8")
+
+    @staticmethod
+    def _fmu_state_from_bytes(state: bytes) -> dict:
+        return json.loads(state.decode("utf-8"))

@@ -1,0 +1,62 @@
+"""Nominal plant models f_n(x), g_n(x): what DROSMC cancels and where the ARBFNN prior g_0 comes from."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Mapping, Sequence
+
+from .parameters import NOMINAL_CARTPOLE
+
+
+@dataclass(frozen=True)
+class ConstantGainModel:
+    """f_n = 0, g_n = g_0: for any plant whose model is unknown beyond the sign and size of its input gain."""
+
+    g_0: float
+
+    @property
+    def g0_prior(self) -> float:
+        return self.g_0
+
+    def f(self, x: Sequence[float]) -> float:
+        return 0.0
+
+    def g(self, x: Sequence[float]) -> float:
+        return self.g_0
+
+
+@dataclass(frozen=True)
+class CartPoleModel:
+    """The cart-pole reduced to the pole angle (theta = 0 upright): theta'' = f(theta, theta') + g(theta) F."""
+
+    cart_mass_kg: float = 1.0
+    pole_mass_kg: float = 0.1
+    half_length_m: float = 0.5
+    gravity_m_s2: float = 9.8
+
+    @property
+    def g0_prior(self) -> float:
+        return self.g((0.0, 0.0))
+
+    def _effective_length(self, cos_t: float) -> float:
+        m, total = self.pole_mass_kg, self.cart_mass_kg + self.pole_mass_kg
+        return self.half_length_m * (4.0 / 3.0 - m * cos_t * cos_t / total)
+
+    def f(self, x: Sequence[float]) -> float:
+        theta, omega = x[0], x[1]
+        s, c = math.sin(theta), math.cos(theta)
+        m, total = self.pole_mass_kg, self.cart_mass_kg + self.pole_mass_kg
+        return (self.gravity_m_s2 * s - m * self.half_length_m * omega * omega * s * c / total) / \
+            self._effective_length(c)
+
+    def g(self, x: Sequence[float]) -> float:
+        c = math.cos(x[0])
+        return c / (self.cart_mass_kg + self.pole_mass_kg) / self._effective_length(c)
+
+
+def nominal_model_from_values(values: Mapping[str, float]) -> ConstantGainModel | CartPoleModel:
+    """The nominal model the FMU parameters choose (defaults where a value is missing)."""
+    if int(values.get("nominal_model", NOMINAL_CARTPOLE)) == NOMINAL_CARTPOLE:
+        return CartPoleModel(values.get("nom_cart_mass_kg", 1.0), values.get("nom_pole_mass_kg", 0.1),
+                             values.get("nom_half_length_m", 0.5), values.get("nom_gravity_m_s2", 9.8))
+    return ConstantGainModel(values.get("g_0", 1.463))

@@ -1,0 +1,170 @@
+"""The controller's parameters: one table that drives the FMU interface, its model description and validation.
+
+Every parameter is declared once here (name, type, default, unit, range, description). The pythonfmu slave
+registers these, the build step copies units and ranges into modelDescription.xml, and `validate` checks a
+set of values before the control law is built, so an invalid value is reported by name instead of emitting
+garbage.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Mapping, Optional
+
+R_MAX = 4  # highest sliding order the FMU exposes gains for (alpha_0..alpha_{R_MAX-2}, k_1..k_{R_MAX})
+
+LAW_ARBFNN, LAW_DROSMC, LAW_PID = 1, 2, 3
+LAW_NAMES = {LAW_ARBFNN: "ARBFNN-CROSMC", LAW_DROSMC: "DROSMC", LAW_PID: "PID"}
+NOMINAL_CONSTANT, NOMINAL_CARTPOLE = 0, 1
+SURFACE_PAPER, SURFACE_ZETA = 0, 1
+LEAKAGE_NONE, LEAKAGE_SIGMA, LEAKAGE_E = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One FMU parameter: what the slave registers and what the model description says of it."""
+
+    name: str
+    default: float
+    description: str
+    kind: str = "real"  # "real" or "integer"
+    unit: Optional[str] = None
+    min: Optional[float] = None
+    max: Optional[float] = None
+    min_exclusive: bool = False  # the value must be strictly above min
+    tunable: bool = True  # structural parameters (law, r, RBF layout, model choice) are fixed
+
+
+def parameter_specs(n: int) -> list[ParamSpec]:
+    """All parameters of the controller FMU for system order n (the lambdas and RBF ranges depend on n)."""
+    if n < 1:
+        raise ValueError(f"system order n must be at least 1, got {n}")
+    P = ParamSpec
+    specs = [
+        P("law", LAW_ARBFNN, "Control law: 1 = ARBFNN-CROSMC (eqs. 21-24, 31), 2 = DROSMC (eq. 18), 3 = PID",
+          kind="integer", min=1, max=3, tunable=False),
+        P("r", 2, f"Sliding order r of the surface filter (eq. 4), 1..{R_MAX}", kind="integer", min=1, max=R_MAX,
+          tunable=False),
+        P("surface_variant", SURFACE_PAPER,
+          "0 = the paper's law on s^(r-1); 1 = zeta variant: act on zeta = s^(r-1) + sum c_i s^(i), "
+          "(p + zeta_pole)^(r-1) Hurwitz (not in the paper)", kind="integer", min=0, max=1, tunable=False),
+        P("zeta_pole", 2.0, "Pole lambda_c of the zeta variant's Hurwitz polynomial (p + lambda_c)^(r-1)",
+          unit="1/s", min=0.0, min_exclusive=True),
+    ]
+    for j in range(R_MAX - 1):
+        specs.append(P(f"alpha_{j}", 0.5 if j == 0 else 0.0,
+                       f"Surface filter coefficient alpha_{j} of s^({j}) in eq. 4 (used when r >= {j + 2})", min=0.0))
+    for i in range(n - 1):
+        specs.append(P(f"lambda_{i}", 1.25 if i == 0 else 1.0,
+                       f"Surface coefficient lambda_{i} of e^({i}) in eq. 4", min=0.0))
+    specs.append(P("lambda_I", 1.0, "Surface coefficient lambda_I of the error integral in eq. 4", min=0.0))
+    k_defaults = (100.0, 150.0, 0.0, 0.0)
+    for i in range(1, R_MAX + 1):
+        specs.append(P(f"k_{i}", k_defaults[i - 1],
+                       f"Gain k_{i} of eqs. 18/24: the reaching gain k_r when r = {i}, the gain of s^({i - 1}) "
+                       f"when r = {i + 1}, a cross-term weight when r > {i + 1}", min=0.0))
+    specs += [
+        P("eps", 0.01, "epsilon of the bounded cross term R = C s^(r-1) / ((s^(r-1))^2 + eps^2)", min=0.0,
+          min_exclusive=True),
+        P("gamma_f", 0.8, "Adaptation gain gamma_f: dW_f/dt = s^(r-1) Psi / gamma_f", min=0.0, min_exclusive=True),
+        P("gamma_g", 0.75, "Adaptation gain gamma_g: dW_g/dt = s^(r-1) Psi u / gamma_g (projected)", min=0.0,
+          min_exclusive=True),
+        P("gamma_delta", 1.0, "Adaptation gain gamma_delta: d varsigma_hat/dt = s^(r-1) / gamma_delta", min=0.0,
+          min_exclusive=True),
+        P("leakage", LEAKAGE_NONE, "Leakage of the estimator states: 0 = none (paper), 1 = sigma-modification, "
+          "2 = e-modification", kind="integer", min=0, max=2, tunable=False),
+        P("leakage_gain", 0.01, "Leakage gain (1/s for sigma-modification)", min=0.0),
+        P("kp", 100.0, "PID proportional gain: u = -(kp e + ki I + kd e')", min=0.0),
+        P("ki", 10.0, "PID integral gain", min=0.0),
+        P("kd", 100.0, "PID derivative gain (uses the measured e' = x[2] - yd[2]; ignored when n = 1)", min=0.0),
+        P("u_max", 1.0e6, "Actuator saturation |u| <= u_max, in the unit of u (default: effectively none, "
+          "as in the paper)", min=0.0, min_exclusive=True),
+        P("nominal_model", NOMINAL_CARTPOLE, "Nominal model for DROSMC and for the ARBFNN prior g_0: "
+          "0 = constant gain (f_n = 0, g_n = g_0), 1 = cart-pole of plant-and-scenarios.md (needs n = 2)",
+          kind="integer", min=0, max=1, tunable=False),
+        P("g_0", 1.463, "Constant nominal input gain g_n (used when nominal_model = 0)", min=0.0, min_exclusive=True),
+        P("nom_cart_mass_kg", 1.0, "Nominal cart mass m_c of the cart-pole model", unit="kg", min=0.0,
+          min_exclusive=True),
+        P("nom_pole_mass_kg", 0.1, "Nominal pole mass m of the cart-pole model", unit="kg", min=0.0,
+          min_exclusive=True),
+        P("nom_half_length_m", 0.5, "Nominal pole half-length l of the cart-pole model", unit="m", min=0.0,
+          min_exclusive=True),
+        P("nom_gravity_m_s2", 9.8, "Nominal gravity g0 of the cart-pole model", unit="m/s2", min=0.0),
+        P("g_min", 0.3, "Lower bound kept on g_hat (ARBFNN) and on the nominal g_n (DROSMC)", min=0.0,
+          min_exclusive=True),
+        P("g_max", 10.0, "Upper bound kept on g_hat and on g_n", min=0.0, min_exclusive=True),
+        P("rbf_inputs", min(n, 2), f"Number of leading state components [y, y', ...] fed to the RBF network "
+          f"(1..{n})", kind="integer", min=1, max=n, tunable=False),
+        P("rbf_per_dim", 5, "RBF centres per input dimension (grid); neurons m = rbf_per_dim^rbf_inputs",
+          kind="integer", min=1, max=50, tunable=False),
+        P("rbf_width", 2.0, "Gaussian width sigma_l of every neuron: psi = exp(-||x - c||^2 / sigma^2)", min=0.0,
+          min_exclusive=True, tunable=False),
+    ]
+    for i in range(1, n + 1):
+        specs.append(P(f"rbf_lo[{i}]", -1.0, f"Lowest RBF centre along state component x[{i}]", tunable=False))
+        specs.append(P(f"rbf_hi[{i}]", 1.0, f"Highest RBF centre along state component x[{i}]", tunable=False))
+    return specs
+
+
+def default_values(n: int) -> dict[str, float]:
+    """The default value of every parameter (the paper's T1 ARBFNN-C2SMC gains)."""
+    return {s.name: s.default for s in parameter_specs(n)}
+
+
+@dataclass(frozen=True)
+class ParameterProblem:
+    """Why one parameter value is refused."""
+
+    name: str
+    value: object
+    reason: str
+
+    def __str__(self) -> str:
+        return f"parameter {self.name} = {self.value!r} is invalid: {self.reason}"
+
+
+def validate(values: Mapping[str, float], n: int) -> list[ParameterProblem]:
+    """Every problem with a set of parameter values (empty when they are usable)."""
+    problems: list[ParameterProblem] = []
+    specs = {s.name: s for s in parameter_specs(n)}
+    for name in values:
+        if name not in specs:
+            problems.append(ParameterProblem(name, values[name], "unknown parameter"))
+    for name, spec in specs.items():
+        v = values.get(name, spec.default)
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            problems.append(ParameterProblem(name, v, "not a number"))
+            continue
+        if not math.isfinite(v):
+            problems.append(ParameterProblem(name, v, "not finite"))
+            continue
+        if spec.kind == "integer" and v != int(v):
+            problems.append(ParameterProblem(name, v, "not an integer"))
+            continue
+        if spec.min is not None and (v < spec.min or (spec.min_exclusive and v == spec.min)):
+            relation = ">" if spec.min_exclusive else ">="
+            problems.append(ParameterProblem(name, v, f"must be {relation} {spec.min:g}"))
+        if spec.max is not None and v > spec.max:
+            problems.append(ParameterProblem(name, v, f"must be <= {spec.max:g}"))
+    if problems:
+        return problems
+    get = lambda name: values.get(name, specs[name].default)  # noqa: E731
+    if get("g_min") >= get("g_max"):
+        problems.append(ParameterProblem("g_min", get("g_min"), f"must be below g_max = {get('g_max')!r}"))
+    if get("nominal_model") == NOMINAL_CARTPOLE and n != 2:
+        problems.append(ParameterProblem("nominal_model", get("nominal_model"),
+                                         f"the cart-pole model needs n = 2, this FMU has n = {n}"))
+    if get("nominal_model") == NOMINAL_CARTPOLE and n == 2:
+        from .nominal import nominal_model_from_values  # the prior g_0 follows from the masses and length
+
+        g_prior = nominal_model_from_values(values).g0_prior
+        if not get("g_min") <= g_prior <= get("g_max"):
+            problems.append(ParameterProblem("g_min", get("g_min"), f"the nominal g_n(0) = {g_prior:.4g} must lie "
+                                             f"within [g_min, g_max] = [{get('g_min')!r}, {get('g_max')!r}]"))
+    elif not get("g_min") <= get("g_0") <= get("g_max"):
+        problems.append(ParameterProblem("g_0", get("g_0"), "must lie within [g_min, g_max]"))
+    for i in range(1, n + 1):
+        lo, hi = get(f"rbf_lo[{i}]"), get(f"rbf_hi[{i}]")
+        if lo > hi:
+            problems.append(ParameterProblem(f"rbf_lo[{i}]", lo, f"must not exceed rbf_hi[{i}] = {hi!r}"))
+    return problems

@@ -1,0 +1,129 @@
+"""The `hosmc` command line (also `python -m harness`)."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from . import __version__
+from .errors import ScenarioError
+
+
+def _cmd_build(args) -> int:
+    from .build import build_all
+
+    for path in build_all(Path(args.out), args.n):
+        print(path)
+    return 0
+
+
+def _cmd_run(args) -> int:
+    from .metrics import compute_metrics
+    from .runner import run_scenario
+    from .scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    result = run_scenario(scenario, Path(args.fmu_dir) if args.fmu_dir else out / "fmus", progress=args.progress)
+    result.frame.to_csv(out / "result.csv", index=False)
+    m = scenario.metrics
+    metrics = compute_metrics(result.frame, m.output, m.control, settle_band=m.settle_band) \
+        if len(result.frame) > 1 else {}
+    summary = {"scenario": scenario.name, "completed": result.completed, "steps": result.steps,
+               "step_size_s": scenario.run.step_size_s, "horizon_s": scenario.run.horizon_s,
+               "wall_time_s": result.wall_time_s, "metrics": metrics}
+    if not result.completed:
+        summary["error"] = str(result.failure) or type(result.failure).__name__
+        summary["stopped_at_s"] = result.stopped_at_s
+    (out / "metrics.json").write_text(json.dumps(summary, indent=2, allow_nan=True) + "\n")
+    for key, value in metrics.items():
+        print(f"{key:>16} = {value:.6g}")
+    print(f"wrote {out / 'result.csv'} ({len(result.frame)} rows) and {out / 'metrics.json'}")
+    if not result.completed:
+        print(f"error: the run stopped at t = {result.stopped_at_s:.6g} s: {summary['error']}; "
+              f"the {len(result.frame)} rows recorded until then are in result.csv", file=sys.stderr)
+        return 130 if isinstance(result.failure, KeyboardInterrupt) else 2
+    return 0
+
+
+def _cmd_reproduce(args) -> int:
+    from .reproduce import reproduce
+
+    frame = reproduce(Path(args.out), Path(args.fmu_dir) if args.fmu_dir else None, plots=not args.no_plots)
+    return 0 if bool(frame["completed"].all()) else 2
+
+
+def _cmd_metrics(args) -> int:
+    import pandas as pd
+
+    from .metrics import compute_metrics
+
+    frame = pd.read_csv(args.result)
+    metrics = compute_metrics(frame, args.output, args.control, settle_band=args.settle_band)
+    if args.json:
+        print(json.dumps(metrics, indent=2))
+    else:
+        for key, value in metrics.items():
+            print(f"{key:>16} = {value:.6g}")
+    return 0
+
+
+def make_parser() -> argparse.ArgumentParser:
+    formatter = argparse.RawDescriptionHelpFormatter
+    parser = argparse.ArgumentParser(
+        prog="hosmc", formatter_class=formatter,
+        description="ARBFNN-CROSMC higher-order sliding-mode controller as an FMI 2.0 co-simulation FMU, "
+                    "its cart-pole benchmark and an fmpy master.",
+        epilog="example:\n  hosmc reproduce --out results")
+    parser.add_argument("--version", action="version", version=f"hosmc {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("build", help="build ArbfnnHosmc.fmu and CartPole.fmu", formatter_class=formatter,
+                       epilog="example:\n  hosmc build --out fmus --n 2")
+    p.add_argument("--out", required=True, help="folder to write the FMUs to")
+    p.add_argument("--n", type=int, default=2, help="system order of the controller FMU (default 2)")
+    p.set_defaults(func=_cmd_build)
+
+    p = sub.add_parser("run", help="run one scenario file in the fmpy master", formatter_class=formatter,
+                       epilog="examples:\n  hosmc run T1_arbfnn --out out/t1\n"
+                              "  hosmc run my_scenario.toml --out out/mine --fmu-dir fmus")
+    p.add_argument("scenario", help="a scenario .toml file, or a built-in one by name (T1_arbfnn ... T4_pid)")
+    p.add_argument("--out", required=True, help="folder for result.csv and metrics.json")
+    p.add_argument("--fmu-dir", help="where the built-in FMUs are (built there if missing; default OUT/fmus)")
+    p.add_argument("--progress", action="store_true", help="show the simulated time while running")
+    p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("reproduce", help="the paper's Tables 1-4 for PID, DrSMC and ARBFNN-CrSMC",
+                       formatter_class=formatter, epilog="example:\n  hosmc reproduce --out results")
+    p.add_argument("--out", required=True, help="folder for tables.csv and the PNG figures")
+    p.add_argument("--fmu-dir", help="where the FMUs are (built there if missing; default OUT/fmus)")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.set_defaults(func=_cmd_reproduce)
+
+    p = sub.add_parser("metrics", help="the metrics of a saved result.csv", formatter_class=formatter,
+                       epilog="example:\n  hosmc metrics out/t1/result.csv --json")
+    p.add_argument("result", help="a result.csv written by `hosmc run`")
+    p.add_argument("--output", default="plant.theta", help="the controlled output column (default plant.theta)")
+    p.add_argument("--control", default="controller.u", help="the control column (default controller.u)")
+    p.add_argument("--settle-band", type=float, default=0.02, help="settling band, relative (default 0.02)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=_cmd_metrics)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = make_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ScenarioError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    except (KeyError, ValueError, FileNotFoundError) as err:
+        print(f"error: {err.args[0] if err.args else err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,19 @@
+"""The harness's errors: they subclass built-in types and carry the fields a user needs to act."""
+from __future__ import annotations
+
+
+class ScenarioError(ValueError):
+    """A scenario file that cannot be run: names the file and the offending key."""
+
+    def __init__(self, file: str, key: str, message: str):
+        super().__init__(f"{file}: {key}: {message}")
+        self.file, self.key, self.message = file, key, message
+
+
+class SimulationError(RuntimeError):
+    """An FMU call that failed: which instance, which FMI function, what status, at what simulation time."""
+
+    def __init__(self, instance: str, function: str, status: str, time_s: float, detail: str = ""):
+        text = f"{instance}: {function} returned {status} at t = {time_s:.6g} s"
+        super().__init__(text + (f": {detail}" if detail else ""))
+        self.instance, self.function, self.status, self.time_s, self.detail = instance, function, status, time_s, detail

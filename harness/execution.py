@@ -1,0 +1,218 @@
+"""Execution: owns the clock, the slaves, the connections, the observers and the manipulators.
+
+Time is integer: t_k = t_0 + k h. Each step: manipulators are asked (`step_commencing`), the Algorithm
+transfers and steps, observers are told (`step_complete`). A failing FMU call or Ctrl-C ends the run;
+the rows recorded so far are kept in the RunResult, with the reason it stopped.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import pandas as pd
+
+from .errors import SimulationError
+
+
+@dataclass(frozen=True)
+class Connection:
+    """`source` (`instance.output`) feeds `target` (`instance.input`)."""
+
+    source: str
+    target: str
+
+
+def split_name(qualified: str) -> tuple[str, str]:
+    instance, _, variable = qualified.partition(".")
+    if not variable:
+        raise ValueError(f"{qualified!r} is not of the form instance.variable")
+    return instance, variable
+
+
+@dataclass
+class RunResult:
+    """What a run produced: the recorded rows, and why it stopped early (None when it completed)."""
+
+    frame: pd.DataFrame
+    failure: BaseException | None = None
+    stopped_at_s: float | None = None
+    wall_time_s: float = 0.0
+    steps: int = 0
+    step_times_s: dict = field(default_factory=dict)
+
+    @property
+    def completed(self) -> bool:
+        return self.failure is None
+
+    def to_pandas(self) -> pd.DataFrame:
+        return self.frame
+
+
+class Execution:
+    def __init__(self, slaves: Sequence, connections: Sequence[Connection], algorithm, step_size_s: float,
+                 start_time_s: float = 0.0, decimation: dict[str, int] | None = None, name: str = "run"):
+        if not step_size_s > 0:
+            raise ValueError(f"step_size_s must be positive, got {step_size_s!r}")
+        self.name = name
+        self.slaves = list(slaves)
+        self.index = {s.name: i for i, s in enumerate(self.slaves)}
+        self.connections = list(connections)
+        self.algorithm = algorithm
+        self.step_size_s = step_size_s
+        self.start_time_s = self.stop_time_s = start_time_s
+        self.decimation = [int((decimation or {}).get(s.name, 1)) for s in self.slaves]
+        self.observers: list = []
+        self.manipulators: list = []
+        self.time_s = start_time_s
+        self.timing = False  # when True, every doStep's wall time is kept per instance (real-time reports)
+        self.step_times_s: dict[str, list[float]] = {s.name: [] for s in self.slaves}
+        self._inputs: list[list[str]] = [[] for _ in self.slaves]  # driven input names per slave
+        self._input_vrs: list[list[int]] = [[] for _ in self.slaves]
+        self._sources: list[list[tuple[int, int] | None]] = [[] for _ in self.slaves]
+        self._base: list[list[float]] = [[] for _ in self.slaves]  # value of unconnected inputs
+        self._offset: list[list[float]] = [[] for _ in self.slaves]
+        self._applied: list[list[float]] = [[] for _ in self.slaves]
+        self._slot: dict[str, tuple[int, int]] = {}
+        self._outputs: list[list[float]] = [[] for _ in self.slaves]
+        self._wired = False
+
+    # --- wiring ------------------------------------------------------------------------------------
+    def add_observer(self, observer) -> None:
+        self.observers.append(observer)
+
+    def add_manipulator(self, manipulator) -> None:
+        self.manipulators.append(manipulator)
+
+    def _resolve(self, qualified: str):
+        instance, variable = split_name(qualified)
+        if instance not in self.index:
+            raise KeyError(f"{qualified!r}: no instance named {instance!r} (have {sorted(self.index)})")
+        return self.index[instance], variable
+
+    def _drive(self, qualified: str, source: tuple[int, int] | None = None) -> None:
+        si, variable = self._resolve(qualified)
+        slave = self.slaves[si]
+        if not slave.is_input(variable):
+            raise KeyError(f"{qualified!r} is not an input of {slave.name!r}")
+        if qualified in self._slot:
+            if source is not None:
+                _, j = self._slot[qualified]
+                if self._sources[si][j] is not None:
+                    raise KeyError(f"{qualified!r} is the target of two connections")
+                self._sources[si][j] = source
+            return
+        self._slot[qualified] = (si, len(self._inputs[si]))
+        self._inputs[si].append(variable)
+        self._input_vrs[si].append(slave.vr(variable))
+        self._sources[si].append(source)
+        self._base[si].append(float(slave.variable(variable).start or 0.0))
+        self._offset[si].append(0.0)
+        self._applied[si].append(self._base[si][-1])
+
+    def wire(self) -> None:
+        """Resolve connections and manipulator targets to value references (once; KeyError names the culprit)."""
+        if self._wired:
+            return
+        self._wired = True
+        for c in self.connections:
+            si, variable = self._resolve(c.source)
+            slave = self.slaves[si]
+            if variable not in slave.outputs:
+                raise KeyError(f"{c.source!r} is not an output of {slave.name!r}")
+            self._drive(c.target, (si, slave.outputs.index(variable)))
+        for m in self.manipulators:
+            for target in getattr(m, "targets", ()):
+                self._drive(target)
+
+    # --- what manipulators call ----------------------------------------------------------------------
+    def set_input(self, qualified: str, value: float) -> None:
+        si, j = self._slot[qualified]
+        self._base[si][j] = value
+
+    def add_input(self, qualified: str, value: float) -> None:
+        si, j = self._slot[qualified]
+        self._offset[si][j] += value
+
+    def set_parameter(self, qualified: str, value) -> None:
+        si, variable = self._resolve(qualified)
+        self.slaves[si].set_value(variable, value)
+
+    # --- what algorithms call ------------------------------------------------------------------------
+    def step_order(self, order: Sequence[str] | None) -> list[int]:
+        return [self.index[name] for name in order] if order else list(range(len(self.slaves)))
+
+    def transfer(self, si: int) -> None:
+        """Hand slave si its inputs: connected ones from the latest outputs, plus every offset."""
+        values = self._applied[si]
+        for j, source in enumerate(self._sources[si]):
+            base = self._outputs[source[0]][source[1]] if source is not None else self._base[si][j]
+            values[j] = base + self._offset[si][j]
+        self.slaves[si].set_real(self._input_vrs[si], values)
+
+    def advance(self, si: int, t: float) -> None:
+        slave = self.slaves[si]
+        h = self.step_size_s * self.decimation[si]
+        if self.timing:
+            start = time.perf_counter()
+            slave.do_step(t, h)
+            self.step_times_s[slave.name].append(time.perf_counter() - start)
+        else:
+            slave.do_step(t, h)
+
+    def refresh(self, si: int) -> None:
+        self._outputs[si] = self.slaves[si].read_outputs()
+
+    # --- what observers read -------------------------------------------------------------------------
+    def output_columns(self) -> list[str]:
+        return [f"{s.name}.{o}" for s in self.slaves for o in s.outputs]
+
+    def output_values(self) -> list[float]:
+        return [v for values in self._outputs for v in values]
+
+    def input_columns(self) -> list[str]:
+        return [f"{s.name}.{name}" for s, names in zip(self.slaves, self._inputs) for name in names]
+
+    def input_values(self) -> list[float]:
+        return [v for values in self._applied for v in values]
+
+    # --- running -------------------------------------------------------------------------------------
+    def run(self, stop_time_s: float, parameters: dict[str, dict] | None = None) -> RunResult:
+        """Initialise every slave with its parameters, step to stop_time_s, always close the slaves."""
+        steps = round((stop_time_s - self.start_time_s) / self.step_size_s)
+        if steps < 0 or abs(self.start_time_s + steps * self.step_size_s - stop_time_s) > 1e-9 * max(1.0, stop_time_s):
+            raise ValueError(f"the horizon {stop_time_s - self.start_time_s!r} s is not a whole number of steps "
+                             f"of {self.step_size_s!r} s")
+        self.stop_time_s = stop_time_s
+        recorder = next((o for o in self.observers if hasattr(o, "to_pandas")), None)
+        failure, stopped_at, done = None, None, 0
+        start = time.perf_counter()
+        try:
+            self.wire()
+            for slave in self.slaves:
+                self.time_s = self.start_time_s
+                slave.instantiate(self.start_time_s, stop_time_s, (parameters or {}).get(slave.name, {}))
+            for si in range(len(self.slaves)):
+                self.refresh(si)
+            for observer in self.observers:
+                observer.simulation_initialized(self, self.start_time_s)
+            for k in range(steps):
+                t = self.start_time_s + k * self.step_size_s
+                self.time_s = t
+                for offsets in self._offset:
+                    offsets[:] = [0.0] * len(offsets)
+                for m in self.manipulators:
+                    m.step_commencing(self, t)
+                self.algorithm.step(self, k, t)
+                done = k + 1
+                t_next = self.start_time_s + done * self.step_size_s
+                for observer in self.observers:
+                    observer.step_complete(self, t_next)
+        except (SimulationError, KeyboardInterrupt) as err:
+            failure, stopped_at = err, self.time_s
+        finally:
+            for slave in self.slaves:
+                slave.close()
+        frame = recorder.to_pandas() if recorder is not None else pd.DataFrame()
+        return RunResult(frame, failure, stopped_at, time.perf_counter() - start, done,
+                         {k: list(v) for k, v in self.step_times_s.items()})

@@ -1,0 +1,60 @@
+"""Observers: told `simulation_initialized` and `step_complete`; they record, they never steer."""
+from __future__ import annotations
+
+import sys
+import time
+from typing import Callable, Mapping
+
+import pandas as pd
+
+
+class Recorder:
+    """One row per communication point: `time`, every `<instance>.<output>` and every input the master set.
+
+    Row k holds the outputs at t_k and the inputs that were held over the step that ended at t_k (for the
+    row at t_0: the values after initialization). `signals` add columns computed from the row's time (the
+    reference, for instance).
+    """
+
+    def __init__(self, signals: Mapping[str, Callable[[float], float]] | None = None):
+        self.signals = dict(signals or {})
+        self.columns: list[str] = []
+        self.rows: list[list[float]] = []
+
+    def simulation_initialized(self, execution, t: float) -> None:
+        self.columns = ["time"] + execution.output_columns() + execution.input_columns() + list(self.signals)
+        self.rows = []
+        self._record(execution, t)
+
+    def step_complete(self, execution, t: float) -> None:
+        self._record(execution, t)
+
+    def _record(self, execution, t: float) -> None:
+        self.rows.append([t] + execution.output_values() + execution.input_values()
+                         + [f(t) for f in self.signals.values()])
+
+    def to_pandas(self) -> pd.DataFrame:
+        return pd.DataFrame(self.rows, columns=self.columns)
+
+
+class ProgressDisplay:
+    """Prints the simulated time and the real-time factor to stderr about once a second."""
+
+    def __init__(self, horizon_s: float, stream=sys.stderr, every_s: float = 1.0):
+        self.horizon_s, self.stream, self.every_s = horizon_s, stream, every_s
+        self._start = self._last = 0.0
+
+    def simulation_initialized(self, execution, t: float) -> None:
+        self._start = self._last = time.perf_counter()
+
+    def step_complete(self, execution, t: float) -> None:
+        now = time.perf_counter()
+        if now - self._last >= self.every_s or t >= execution.stop_time_s - 1e-12:
+            self._last = now
+            elapsed = now - self._start
+            done = (t - execution.start_time_s) / max(self.horizon_s, 1e-300)
+            rate = (t - execution.start_time_s) / elapsed if elapsed > 0 else float("inf")
+            self.stream.write(f"\r{execution.name}: t = {t:8.3f} s  {100 * done:5.1f} %  {rate:7.1f}x real time")
+            if t >= execution.stop_time_s - 1e-12:
+                self.stream.write("\n")
+            self.stream.flush()

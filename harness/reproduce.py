@@ -1,0 +1,124 @@
+"""`hosmc reproduce`: the paper's four scenarios for the three controllers, Tables 1-4 beside the paper's,
+a verdict on orderings and ratios, tables.csv and one PNG per scenario (the paper's Figs. 2-7)."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pandas as pd
+
+from .metrics import compute_metrics
+from .paper import PAPER_METRICS, PAPER_TABLES
+from .runner import run_scenario
+from .scenario import load_scenario
+
+CONTROLLERS = ("pid", "drsmc", "arbfnn")  # built-in scenario suffixes, in the paper's row order
+CHATTERING_RATIO_REQUIRED = 100.0
+TABLE_COLUMNS = ["table", "algorithm", "ITAE", "IAE", "ISE", "tv_u_per_s", "rms_du_dt", "max_abs_u", "overshoot",
+                 "settling_time_s", "step_s", "horizon_s", "completed"]
+
+
+def run_table(table: int, fmu_dir: Path, step_size_s: float | None = None) -> tuple[list[dict], dict]:
+    """The three runs of one table: their metric rows and their result frames by label."""
+    rows, frames = [], {}
+    for controller in CONTROLLERS:
+        scenario = load_scenario(f"T{table}_{controller}")
+        if step_size_s is not None:
+            from dataclasses import replace
+            scenario = replace(scenario, run=replace(scenario.run, step_size_s=step_size_s))
+        result = run_scenario(scenario, fmu_dir)
+        m = scenario.metrics
+        metrics = compute_metrics(result.frame, m.output, m.control, settle_band=m.settle_band) \
+            if len(result.frame) > 1 else {k: math.nan for k in TABLE_COLUMNS[2:10]}
+        rows.append({"table": table, "algorithm": scenario.label, **metrics, "step_s": scenario.run.step_size_s,
+                     "horizon_s": scenario.run.horizon_s, "completed": result.completed})
+        frames[scenario.label] = (result.frame, m)
+        if not result.completed:
+            rows[-1]["error"] = str(result.failure)
+    return rows, frames
+
+
+def verdict(table: int, rows: list[dict]) -> list[str]:
+    """Does the paper's ordering (ARBFNN < DrSMC < PID) hold, how do the ratios compare, is chattering gone?"""
+    ours = {r["algorithm"]: r for r in rows}
+    paper = PAPER_TABLES[table]
+    labels = list(paper)  # PID, DrSMC, ARBFNN
+    lines = []
+    for i, metric in enumerate(PAPER_METRICS):
+        paper_order = sorted(labels, key=lambda a: paper[a][i])
+        our_order = sorted(labels, key=lambda a: ours[a][metric])
+        same = "holds" if paper_order == our_order else "DIFFERS"
+        ratios = ", ".join(f"{a}/{labels[2]} ours {ours[a][metric] / ours[labels[2]][metric]:.3g} "
+                           f"paper {paper[a][i] / paper[labels[2]][i]:.3g}" for a in labels[:2])
+        lines.append(f"  {metric}: ordering {' < '.join(our_order)} ({same}; paper: {' < '.join(paper_order)}); "
+                     f"ratios {ratios}")
+    ratio = ours[labels[1]]["tv_u_per_s"] / max(ours[labels[2]]["tv_u_per_s"], 1e-300)
+    ok = "meets" if ratio >= CHATTERING_RATIO_REQUIRED else "FAILS"
+    lines.append(f"  chattering: TV(u)/s {labels[1]} / {labels[2]} = {ratio:.3g} ({ok} the required >= "
+                 f"{CHATTERING_RATIO_REQUIRED:g})")
+    return lines
+
+
+def format_table(table: int, rows: list[dict]) -> str:
+    paper = PAPER_TABLES[table]
+    head = (f"Table {table}  (ours: time integrals over {rows[0]['horizon_s']:g} s at h = {rows[0]['step_s']:g} s; "
+            f"paper: as printed, not comparable in absolute terms)")
+    lines = [head, f"  {'algorithm':<14}{'ITAE':>10}{'IAE':>10}{'ISE':>11} |{'paper ITAE':>11}{'IAE':>10}"
+                   f"{'ISE':>10} |{'TV(u)/s':>11}{'max|u|':>9}"]
+    for r in rows:
+        p = paper[r["algorithm"]]
+        lines.append(f"  {r['algorithm']:<14}{r['ITAE']:>10.4f}{r['IAE']:>10.4f}{r['ISE']:>11.6f} |{p[0]:>11.4f}"
+                     f"{p[1]:>10.4f}{p[2]:>10.4f} |{r['tv_u_per_s']:>11.4g}{r['max_abs_u']:>9.1f}"
+                     + ("" if r["completed"] else "  (stopped early)"))
+    return "\n".join(lines)
+
+
+def plot_table(table: int, frames: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_y, ax_u) = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
+    for label, (frame, m) in frames.items():
+        ax_y.plot(frame["time"], frame[m.output], label=label, lw=1.0)
+        ax_u.plot(frame["time"].iloc[1:], frame[m.control].iloc[1:], label=label, lw=0.6)
+    first = next(iter(frames.values()))
+    ax_y.plot(first[0]["time"], first[0]["reference.y_d"], "k--", lw=0.8, label="reference")
+    ax_y.set_ylabel("theta (rad)")
+    ax_u.set_ylabel("u = F (N)")
+    ax_u.set_xlabel("time (s)")
+    ax_y.set_title(f"Table {table} scenario: pendulum angle and control")
+    ax_y.legend(loc="upper right", fontsize=8)
+    ax_y.grid(alpha=0.3)
+    ax_u.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def reproduce(out_dir: Path, fmu_dir: Path | None = None, tables=(1, 2, 3, 4), plots: bool = True,
+              echo=print) -> pd.DataFrame:
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fmu_dir = Path(fmu_dir) if fmu_dir else out_dir / "fmus"
+    all_rows = []
+    for table in tables:
+        rows, frames = run_table(table, fmu_dir)
+        all_rows += rows
+        echo(format_table(table, rows))
+        if all(r["completed"] for r in rows):
+            for line in verdict(table, rows):
+                echo(line)
+        else:
+            for r in rows:
+                if not r["completed"]:
+                    echo(f"  {r['algorithm']} stopped early: {r['error']}")
+        if plots:
+            plot_table(table, frames, out_dir / f"table{table}.png")
+        echo("")
+    frame = pd.DataFrame(all_rows)
+    frame[[c for c in TABLE_COLUMNS if c in frame] + [c for c in frame if c not in TABLE_COLUMNS]].to_csv(
+        out_dir / "tables.csv", index=False)
+    echo(f"wrote {out_dir / 'tables.csv'}" + (f" and table1..{tables[-1]}.png" if plots else ""))
+    return frame

@@ -1,0 +1,117 @@
+"""From a Scenario to a finished run: resolve (and if needed build) the FMUs, wire an Execution, run it."""
+from __future__ import annotations
+
+import atexit
+import shutil
+import tempfile
+from pathlib import Path
+
+from .algorithms import GaussSeidel, Jacobi
+from .build import CONTROLLER_NAME, PLANT_NAME, build_controller, build_plant
+from .errors import ScenarioError
+from .execution import Connection, Execution, RunResult
+from .manipulators import InputSignal, ParameterChange, ReferenceGenerator, SensorNoise
+from .observers import ProgressDisplay, Recorder
+from .scenario import Scenario
+from .slave import Slave
+from .unpack import safe_extract
+
+REFERENCE_COLUMN = "reference.y_d"
+_extracted: dict[tuple[str, float], Path] = {}
+_cache_root: Path | None = None
+
+
+def builtin_fmu_path(fmu_dir: Path, name: str, n: int | None) -> Path:
+    """Where a built-in FMU lives in fmu_dir (built there on first use)."""
+    fmu_dir = Path(fmu_dir)
+    if name == CONTROLLER_NAME:
+        n = n or 2
+        path = fmu_dir / f"{CONTROLLER_NAME}.fmu" if n == 2 else fmu_dir / f"n{n}" / f"{CONTROLLER_NAME}.fmu"
+        if not path.exists():
+            build_controller(path.parent, n)
+        return path
+    path = fmu_dir / f"{PLANT_NAME}.fmu"
+    if not path.exists():
+        build_plant(fmu_dir)
+    return path
+
+
+def fmu_paths(scenario: Scenario, fmu_dir: Path) -> dict[str, Path]:
+    paths = {}
+    for spec in scenario.fmus:
+        path = builtin_fmu_path(fmu_dir, spec.fmu, spec.n) if spec.fmu in (CONTROLLER_NAME, PLANT_NAME) \
+            else Path(spec.fmu)
+        if not path.exists():
+            raise ScenarioError(scenario.path, f"system.fmus.{spec.name}.fmu", f"no such file {path}")
+        paths[spec.name] = path
+    return paths
+
+
+def extracted(path: Path) -> Path:
+    """One extraction per FMU file (and version of it) per process, removed at exit."""
+    global _cache_root
+    key = (str(Path(path).resolve()), Path(path).stat().st_mtime)
+    if key not in _extracted:
+        if _cache_root is None:
+            _cache_root = Path(tempfile.mkdtemp(prefix="hosmc_fmus_"))
+            atexit.register(shutil.rmtree, _cache_root, True)
+        _extracted[key] = safe_extract(Path(path), _cache_root / str(len(_extracted)))
+    return _extracted[key]
+
+
+def build_execution(scenario: Scenario, paths: dict[str, Path], progress: bool = False):
+    """The Execution, the per-instance parameters and the Recorder that a scenario describes."""
+    slaves = [Slave(spec.name, paths[spec.name], extracted(paths[spec.name])) for spec in scenario.fmus]
+    run = scenario.run
+    algorithm = GaussSeidel(run.order) if run.algorithm == "gauss-seidel" else Jacobi()
+    execution = Execution(slaves, [Connection(s, t) for s, t in scenario.connections], algorithm,
+                          run.step_size_s, run.start_time_s, run.decimation, name=scenario.name)
+    by_name = {s.name: s for s in slaves}
+    for i, (source, target) in enumerate(scenario.connections):
+        for key, qualified in (("from", source), ("to", target)):
+            inst, _, var = qualified.partition(".")
+            if var not in by_name[inst].variables:
+                raise ScenarioError(scenario.path, f"system.connections[{i}].{key}",
+                                    f"{inst} ({paths[inst].name}) has no variable {var!r}")
+    for spec in scenario.fmus:
+        for pname in spec.parameters:
+            var = by_name[spec.name].variables.get(pname)
+            if var is None or var.causality != "parameter":
+                raise ScenarioError(scenario.path, f"system.fmus.{spec.name}.parameters.{pname}",
+                                    f"{paths[spec.name].name} has no parameter {pname!r}")
+    signals = {}
+    if scenario.reference is not None:
+        target = by_name[scenario.reference.target]
+        count = 0
+        while f"yd[{count + 1}]" in target.variables:
+            count += 1
+        if count == 0:
+            raise ScenarioError(scenario.path, "events.reference.target", f"{target.name} has no yd[1] input")
+        reference = ReferenceGenerator(target.name, scenario.reference.signal, count)
+        execution.add_manipulator(reference)
+        signals[REFERENCE_COLUMN] = reference.value
+    else:
+        signals[REFERENCE_COLUMN] = lambda t: 0.0
+    for d in scenario.disturbances:
+        execution.add_manipulator(InputSignal(d.target, d.signal))
+    for nz in scenario.noise:
+        execution.add_manipulator(SensorNoise(nz.target, nz.std, nz.seed))
+    for c in scenario.parameter_changes:
+        execution.add_manipulator(ParameterChange(c.target, c.time_s, c.value))
+    recorder = Recorder(signals)
+    execution.add_observer(recorder)
+    if progress:
+        execution.add_observer(ProgressDisplay(run.horizon_s))
+    parameters = {spec.name: dict(spec.parameters) for spec in scenario.fmus}
+    return execution, parameters, recorder
+
+
+def run_scenario(scenario: Scenario, fmu_dir: Path, progress: bool = False, timing: bool = False) -> RunResult:
+    """Run a scenario in the fmpy master; a failure midway is in the result, with the rows recorded so far."""
+    execution, parameters, _ = build_execution(scenario, fmu_paths(scenario, fmu_dir), progress)
+    execution.timing = timing
+    try:
+        execution.wire()
+    except KeyError as err:
+        raise ScenarioError(scenario.path, "system.connections / events", str(err.args[0])) from None
+    return execution.run(scenario.run.start_time_s + scenario.run.horizon_s, parameters)

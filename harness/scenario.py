@@ -1,0 +1,351 @@
+"""Scenario files (TOML): the system (FMUs, parameters, connections) apart from the run and its events.
+
+Every key is checked: an unknown key, a missing one or a value of the wrong type is refused with a
+ScenarioError naming the file and the key's full dotted path. Nothing in a scenario is evaluated.
+The format is documented key by key in the README ("Scenario format").
+"""
+from __future__ import annotations
+
+import csv
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .errors import ScenarioError
+from .signals import Constant, Pulse, Ramp, Sine, Step, Table
+
+BUILTIN_FMUS = ("ArbfnnHosmc", "CartPole")
+BUILTIN_DIR = Path(__file__).resolve().parent / "scenarios"
+_ALGORITHMS = ("gauss-seidel", "jacobi")
+
+
+@dataclass(frozen=True)
+class FmuSpec:
+    name: str
+    fmu: str  # a built-in name, or a path to a .fmu (absolute once loaded)
+    n: int | None = None  # system order for the built-in controller
+    parameters: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    horizon_s: float = 10.0
+    step_size_s: float = 0.001
+    algorithm: str = "gauss-seidel"
+    order: tuple = ()
+    decimation: dict = field(default_factory=dict)
+    start_time_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    target: str
+    signal: Any
+
+
+@dataclass(frozen=True)
+class Noise:
+    target: str
+    std: float
+    seed: int
+
+
+@dataclass(frozen=True)
+class ParameterChangeSpec:
+    target: str
+    time_s: float
+    value: float
+
+
+@dataclass(frozen=True)
+class Reference:
+    target: str  # the instance whose yd[1..] inputs it drives
+    signal: Any
+
+
+@dataclass(frozen=True)
+class MetricsSpec:
+    output: str = "plant.theta"
+    control: str = "controller.u"
+    settle_band: float = 0.02
+
+
+@dataclass(frozen=True)
+class Scenario:
+    path: str
+    name: str
+    description: str
+    table: int | None
+    label: str
+    fmus: tuple
+    connections: tuple  # (source, target) pairs
+    run: RunSpec
+    reference: Reference | None
+    disturbances: tuple
+    noise: tuple
+    parameter_changes: tuple
+    metrics: MetricsSpec
+
+    def fmu(self, name: str) -> FmuSpec:
+        return next(f for f in self.fmus if f.name == name)
+
+
+class _Section:
+    """A TOML table being read: every key taken is checked, the rest is refused at `done`."""
+
+    def __init__(self, file: str, path: str, data: Any):
+        self.file, self.path = file, path
+        if not isinstance(data, dict):
+            raise ScenarioError(file, path or "(top level)", f"must be a table, got {type(data).__name__}")
+        self.data = dict(data)
+
+    def key(self, name: str) -> str:
+        return f"{self.path}.{name}" if self.path else name
+
+    def take(self, name: str, kind, default: Any = ..., check=None) -> Any:
+        if name not in self.data:
+            if default is ...:
+                raise ScenarioError(self.file, self.key(name), "is required")
+            return default
+        value = self.data.pop(name)
+        value = _coerce(self.file, self.key(name), value, kind)
+        if check is not None:
+            problem = check(value)
+            if problem:
+                raise ScenarioError(self.file, self.key(name), problem)
+        return value
+
+    def section(self, name: str, default: Any = ...) -> "_Section | None":
+        if name not in self.data:
+            if default is ...:
+                raise ScenarioError(self.file, self.key(name), "is required")
+            return default
+        return _Section(self.file, self.key(name), self.data.pop(name))
+
+    def done(self) -> None:
+        if self.data:
+            name = sorted(self.data)[0]
+            raise ScenarioError(self.file, self.key(name), "unknown key")
+
+
+def _coerce(file: str, key: str, value: Any, kind) -> Any:
+    if kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ScenarioError(file, key, f"must be a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ScenarioError(file, key, f"must be finite, got {value!r}")
+        return float(value)
+    if kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ScenarioError(file, key, f"must be an integer, got {value!r}")
+        return value
+    if kind is str:
+        if not isinstance(value, str):
+            raise ScenarioError(file, key, f"must be a string, got {value!r}")
+        return value
+    if kind is list:
+        if not isinstance(value, list):
+            raise ScenarioError(file, key, f"must be a list, got {value!r}")
+        return value
+    if kind is dict:
+        if not isinstance(value, dict):
+            raise ScenarioError(file, key, f"must be a table, got {value!r}")
+        return value
+    raise TypeError(kind)  # pragma: no cover
+
+
+def _positive(v: float) -> str | None:
+    return None if v > 0 else "must be positive"
+
+
+def _non_negative(v: float) -> str | None:
+    return None if v >= 0 else "must not be negative"
+
+
+def _qualified(v: str) -> str | None:
+    instance, _, variable = v.partition(".")
+    return None if instance and variable else "must be of the form instance.variable"
+
+
+def _signal(sec: _Section, base: Path) -> Any:
+    """The signal a section describes (its `kind` and that kind's keys)."""
+    kind = sec.take("kind", str, check=lambda k: None if k in _SIGNAL_KINDS else
+                    f"unknown signal kind {k!r} (one of {', '.join(_SIGNAL_KINDS)})")
+    if kind == "constant":
+        return Constant(sec.take("value", float))
+    if kind == "step":
+        return Step(sec.take("time_s", float), sec.take("amplitude", float), sec.take("initial", float, 0.0))
+    if kind == "pulse":
+        return Pulse(sec.take("time_s", float), sec.take("duration_s", float, check=_non_negative),
+                     sec.take("amplitude", float))
+    if kind == "ramp":
+        return Ramp(sec.take("time_s", float), sec.take("slope_per_s", float), sec.take("end_time_s", float, math.inf))
+    if kind == "sine":
+        return Sine(sec.take("amplitude", float), sec.take("frequency_rad_s", float),
+                    sec.take("phase_rad", float, 0.0), sec.take("offset", float, 0.0))
+    if kind == "table":
+        times = [_coerce(sec.file, sec.key("times_s"), v, float) for v in sec.take("times_s", list)]
+        values = [_coerce(sec.file, sec.key("values"), v, float) for v in sec.take("values", list)]
+        try:
+            return Table(times, values)
+        except ValueError as err:
+            raise ScenarioError(sec.file, sec.key("times_s"), str(err)) from None
+    # csv: a time series in a file next to the scenario, linearly interpolated
+    name = sec.take("file", str)
+    column = sec.take("column", str)
+    time_column = sec.take("time_column", str, "time")
+    path = (base / name)
+    try:
+        with open(path, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        times = [float(r[time_column]) for r in rows]
+        values = [float(r[column]) for r in rows]
+        return Table(times, values)
+    except (OSError, KeyError, ValueError) as err:
+        raise ScenarioError(sec.file, sec.key("file"), f"cannot read {column!r} over {time_column!r} from "
+                                                       f"{path}: {err}") from None
+
+
+_SIGNAL_KINDS = ("constant", "step", "pulse", "ramp", "sine", "table", "csv")
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and check a scenario file (a path, or the name of a built-in scenario such as T1_arbfnn)."""
+    path = resolve_scenario_path(path)
+    file = str(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except OSError as err:
+        raise ScenarioError(file, "(file)", f"cannot be read: {err}") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ScenarioError(file, "(syntax)", str(err)) from None
+    return parse_scenario(data, file, path.parent)
+
+
+def resolve_scenario_path(path: str | Path) -> Path:
+    p = Path(path)
+    if not p.exists() and p.suffix != ".toml" and (BUILTIN_DIR / f"{p.name}.toml").exists():
+        return BUILTIN_DIR / f"{p.name}.toml"
+    return p
+
+
+def builtin_scenarios() -> list[Path]:
+    return sorted(BUILTIN_DIR.glob("*.toml"))
+
+
+def parse_scenario(data: dict, file: str, base: Path) -> Scenario:
+    top = _Section(file, "", data)
+    name = top.take("name", str, Path(file).stem)
+    description = top.take("description", str, "")
+    table = top.take("table", int, None)
+    label = top.take("label", str, name)
+
+    system = top.section("system")
+    fmus_sec = system.section("fmus")
+    fmus = []
+    for inst in list(fmus_sec.data):
+        sec = fmus_sec.section(inst)
+        if "." in inst or not inst:
+            raise ScenarioError(file, sec.path, "an instance name must be non-empty and contain no '.'")
+        fmu = sec.take("fmu", str)
+        if fmu not in BUILTIN_FMUS:
+            if not fmu.endswith(".fmu"):
+                raise ScenarioError(file, sec.key("fmu"), f"must be a built-in FMU ({', '.join(BUILTIN_FMUS)}) "
+                                                          f"or a path ending in .fmu, got {fmu!r}")
+            fmu = str((base / fmu).resolve())
+        n = sec.take("n", int, None, check=lambda v: None if v >= 1 else "must be at least 1")
+        if n is not None and fmu != "ArbfnnHosmc":
+            raise ScenarioError(file, sec.key("n"), "only the built-in ArbfnnHosmc controller takes n")
+        params = sec.take("parameters", dict, {})
+        for pname, pvalue in params.items():
+            if isinstance(pvalue, (dict, list)) or isinstance(pvalue, str):
+                raise ScenarioError(file, f"{sec.key('parameters')}.{pname}", f"must be a number or a boolean, "
+                                                                              f"got {pvalue!r}")
+            if isinstance(pvalue, float) and not math.isfinite(pvalue):
+                raise ScenarioError(file, f"{sec.key('parameters')}.{pname}", f"must be finite, got {pvalue!r}")
+        sec.done()
+        fmus.append(FmuSpec(inst, fmu, n, dict(params)))
+    fmus_sec.done()
+    if not fmus:
+        raise ScenarioError(file, "system.fmus", "names no FMU")
+    names = {f.name for f in fmus}
+
+    def known_instance(qualified: str) -> str | None:
+        problem = _qualified(qualified)
+        if problem:
+            return problem
+        inst = qualified.partition(".")[0]
+        return None if inst in names else f"no instance {inst!r} in system.fmus (have {', '.join(sorted(names))})"
+
+    connections = []
+    for i, raw in enumerate(system.take("connections", list, [])):
+        sec = _Section(file, f"system.connections[{i}]", raw)
+        connections.append((sec.take("from", str, check=known_instance), sec.take("to", str, check=known_instance)))
+        sec.done()
+    system.done()
+
+    run_sec = top.section("run", None)
+    run = RunSpec()
+    if run_sec is not None:
+        order = tuple(run_sec.take("order", list, []))
+        for inst in order:
+            if inst not in names:
+                raise ScenarioError(file, "run.order", f"no instance {inst!r} in system.fmus")
+        decimation = run_sec.take("decimation", dict, {})
+        for inst, d in decimation.items():
+            if inst not in names:
+                raise ScenarioError(file, f"run.decimation.{inst}", "no such instance in system.fmus")
+            _coerce(file, f"run.decimation.{inst}", d, int)
+            if d < 1:
+                raise ScenarioError(file, f"run.decimation.{inst}", "must be at least 1")
+        run = RunSpec(run_sec.take("horizon_s", float, 10.0, check=_positive),
+                      run_sec.take("step_size_s", float, 0.001, check=_positive),
+                      run_sec.take("algorithm", str, "gauss-seidel", check=lambda a: None if a in _ALGORITHMS else
+                                   f"must be one of {', '.join(_ALGORITHMS)}"),
+                      order, dict(decimation), run_sec.take("start_time_s", float, 0.0))
+        run_sec.done()
+        if run.order and sorted(run.order) != sorted(names):
+            raise ScenarioError(file, "run.order", "must name every instance exactly once")
+        steps = run.horizon_s / run.step_size_s
+        if abs(steps - round(steps)) > 1e-6:
+            raise ScenarioError(file, "run.horizon_s", f"{run.horizon_s} s is not a whole number of steps of "
+                                                       f"{run.step_size_s} s")
+
+    events = top.section("events", None)
+    reference, disturbances, noise, changes = None, [], [], []
+    if events is not None:
+        ref_sec = events.section("reference", None)
+        if ref_sec is not None:
+            target = ref_sec.take("target", str, check=lambda v: None if v in names else
+                                  f"no instance {v!r} in system.fmus")
+            reference = Reference(target, _signal(ref_sec, base))
+            ref_sec.done()
+        for i, raw in enumerate(events.take("disturbances", list, [])):
+            sec = _Section(file, f"events.disturbances[{i}]", raw)
+            target = sec.take("target", str, check=known_instance)
+            disturbances.append(Disturbance(target, _signal(sec, base)))
+            sec.done()
+        for i, raw in enumerate(events.take("noise", list, [])):
+            sec = _Section(file, f"events.noise[{i}]", raw)
+            noise.append(Noise(sec.take("target", str, check=known_instance),
+                               sec.take("std", float, check=_non_negative), sec.take("seed", int)))
+            sec.done()
+        for i, raw in enumerate(events.take("parameter_changes", list, [])):
+            sec = _Section(file, f"events.parameter_changes[{i}]", raw)
+            changes.append(ParameterChangeSpec(sec.take("target", str, check=known_instance),
+                                               sec.take("time_s", float), sec.take("value", float)))
+            sec.done()
+        events.done()
+
+    metrics_sec = top.section("metrics", None)
+    metrics = MetricsSpec()
+    if metrics_sec is not None:
+        metrics = MetricsSpec(metrics_sec.take("output", str, metrics.output, check=known_instance),
+                              metrics_sec.take("control", str, metrics.control, check=known_instance),
+                              metrics_sec.take("settle_band", float, metrics.settle_band, check=_positive))
+        metrics_sec.done()
+    top.done()
+    return Scenario(file, name, description, table, label, tuple(fmus), tuple(connections), run, reference,
+                    tuple(disturbances), tuple(noise), tuple(changes), metrics)

@@ -1,0 +1,153 @@
+"""Slave: one FMI 2.0 co-simulation instance driven through fmpy's FMU2Slave.
+
+Value references are looked up by name from the model description; every failed call becomes a
+SimulationError naming the instance, the FMI function, the status and the simulation time, with the
+FMU's own last log messages; `close` always terminates and frees the instance and unloads its library
+(which also keeps pythonfmu's exit-time defect away: fmi-notes.md).
+"""
+from __future__ import annotations
+
+import shutil
+import tempfile
+from ctypes import byref
+from pathlib import Path
+from typing import Sequence
+
+from fmpy import read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, free)
+
+from .errors import ScenarioError, SimulationError
+from .unpack import safe_extract
+
+_STATUS = ["ok", "warning", "discard", "error", "fatal", "pending"]
+
+
+class Slave:
+    """An FMU instance with name-based access; `outputs` are all its Real and Boolean outputs."""
+
+    def __init__(self, name: str, fmu: str | Path, unzip_dir: str | Path | None = None):
+        self.name = name
+        self.fmu_path = Path(fmu)
+        self.model = read_model_description(str(fmu))
+        if self.model.coSimulation is None:
+            raise ScenarioError(str(fmu), name, "the FMU does not support co-simulation")
+        self._own_dir = unzip_dir is None
+        self.unzip_dir = Path(unzip_dir) if unzip_dir else safe_extract(self.fmu_path, Path(tempfile.mkdtemp()))
+        self.variables = {v.name: v for v in self.model.modelVariables}
+        self.real_outputs = [v.name for v in self.model.modelVariables if v.causality == "output" and v.type == "Real"]
+        self.bool_outputs = [v.name for v in self.model.modelVariables
+                             if v.causality == "output" and v.type == "Boolean"]
+        self.outputs = self.real_outputs + self.bool_outputs
+        self._out_real_vrs = [self.variables[n].valueReference for n in self.real_outputs]
+        self._out_bool_vrs = [self.variables[n].valueReference for n in self.bool_outputs]
+        self.messages: list[str] = []
+        self.time_s = 0.0
+        self._fmu: FMU2Slave | None = None
+        self._initialized = False
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._on_log)
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        try:
+            from fmpy.logging import addLoggerProxy  # formats printf-style messages
+
+            addLoggerProxy(byref(self._callbacks))
+        except Exception:  # pragma: no cover - the proxy only formats; raw messages still arrive
+            pass
+
+    # --- naming ----------------------------------------------------------------------------------
+    def variable(self, name: str):
+        try:
+            return self.variables[name]
+        except KeyError:
+            raise KeyError(f"instance {self.name!r} ({self.fmu_path.name}) has no variable {name!r}") from None
+
+    def vr(self, name: str) -> int:
+        return self.variable(name).valueReference
+
+    def is_input(self, name: str) -> bool:
+        return self.variable(name).causality == "input"
+
+    # --- lifecycle -------------------------------------------------------------------------------
+    def _on_log(self, env, instance, status, category, message) -> None:
+        text = message.decode("utf-8", "replace") if message else ""
+        self.messages.append(f"[{_STATUS[status] if 0 <= status < 6 else status}] {text}")
+        del self.messages[:-50]
+
+    def _call(self, function: str, fn, *args):
+        try:
+            return fn(*args)
+        except FMICallException as err:
+            status = _STATUS[err.status] if 0 <= err.status < 6 else str(err.status)
+            detail = " | ".join(m for m in self.messages[-3:] if not m.startswith("[ok]"))
+            raise SimulationError(self.name, function, status, self.time_s, detail) from None
+        except OSError as err:  # the library itself crashed or could not load
+            raise SimulationError(self.name, function, "fatal", self.time_s, str(err)) from None
+
+    def instantiate(self, start_time_s: float, stop_time_s: float | None, parameters: dict) -> None:
+        """Instantiate, set the parameters and run the initialization; `parameters` are by name."""
+        self.time_s = start_time_s
+        self._fmu = FMU2Slave(guid=self.model.guid, unzipDirectory=str(self.unzip_dir),
+                              modelIdentifier=self.model.coSimulation.modelIdentifier, instanceName=self.name)
+        try:
+            self._fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        except Exception as err:
+            self._fmu = None
+            raise SimulationError(self.name, "fmi2Instantiate", "error", start_time_s, str(err)) from None
+        self._call("fmi2SetupExperiment", self._fmu.setupExperiment, None, start_time_s, stop_time_s)
+        self._call("fmi2EnterInitializationMode", self._fmu.enterInitializationMode)
+        for name, value in parameters.items():
+            self.set_value(name, value)
+        self._call("fmi2ExitInitializationMode", self._fmu.exitInitializationMode)
+        self._initialized = True
+
+    def set_value(self, name: str, value) -> None:
+        """Set one variable by name, with the setter its type needs."""
+        var = self.variable(name)
+        setter = {"Real": self._fmu.setReal, "Integer": self._fmu.setInteger, "Boolean": self._fmu.setBoolean,
+                  "String": self._fmu.setString}[var.type]
+        if var.type == "Integer":
+            value = int(value)
+        self._call(f"fmi2Set{var.type}({name})", setter, [var.valueReference], [value])
+
+    def set_real(self, vrs: Sequence[int], values: Sequence[float]) -> None:
+        if vrs:
+            self._call("fmi2SetReal", self._fmu.setReal, vrs, values)
+
+    def do_step(self, t: float, h: float) -> None:
+        self.time_s = t
+        self._call("fmi2DoStep", self._fmu.doStep, t, h)
+
+    def read_outputs(self) -> list[float]:
+        """Every output, Real ones first then Boolean ones (as 0.0 / 1.0), in the order of `outputs`."""
+        values = list(self._call("fmi2GetReal", self._fmu.getReal, self._out_real_vrs)) if self._out_real_vrs else []
+        if self._out_bool_vrs:
+            values += [float(b) for b in self._call("fmi2GetBoolean", self._fmu.getBoolean, self._out_bool_vrs)]
+        return values
+
+    def get_state(self):
+        return self._call("fmi2GetFMUstate", self._fmu.getFMUstate)
+
+    def set_state(self, state) -> None:
+        self._call("fmi2SetFMUstate", self._fmu.setFMUstate, state)
+
+    def close(self) -> None:
+        """Terminate (if initialised), free the instance and unload the library; never raises."""
+        fmu, self._fmu = self._fmu, None
+        if fmu is not None:
+            if self._initialized:
+                try:
+                    fmu.terminate()
+                except Exception:
+                    pass
+            try:
+                fmu.freeInstance()  # fmpy also unloads the shared library here
+            except Exception:
+                pass
+        self._initialized = False
+
+    def remove_files(self) -> None:
+        if self._own_dir:
+            shutil.rmtree(self.unzip_dir, ignore_errors=True)
