@@ -8,12 +8,19 @@ ModelStructure whose Outputs and InitialUnknowns declare no direct feedthrough (
 from __future__ import annotations
 
 import importlib
+import os
+import shutil
+import site
+import subprocess
 import sys
+import sysconfig
+import tempfile
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 from xml.dom.minidom import parseString
 
+import fmpy
 from pythonfmu import FmuBuilder
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -26,6 +33,7 @@ UNITS = {
     "N": {"kg": 1, "m": 1, "s": -2}, "N.m": {"kg": 1, "m": 2, "s": -2},
     "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1}, "N.s/m": {"kg": 1, "s": -1},
 }
+FRONT_SOURCE = Path(__file__).resolve().parent / "native" / "fmi2_front.c"
 _OPTIONS = dict(needsExecutionTool=False, canHandleVariableCommunicationStepSize=True,
                 canGetAndSetFMUstate=True, canSerializeFMUstate=True)
 
@@ -59,7 +67,60 @@ def _build(script: Path, dest: Path, module: str, class_name: str, newargs: dict
         sys.path[:] = saved_path  # the builder leaves the script's folder on sys.path
     slave = getattr(importlib.import_module(module), class_name)(instance_name="metadata", **newargs)
     complete_model_description(Path(fmu), slave.variable_meta)
+    install_front(Path(fmu), class_name)
     return Path(fmu)
+
+
+class BuildError(RuntimeError):
+    """The FMI front could not be compiled (no C compiler, or no Python headers)."""
+
+
+def python_installation() -> dict[str, str]:
+    """Where the building interpreter lives: what the front needs to start Python in a non-Python host."""
+    libdir = sysconfig.get_config_var("LIBDIR") or ""
+    soname = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY") or ""
+    sites = [p for p in [*site.getsitepackages(), sysconfig.get_paths()["purelib"]] if p]
+    info = {"libpython": os.path.join(libdir, soname), "home": sys.base_prefix,
+            "site": ":".join(dict.fromkeys(sites)), "include": sysconfig.get_paths()["include"]}
+    for key in ("libpython", "home", "site"):
+        if any(ch in info[key] for ch in "'\\\"\n"):
+            raise BuildError(f"the Python {key} path {info[key]!r} contains a quote or backslash")
+    return info
+
+
+def compile_front(model_identifier: str, out: Path) -> Path:
+    """Compile harness/native/fmi2_front.c for one FMU (it forwards to <id>_pythonfmu.so beside it)."""
+    compiler = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
+    if compiler is None:
+        raise BuildError("no C compiler (gcc or cc) on PATH: the FMI front cannot be built")
+    py = python_installation()
+    if not os.path.exists(os.path.join(py["include"], "Python.h")):
+        raise BuildError(f"no Python.h under {py['include']}: install the Python development headers")
+    if not os.path.exists(py["libpython"]):
+        raise BuildError(f"no shared libpython at {py['libpython']} (a Python built with --enable-shared is needed)")
+    headers = Path(fmpy.__file__).parent / "c-code"
+    cmd = [compiler, "-shared", "-fPIC", "-O2", "-o", str(out), str(FRONT_SOURCE), f"-I{py['include']}",
+           f"-I{headers}", f'-DHOSMC_INNER="{model_identifier}_pythonfmu.so"',
+           f'-DHOSMC_LIBPYTHON="{py["libpython"]}"', f'-DHOSMC_PYHOME="{py["home"]}"',
+           f'-DHOSMC_SITE="{py["site"]}"', "-ldl"]
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise BuildError(f"compiling the FMI front failed:\n{done.stderr}")
+    return out
+
+
+def install_front(fmu: Path, model_identifier: str) -> None:
+    """Put the front in as binaries/linux64/<id>.so; pythonfmu's binary moves to <id>_pythonfmu.so."""
+    if not sys.platform.startswith("linux"):
+        return  # the front is written for Linux; elsewhere the FMU keeps pythonfmu's binary alone
+    with tempfile.TemporaryDirectory(prefix="hosmc_front_") as tmp:
+        front = compile_front(model_identifier, Path(tmp) / "front.so").read_bytes()
+    inner = f"binaries/linux64/{model_identifier}.so"
+    with zipfile.ZipFile(fmu) as archive:
+        entries = {info.filename: archive.read(info) for info in archive.infolist()}
+    entries[f"binaries/linux64/{model_identifier}_pythonfmu.so"] = entries.pop(inner)
+    entries[inner] = front
+    _write_zip(fmu, entries)
 
 
 def complete_model_description(fmu: Path, meta: dict[str, dict]) -> None:
@@ -98,6 +159,13 @@ def complete_model_description(fmu: Path, meta: dict[str, dict]) -> None:
             element.text = None
         element.tail = None
     entries["modelDescription.xml"] = parseString(ET.tostring(root, "UTF-8")).toprettyxml(encoding="UTF-8")
-    with zipfile.ZipFile(fmu, "w", zipfile.ZIP_DEFLATED) as archive:
+    _write_zip(fmu, entries)
+
+
+def _write_zip(path: Path, entries: dict[str, bytes]) -> None:
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as archive:
         for name, data in entries.items():
-            archive.writestr(name, data)
+            info = zipfile.ZipInfo(name, date_time=(2020, 1, 1, 0, 0, 0))
+            info.external_attr = 0o755 << 16 if name.endswith((".so", ".dll")) else 0o644 << 16
+            info.compress_type = zipfile.ZIP_DEFLATED
+            archive.writestr(info, data)

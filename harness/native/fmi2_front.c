@@ -1,0 +1,289 @@
+/*
+ * hosmc FMI 2.0 front for pythonfmu binaries.
+ *
+ * pythonfmu's binary can only say fmi2Discard (do_step returned False) or fmi2Fatal (an exception), never
+ * fmi2Error, ignores a failed exit_initialization_mode, cannot be loaded by a host that is not Python
+ * (libpython is not among its dependencies) and can abort at process exit when it stays loaded
+ * (../../../shared/design/fmi-notes.md). This library is the FMU's binary; it forwards every call to the
+ * original pythonfmu binary (HOSMC_INNER, beside it) and adds four things:
+ *   1. status: a call during which the FMU logged an error returns fmi2Error (unless it was already worse);
+ *   2. a non-Python host: libpython (HOSMC_LIBPYTHON) is loaded with RTLD_GLOBAL, and the interpreter is
+ *      started from the installation recorded at build time (HOSMC_PYHOME, plus HOSMC_SITE on sys.path);
+ *   3. exit: the pythonfmu binary is unloaded when its last instance is freed;
+ *   4. after fmi2Fatal an instance is not called again (pythonfmu may have freed it): calls return fatal.
+ * It compiles against the Python headers of the interpreter that builds the FMU and links nothing but libdl.
+ */
+#define _GNU_SOURCE
+#include <Python.h>
+#include <dlfcn.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi2Functions.h"
+
+#if !defined(HOSMC_INNER) || !defined(HOSMC_LIBPYTHON) || !defined(HOSMC_PYHOME) || !defined(HOSMC_SITE)
+#error "define HOSMC_INNER, HOSMC_LIBPYTHON, HOSMC_PYHOME and HOSMC_SITE"
+#endif
+
+#define FMI2_FUNCTIONS(X)                                                                                   \
+    X(GetTypesPlatform) X(GetVersion) X(SetDebugLogging) X(Instantiate) X(FreeInstance) X(SetupExperiment) \
+    X(EnterInitializationMode) X(ExitInitializationMode) X(Terminate) X(Reset) X(GetReal) X(GetInteger)    \
+    X(GetBoolean) X(GetString) X(SetReal) X(SetInteger) X(SetBoolean) X(SetString) X(GetFMUstate)          \
+    X(SetFMUstate) X(FreeFMUstate) X(SerializedFMUstateSize) X(SerializeFMUstate) X(DeSerializeFMUstate)   \
+    X(GetDirectionalDerivative) X(SetRealInputDerivatives) X(GetRealOutputDerivatives) X(DoStep)          \
+    X(CancelStep) X(GetStatus) X(GetRealStatus) X(GetIntegerStatus) X(GetBooleanStatus) X(GetStringStatus)
+
+#define DECLARE(name) static fmi2##name##TYPE *inner_##name;
+FMI2_FUNCTIONS(DECLARE)
+
+static void *inner_library = NULL;
+static int live_instances = 0;
+
+typedef struct {
+    fmi2Component inner;
+    fmi2CallbackFunctions host;  /* what the importer gave us */
+    fmi2CallbackFunctions mine;  /* what pythonfmu gets: our logger, this struct as environment */
+    fmi2String name;
+    fmi2Status worst;            /* worst status logged during the current call */
+    int logging_on;
+    int dead;                    /* pythonfmu answered fmi2Fatal: do not call it again */
+} Front;
+
+/* ---- loading ----------------------------------------------------------------------------------- */
+
+static void own_directory(char *out, size_t size) {
+    Dl_info info;
+    out[0] = '\0';
+    if (dladdr((void *)&own_directory, &info) && info.dli_fname) {
+        snprintf(out, size, "%s", info.dli_fname);
+        char *slash = strrchr(out, '/');
+        if (slash) slash[1] = '\0'; else out[0] = '\0';
+    }
+}
+
+static int start_python(char *error, size_t size) {
+    int (*is_initialized)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    if (!is_initialized) { /* not a Python host: bring libpython in, its symbols global for the extensions */
+        if (!dlopen(HOSMC_LIBPYTHON, RTLD_NOW | RTLD_GLOBAL)) {
+            snprintf(error, size, "cannot load %s: %s", HOSMC_LIBPYTHON, dlerror());
+            return 0;
+        }
+        is_initialized = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    }
+    if (!is_initialized) { snprintf(error, size, "Py_IsInitialized not found"); return 0; }
+    if (is_initialized()) return 1;
+
+    void (*init_config)(PyConfig *) = (void (*)(PyConfig *))dlsym(RTLD_DEFAULT, "PyConfig_InitPythonConfig");
+    PyStatus (*set_string)(PyConfig *, wchar_t **, const char *) =
+        (PyStatus (*)(PyConfig *, wchar_t **, const char *))dlsym(RTLD_DEFAULT, "PyConfig_SetBytesString");
+    PyStatus (*initialize)(const PyConfig *) = (PyStatus (*)(const PyConfig *))dlsym(RTLD_DEFAULT, "Py_InitializeFromConfig");
+    void (*clear)(PyConfig *) = (void (*)(PyConfig *))dlsym(RTLD_DEFAULT, "PyConfig_Clear");
+    int (*is_exception)(PyStatus) = (int (*)(PyStatus))dlsym(RTLD_DEFAULT, "PyStatus_Exception");
+    int (*run)(const char *) = (int (*)(const char *))dlsym(RTLD_DEFAULT, "PyRun_SimpleString");
+    PyThreadState *(*save_thread)(void) = (PyThreadState * (*)(void)) dlsym(RTLD_DEFAULT, "PyEval_SaveThread");
+    if (!init_config || !set_string || !initialize || !clear || !is_exception || !run || !save_thread) {
+        snprintf(error, size, "libpython lacks the embedding API");
+        return 0;
+    }
+    PyConfig config;
+    init_config(&config);
+    config.install_signal_handlers = 0; /* the host owns its signals */
+    PyStatus status = set_string(&config, &config.home, HOSMC_PYHOME);
+    if (!is_exception(status)) status = initialize(&config);
+    clear(&config);
+    if (is_exception(status)) {
+        snprintf(error, size, "cannot start Python from %s: %s", HOSMC_PYHOME, status.err_msg ? status.err_msg : "?");
+        return 0;
+    }
+    run("import sys\nfor _p in reversed('" HOSMC_SITE "'.split(':')):\n"
+        "    if _p and _p not in sys.path: sys.path.insert(1, _p)\n");
+    save_thread(); /* release the GIL: pythonfmu takes it with PyGILState_Ensure, as in a Python host */
+    return 1;
+}
+
+static int load_inner(char *error, size_t size) {
+    if (inner_library) return 1;
+    if (!start_python(error, size)) return 0;
+    char path[4096];
+    own_directory(path, sizeof path);
+    strncat(path, HOSMC_INNER, sizeof path - strlen(path) - 1);
+    inner_library = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    if (!inner_library) { snprintf(error, size, "cannot load %s: %s", path, dlerror()); return 0; }
+    const char *missing = NULL;
+#define RESOLVE(name)                                                                   \
+    inner_##name = (fmi2##name##TYPE *)dlsym(inner_library, "fmi2" #name);              \
+    if (!inner_##name && !missing) missing = "fmi2" #name;
+    FMI2_FUNCTIONS(RESOLVE)
+    if (missing) {
+        snprintf(error, size, "%s lacks %s", path, missing);
+        dlclose(inner_library);
+        inner_library = NULL;
+        return 0;
+    }
+    return 1;
+}
+
+/* ---- logging and status ------------------------------------------------------------------------- */
+
+static void front_logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status,
+                         fmi2String category, fmi2String message, ...) {
+    Front *f = (Front *)env;
+    if (status > f->worst) f->worst = status;
+    if (!f->host.logger || (!f->logging_on && status < fmi2Warning)) return;
+    char text[8192], escaped[16384];
+    va_list args;
+    va_start(args, message);
+    vsnprintf(text, sizeof text, message ? message : "", args);
+    va_end(args);
+    size_t j = 0;
+    for (size_t i = 0; text[i] && j + 2 < sizeof escaped; i++) {
+        if (text[i] == '%') escaped[j++] = '%';
+        escaped[j++] = text[i];
+    }
+    escaped[j] = '\0';
+    f->host.logger(f->host.componentEnvironment, instance, status, category, escaped);
+}
+
+static fmi2Status settle(Front *f, fmi2Status status) {
+    if (status == fmi2Fatal) f->dead = 1;
+    if (f->worst >= fmi2Error && status < fmi2Error) return fmi2Error;
+    return status;
+}
+
+#define FORWARD(name, ...)                                       \
+    do {                                                         \
+        Front *f_ = (Front *)c;                                  \
+        if (!f_ || f_->dead) return fmi2Fatal;                   \
+        f_->worst = fmi2OK;                                      \
+        return settle(f_, inner_##name(f_->inner, __VA_ARGS__)); \
+    } while (0)
+#define FORWARD0(name)                                           \
+    do {                                                         \
+        Front *f_ = (Front *)c;                                  \
+        if (!f_ || f_->dead) return fmi2Fatal;                   \
+        f_->worst = fmi2OK;                                      \
+        return settle(f_, inner_##name(f_->inner));              \
+    } while (0)
+
+/* ---- the FMI 2.0 API ---------------------------------------------------------------------------- */
+
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char *fmi2GetVersion(void) { return fmi2Version; }
+
+fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resources,
+                              const fmi2CallbackFunctions *functions, fmi2Boolean visible, fmi2Boolean logging_on) {
+    char error[4096];
+    if (!load_inner(error, sizeof error)) {
+        if (functions && functions->logger)
+            functions->logger(functions->componentEnvironment, name, fmi2Fatal, "logStatusFatal", "%s", error);
+        else
+            fprintf(stderr, "%s: %s\n", name ? name : "FMU", error);
+        return NULL;
+    }
+    Front *f = (Front *)calloc(1, sizeof(Front));
+    if (!f) return NULL;
+    if (functions) f->host = *functions;
+    f->mine = f->host;
+    f->mine.logger = front_logger;
+    f->mine.componentEnvironment = f;
+    f->logging_on = logging_on;
+    f->name = name;
+    f->inner = inner_Instantiate(name, type, guid, resources, &f->mine, visible, fmi2True);
+    if (!f->inner) {
+        free(f);
+        if (live_instances == 0) { dlclose(inner_library); inner_library = NULL; }
+        return NULL;
+    }
+    live_instances++;
+    return f;
+}
+
+void fmi2FreeInstance(fmi2Component c) {
+    Front *f = (Front *)c;
+    if (!f) return;
+    if (!f->dead) inner_FreeInstance(f->inner);
+    free(f);
+    if (--live_instances == 0 && inner_library) { /* nothing of pythonfmu stays loaded until exit */
+        dlclose(inner_library);
+        inner_library = NULL;
+    }
+}
+
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String categories[]) {
+    Front *f = (Front *)c;
+    if (f) f->logging_on = on;
+    FORWARD(SetDebugLogging, on, n, categories);
+}
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tol_defined, fmi2Real tol, fmi2Real start,
+                               fmi2Boolean stop_defined, fmi2Real stop) {
+    FORWARD(SetupExperiment, tol_defined, tol, start, stop_defined, stop);
+}
+fmi2Status fmi2EnterInitializationMode(fmi2Component c) { FORWARD0(EnterInitializationMode); }
+fmi2Status fmi2ExitInitializationMode(fmi2Component c) { FORWARD0(ExitInitializationMode); }
+fmi2Status fmi2Terminate(fmi2Component c) { FORWARD0(Terminate); }
+fmi2Status fmi2Reset(fmi2Component c) { FORWARD0(Reset); }
+fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]) {
+    FORWARD(GetReal, vr, n, v);
+}
+fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]) {
+    FORWARD(GetInteger, vr, n, v);
+}
+fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]) {
+    FORWARD(GetBoolean, vr, n, v);
+}
+fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]) {
+    FORWARD(GetString, vr, n, v);
+}
+fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]) {
+    FORWARD(SetReal, vr, n, v);
+}
+fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]) {
+    FORWARD(SetInteger, vr, n, v);
+}
+fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]) {
+    FORWARD(SetBoolean, vr, n, v);
+}
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]) {
+    FORWARD(SetString, vr, n, v);
+}
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) { FORWARD(GetFMUstate, s); }
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) { FORWARD(SetFMUstate, s); }
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) { FORWARD(FreeFMUstate, s); }
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *size) {
+    FORWARD(SerializedFMUstateSize, s, size);
+}
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte bytes[], size_t size) {
+    FORWARD(SerializeFMUstate, s, bytes, size);
+}
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size, fmi2FMUstate *s) {
+    FORWARD(DeSerializeFMUstate, bytes, size, s);
+}
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
+                                        const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], fmi2Real dz[]) {
+    FORWARD(GetDirectionalDerivative, u, nu, z, nz, dv, dz);
+}
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                                       const fmi2Integer order[], const fmi2Real v[]) {
+    FORWARD(SetRealInputDerivatives, vr, n, order, v);
+}
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                                        const fmi2Integer order[], fmi2Real v[]) {
+    FORWARD(GetRealOutputDerivatives, vr, n, order, v);
+}
+fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_prior) {
+    FORWARD(DoStep, t, h, no_prior);
+}
+fmi2Status fmi2CancelStep(fmi2Component c) { FORWARD0(CancelStep); }
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Status *v) { FORWARD(GetStatus, k, v); }
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *v) { FORWARD(GetRealStatus, k, v); }
+fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind k, fmi2Integer *v) {
+    FORWARD(GetIntegerStatus, k, v);
+}
+fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v) {
+    FORWARD(GetBooleanStatus, k, v);
+}
+fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind k, fmi2String *v) {
+    FORWARD(GetStringStatus, k, v);
+}
