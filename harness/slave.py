@@ -133,6 +133,15 @@ class Slave:
     def set_state(self, state) -> None:
         self._call("fmi2SetFMUstate", self._fmu.setFMUstate, state)
 
+    def serialize_state(self, state) -> bytes:
+        return bytes(self._call("fmi2SerializeFMUstate", self._fmu.serializeFMUstate, state))
+
+    def deserialize_state(self, data: bytes):
+        return self._call("fmi2DeSerializeFMUstate", self._fmu.deSerializeFMUstate, data)
+
+    def free_state(self, state) -> None:
+        self._call("fmi2FreeFMUstate", self._fmu.freeFMUstate, state)
+
     def close(self) -> None:
         """Terminate (if initialised), free the instance and unload the library; never raises."""
         fmu, self._fmu = self._fmu, None

@@ -1,0 +1,56 @@
+"""Shared fixtures: the real FMUs, built once per test session into a temporary folder."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from harness.build import build_all
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="session")
+def fmu_dir(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("fmus")
+    build_all(out, n=2)
+    return out
+
+
+@pytest.fixture(scope="session")
+def controller_fmu(fmu_dir) -> Path:
+    return fmu_dir / "ArbfnnHosmc.fmu"
+
+
+@pytest.fixture(scope="session")
+def plant_fmu(fmu_dir) -> Path:
+    return fmu_dir / "CartPole.fmu"
+
+
+def sine_reference(t: float, count: int, amplitude: float = 0.5) -> list[float]:
+    """y_d = amplitude sin(t) and its derivatives up to count - 1."""
+    return [amplitude * math.sin(t + i * math.pi / 2) for i in range(count)]
+
+
+class opened:
+    """`with opened(fmu, params) as slave:` an initialised harness Slave, always closed afterwards."""
+
+    def __init__(self, fmu: Path, parameters: dict | None = None, name: str = "dut", stop_time_s: float = 10.0):
+        from harness.slave import Slave
+
+        self.slave = Slave(name, fmu)
+        self.parameters, self.stop = parameters or {}, stop_time_s
+
+    def __enter__(self):
+        try:
+            self.slave.instantiate(0.0, self.stop, self.parameters)
+        except BaseException:
+            self.slave.close()
+            raise
+        return self.slave
+
+    def __exit__(self, *exc):
+        self.slave.close()
+        self.slave.remove_files()
+        return False
