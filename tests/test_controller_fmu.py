@@ -52,7 +52,7 @@ def test_model_description_is_complete(controller_fmu):
     names = {v.name: v for v in md.modelVariables}
     assert {"x[1]", "x[2]", "yd[1]", "yd[2]", "yd[3]", "u", "g_hat", "saturated"} <= set(names)
     assert names["nom_cart_mass_kg"].unit == "kg" and names["zeta_pole"].unit == "1/s"
-    assert names["r"].min == 1 and names["r"].max == 4 and names["law"].variability == "fixed"
+    assert int(names["r"].min) == 1 and int(names["r"].max) == 4 and names["law"].variability == "fixed"
     assert names["k_2"].variability == "tunable" and names["saturated"].variability == "discrete"
     outputs = {v.name for v in md.outputs}
     assert {names[u.variable.name].name for u in md.initialUnknowns} == outputs
