@@ -54,8 +54,9 @@ def test_model_description_is_complete(controller_fmu):
     assert names["nom_cart_mass_kg"].unit == "kg" and names["zeta_pole"].unit == "1/s"
     assert int(names["r"].min) == 1 and int(names["r"].max) == 4 and names["law"].variability == "fixed"
     assert names["k_2"].variability == "tunable" and names["saturated"].variability == "discrete"
-    outputs = {v.name for v in md.outputs}
-    assert {names[u.variable.name].name for u in md.initialUnknowns} == outputs
+    outputs = {v.name for v in md.modelVariables if v.causality == "output"}
+    assert {u.variable.name for u in md.outputs} == outputs
+    assert {u.variable.name for u in md.initialUnknowns} == outputs
     root = ET.fromstring(zipfile.ZipFile(controller_fmu).read("modelDescription.xml"))
     assert {u.get("dependencies") for u in root.iter("Unknown")} == {""}  # no direct feedthrough
 
