@@ -94,7 +94,11 @@ class ArbfnnHosmc(Fmi2Slave):
         if problems:
             self._failure = "; ".join(str(p) for p in problems)
             return self._fail(self._failure)
-        self.controller = make_controller(self.n, self.params)
+        try:
+            self.controller = make_controller(self.n, self.params)
+        except (ControllerError, ArithmeticError, ValueError) as err:
+            self._failure = str(err)
+            return self._fail(self._failure)
         return True
 
     def do_step(self, current_time: float, step_size: float) -> bool:
@@ -114,6 +118,9 @@ class ArbfnnHosmc(Fmi2Slave):
             self._out = self.controller.step(self._x, self._yd, step_size)
         except ControllerError as err:
             return self._fail(f"at t = {current_time:g} s: {err} (state and output kept from the last good step)")
+        except (ArithmeticError, ValueError) as err:  # an overflow inside the law: refused like a bad input
+            return self._fail(f"at t = {current_time:g} s: the control law failed ({err!r}); state and output "
+                              "kept from the last good step")
         return True
 
     # --- state: the registered variables and every internal array ----------------------------------

@@ -122,8 +122,14 @@ class CartPole(Fmi2Slave):
             if not math.isfinite(v):
                 return self._fail(f"at t = {current_time:g} s: input {name} = {v!r} is not finite "
                                   "(state kept from the last good step)")
-        new = rk4_advance(current_time, self._state, self._inputs, self._plant, step_size,
-                          self.params["max_internal_step_s"])
+        if not (math.isfinite(step_size) and step_size > 0.0):
+            return self._fail(f"at t = {current_time:g} s: communication step {step_size!r} must be positive")
+        try:
+            new = rk4_advance(current_time, self._state, self._inputs, self._plant, step_size,
+                              self.params["max_internal_step_s"])
+        except (ArithmeticError, ValueError) as err:  # math.sin(inf), overflow: the state left the floats
+            return self._fail(f"at t = {current_time:g} s: the state became non-finite ({err}); "
+                              "step refused, state kept from the last good step")
         for (name, _, index, _) in OUTPUTS:
             if not math.isfinite(new[index]):
                 return self._fail(f"at t = {current_time:g} s: state {name} became {new[index]!r} "
