@@ -7,6 +7,7 @@ ModelStructure whose Outputs and InitialUnknowns declare no direct feedthrough (
 """
 from __future__ import annotations
 
+import hashlib
 import importlib
 import os
 import shutil
@@ -42,14 +43,13 @@ def build_controller(out_dir: Path, n: int = 2) -> Path:
     """DIR/ArbfnnHosmc.fmu for system order n (n fixes the number of x and yd ports)."""
     if n < 1:
         raise ValueError(f"--n must be at least 1, got {n}")
-    return _build(ROOT / "fmu_src" / "arbfnn_hosmc_slave.py", out_dir / f"{CONTROLLER_NAME}.fmu",
-                  "fmu_src.arbfnn_hosmc_slave", CONTROLLER_NAME, {"n": n})
+    return _build(ROOT / "fmu_src", "arbfnn_hosmc_slave", out_dir / f"{CONTROLLER_NAME}.fmu", CONTROLLER_NAME,
+                  {"n": n})
 
 
 def build_plant(out_dir: Path) -> Path:
     """DIR/CartPole.fmu."""
-    return _build(ROOT / "plant_fmu" / "cart_pole_slave.py", out_dir / f"{PLANT_NAME}.fmu",
-                  "plant_fmu.cart_pole_slave", PLANT_NAME, {})
+    return _build(ROOT / "plant_fmu", "cart_pole_slave", out_dir / f"{PLANT_NAME}.fmu", PLANT_NAME, {})
 
 
 def build_all(out_dir: Path, n: int = 2) -> tuple[Path, Path]:
@@ -58,17 +58,38 @@ def build_all(out_dir: Path, n: int = 2) -> tuple[Path, Path]:
     return build_controller(out_dir, n), build_plant(out_dir)
 
 
-def _build(script: Path, dest: Path, module: str, class_name: str, newargs: dict) -> Path:
+def _build(package: Path, slave_module: str, dest: Path, class_name: str, newargs: dict) -> Path:
+    """Build one FMU whose slave and core carry names unique to their sources and build arguments.
+
+    pythonfmu imports the slave module by name, and Python caches modules by name: with plain names, a
+    process that loaded one build (say n = 3) would run its cached code for every later one (n = 2).
+    So the FMU ships `<package>_<digest>` and a slave module `<slave>_<digest>` importing it.
+    """
+    sources = sorted(package.glob("*.py"))
+    digest = hashlib.sha256(repr(sorted(newargs.items())).encode()
+                            + b"".join(f.name.encode() + f.read_bytes() for f in sources)).hexdigest()[:10]
+    core, module = f"{package.name}_{digest}", f"{slave_module}_{digest}"
     saved_path = list(sys.path)
-    try:
-        fmu = FmuBuilder.build_FMU(script, dest=dest, project_files=[script.parent], newargs=newargs or None,
-                                   **_OPTIONS)
-    finally:
-        sys.path[:] = saved_path  # the builder leaves the script's folder on sys.path
-    slave = getattr(importlib.import_module(module), class_name)(instance_name="metadata", **newargs)
-    complete_model_description(Path(fmu), slave.variable_meta)
-    install_front(Path(fmu), class_name)
-    return Path(fmu)
+    with tempfile.TemporaryDirectory(prefix="hosmc_build_") as tmp:
+        stage = Path(tmp)
+        (stage / core).mkdir()
+        for f in sources:
+            if f.stem != slave_module:
+                shutil.copy2(f, stage / core / f.name)
+        text = (package / f"{slave_module}.py").read_text()
+        (stage / f"{module}.py").write_text(text.replace(f"from {package.name}.", f"from {core}."))
+        try:
+            fmu = Path(FmuBuilder.build_FMU(stage / f"{module}.py", dest=dest, project_files=[stage / core],
+                                            newargs=newargs or None, **_OPTIONS))
+        finally:
+            sys.path[:] = saved_path  # the builder leaves the script's folder on sys.path
+            for name in [m for m in sys.modules if m == module or m == core or m.startswith(core + ".")]:
+                del sys.modules[name]  # the staged copies are gone with the folder
+    slave = getattr(importlib.import_module(f"{package.name}.{slave_module}"), class_name)(
+        instance_name="metadata", **newargs)
+    complete_model_description(fmu, slave.variable_meta)
+    install_front(fmu, class_name)
+    return fmu
 
 
 class BuildError(RuntimeError):

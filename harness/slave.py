@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import shutil
 import tempfile
-from ctypes import byref
 from pathlib import Path
 from typing import Sequence
 
@@ -50,12 +49,8 @@ class Slave:
         self._callbacks.logger = fmi2CallbackLoggerTYPE(self._on_log)
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        try:
-            from fmpy.logging import addLoggerProxy  # formats printf-style messages
-
-            addLoggerProxy(byref(self._callbacks))
-        except Exception:  # pragma: no cover - the proxy only formats; raw messages still arrive
-            pass
+        # No fmpy.logging.addLoggerProxy: it keeps one callback for the whole process, so with two
+        # instances every message would reach the last one. Our FMI front formats messages itself.
 
     # --- naming ----------------------------------------------------------------------------------
     def variable(self, name: str):

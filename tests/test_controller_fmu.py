@@ -182,3 +182,15 @@ def test_runs_from_the_fmpy_command_line_with_the_example_input(controller_fmu, 
     core = make_controller(2, default_values(2))
     first = core.step([example["x[1]"][0], example["x[2]"][0]], [0.0, 0.0, 0.0], 0.001)
     assert result["u"][1] == pytest.approx(first.u, rel=1e-12)  # the output after the first step is u(t_0)
+
+
+def test_builds_with_different_n_coexist_in_one_process(tmp_path, controller_fmu):
+    """Each build ships its slave and core under names of its own: a cached n = 3 module must not leak."""
+    fmu3 = build_controller(tmp_path, n=3)
+    with opened(fmu3, {"nominal_model": 0, "g_0": 1.0}, name="three") as three, \
+            opened(controller_fmu, name="two") as two:
+        rows3 = drive(three, 5, n=3)
+        rows2 = drive(two, 5, n=2)
+    assert len(three.real_outputs) == len(two.real_outputs)
+    assert "x[3]" in three.variables and "x[3]" not in two.variables
+    assert all(math.isfinite(v) for v in rows3[-1] + rows2[-1])

@@ -1,0 +1,94 @@
+"""The `hosmc` command line through subprocess, as a user meets it (exit status included: processes that
+load our FMUs must exit cleanly)."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pandas as pd
+import pytest
+
+from harness.reproduce import TABLE_COLUMNS
+
+
+def hosmc(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "harness", *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_version_and_help_with_examples():
+    done = hosmc("--version")
+    assert done.returncode == 0 and done.stdout.startswith("hosmc ")
+    for command in ("build", "run", "reproduce", "metrics"):
+        helped = hosmc(command, "--help")
+        assert helped.returncode == 0 and "example" in helped.stdout and f"hosmc {command}" in helped.stdout
+
+
+def test_build(tmp_path):
+    done = hosmc("build", "--out", tmp_path, "--n", 3)
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "ArbfnnHosmc.fmu").exists() and (tmp_path / "CartPole.fmu").exists()
+
+
+def test_run_then_metrics(tmp_path, fmu_dir):
+    done = hosmc("run", "T1_arbfnn", "--out", tmp_path, "--fmu-dir", fmu_dir)
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((tmp_path / "metrics.json").read_text())
+    frame = pd.read_csv(tmp_path / "result.csv")
+    assert summary["completed"] and len(frame) == 10001 and summary["step_size_s"] == 0.001
+    again = hosmc("metrics", tmp_path / "result.csv", "--json")
+    assert again.returncode == 0
+    assert json.loads(again.stdout)["IAE"] == pytest.approx(summary["metrics"]["IAE"], rel=1e-12)
+    assert f"IAE = {summary['metrics']['IAE']:.6g}" in done.stdout
+
+
+def test_a_malformed_scenario_is_a_clear_error(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[system.fmus.plant]\nfmu = "CartPole"\ncolour = 1\n')
+    done = hosmc("run", bad, "--out", tmp_path / "o")
+    assert done.returncode == 2 and "bad.toml: system.fmus.plant.colour: unknown key" in done.stderr
+
+
+def test_a_run_that_fails_midway_writes_what_it_has(tmp_path, fmu_dir):
+    scenario = tmp_path / "fails.toml"
+    scenario.write_text("""
+[system.fmus.controller]
+fmu = "ArbfnnHosmc"
+[system.fmus.plant]
+fmu = "CartPole"
+[[system.connections]]
+from = "plant.theta"
+to = "controller.x[1]"
+[[system.connections]]
+from = "controller.u"
+to = "plant.F"
+[run]
+horizon_s = 1.0
+[[events.disturbances]]
+target = "controller.x[2]"
+kind = "csv"
+file = "nan.csv"
+column = "value"
+""")
+    (tmp_path / "nan.csv").write_text("time,value\n0,0\n0.3,0\n0.3,nan\n1,nan\n")
+    done = hosmc("run", scenario, "--out", tmp_path / "o", "--fmu-dir", fmu_dir)
+    assert done.returncode == 2
+    assert "controller: fmi2DoStep returned error at t = 0.3 s" in done.stderr and "x[2] = nan" in done.stderr
+    frame = pd.read_csv(tmp_path / "o" / "result.csv")
+    summary = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert len(frame) == 301 and not summary["completed"] and summary["stopped_at_s"] == pytest.approx(0.3)
+
+
+def test_reproduce_writes_the_tables_and_figures(tmp_path, fmu_dir):
+    done = hosmc("reproduce", "--out", tmp_path, "--fmu-dir", fmu_dir, timeout=600)
+    assert done.returncode == 0, done.stderr
+    tables = pd.read_csv(tmp_path / "tables.csv")
+    assert list(tables.columns[:len(TABLE_COLUMNS)]) == TABLE_COLUMNS and len(tables) == 12
+    assert tables["completed"].all()
+    for table in (1, 2, 3, 4):
+        assert (tmp_path / f"table{table}.png").stat().st_size > 10_000
+        rows = tables[tables["table"] == table].set_index("algorithm")
+        drsmc, arbfnn = rows.index[1], rows.index[2]
+        assert rows.loc[drsmc, "tv_u_per_s"] >= 100 * rows.loc[arbfnn, "tv_u_per_s"]  # chattering removed
+    assert "not comparable in absolute terms" in done.stdout and "ordering" in done.stdout
