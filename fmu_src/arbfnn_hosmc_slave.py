@@ -56,7 +56,7 @@ class ArbfnnHosmc(Fmi2Slave):
         self._register_output("varsigma_hat", lambda o: o.varsigma_hat, "Estimated lumped uncertainty (eq. 39)")
         self.register_variable(Boolean("saturated", causality=Fmi2Causality.output,
                                        variability=Fmi2Variability.discrete,
-                                       description="True when |u| was clipped to u_max at the last step",
+                                       description="True when u was clipped to +-u_max at the last step",
                                        getter=lambda: self._out.saturated))
 
     # --- registration -------------------------------------------------------------------------------

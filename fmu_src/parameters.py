@@ -77,7 +77,7 @@ def parameter_specs(n: int) -> list[ParamSpec]:
         P("kp", 100.0, "PID proportional gain: u = -(kp e + ki I + kd e')", min=0.0),
         P("ki", 10.0, "PID integral gain", min=0.0),
         P("kd", 100.0, "PID derivative gain (uses the measured e' = x[2] - yd[2]; ignored when n = 1)", min=0.0),
-        P("u_max", 1.0e6, "Actuator saturation |u| <= u_max, in the unit of u (default: effectively none, "
+        P("u_max", 1.0e6, "Actuator saturation: -u_max <= u <= u_max, in the unit of u (default: effectively none, "
           "as in the paper)", min=0.0, min_exclusive=True),
         P("nominal_model", NOMINAL_CARTPOLE, "Nominal model for DROSMC and for the ARBFNN prior g_0: "
           "0 = constant gain (f_n = 0, g_n = g_0), 1 = cart-pole of plant-and-scenarios.md (needs n = 2)",

@@ -80,9 +80,23 @@ def plot_table(table: int, frames: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, (ax_y, ax_u) = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
+    colours = dict(zip(frames, plt.rcParams["axes.prop_cycle"].by_key()["color"]))
     for label, (frame, m) in frames.items():
-        ax_y.plot(frame["time"], frame[m.output], label=label, lw=1.0)
-        ax_u.plot(frame["time"].iloc[1:], frame[m.control].iloc[1:], label=label, lw=0.6)
+        ax_y.plot(frame["time"], frame[m.output], label=label, lw=1.0, color=colours[label])
+    travel = {label: frame[m.control].diff().abs().sum() for label, (frame, m) in frames.items()}
+    for label in sorted(frames, key=travel.get, reverse=True):  # the most chattering at the back, faded
+        frame, m = frames[label]
+        faded = travel[label] >= 100 * min(travel.values())
+        ax_u.plot(frame["time"].iloc[1:], frame[m.control].iloc[1:], label=label, lw=0.6, color=colours[label],
+                  alpha=0.25 if faded else 1.0, zorder=1 if faded else 2)
+    smooth = [frames[k][0][frames[k][1].control].iloc[1:] for k in frames if travel[k] < 100 * min(travel.values())]
+    if len(smooth) < len(frames):  # scale to the continuous laws; the switching one runs off the axis
+        low, high = min(u.min() for u in smooth), max(u.max() for u in smooth)
+        pad = 0.15 * (high - low or 1.0)
+        ax_u.set_ylim(low - pad, high + pad)
+        ax_u.text(0.01, 0.03, "faded: switching law, clipped to the others' range", transform=ax_u.transAxes,
+                  fontsize=8)
+    ax_u.legend(loc="upper right", fontsize=8)
     first = next(iter(frames.values()))
     ax_y.plot(first[0]["time"], first[0]["reference.y_d"], "k--", lw=0.8, label="reference")
     ax_y.set_ylabel("theta (rad)")

@@ -25,7 +25,7 @@ PARAMETERS = [
     ("x_0_m", 0.0, "m", None, False, "Initial cart position"),
     ("v_0_m_s", 0.0, "m/s", None, False, "Initial cart velocity"),
     ("max_internal_step_s", 0.001, "s", 0.0, True, "Longest RK4 substep inside a communication step"),
-    ("fall_limit_rad", math.pi / 2, "rad", 0.0, True, "|theta| beyond which the output 'fallen' is true"),
+    ("fall_limit_rad", math.pi / 2, "rad", 0.0, True, "Angle magnitude beyond which the output 'fallen' is true"),
 ]
 PHYSICAL = ("cart_mass_kg", "pole_mass_kg", "half_length_m", "gravity_m_s2", "pivot_damping_N_m_s",
             "cart_friction_N_s_m")
@@ -84,7 +84,7 @@ class CartPole(Fmi2Slave):
             self.variable_meta[name] = {"unit": unit, "min": None, "max": None}
         self.register_variable(Boolean("fallen", causality=Fmi2Causality.output,
                                        variability=Fmi2Variability.discrete,
-                                       description="True when |theta| exceeds fall_limit_rad",
+                                       description="True when the angle magnitude exceeds fall_limit_rad",
                                        getter=lambda: abs(self._state[2]) > self.params["fall_limit_rad"]))
 
     def _set_parameter(self, name: str, value: float) -> None:

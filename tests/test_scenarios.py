@@ -89,3 +89,14 @@ def test_csv_and_table_signals(tmp_path):
     data["events"]["disturbances"][0]["column"] = "nope"
     with pytest.raises(ScenarioError, match="events.disturbances\\[0\\].file"):
         parse_scenario(data, str(tmp_path / "s.toml"), tmp_path)
+
+
+def test_fmu_readmes_list_every_variable(controller_fmu, plant_fmu):
+    from fmpy import read_model_description
+
+    from tests.conftest import ROOT
+
+    for fmu, readme in ((controller_fmu, "fmu_src/README.md"), (plant_fmu, "plant_fmu/README.md")):
+        text = (ROOT / readme).read_text()
+        for v in read_model_description(str(fmu)).modelVariables:
+            assert f"| `{v.name}` |" in text, f"{readme} lacks {v.name}"
