@@ -109,7 +109,30 @@ def python_installation() -> dict[str, str]:
     return info
 
 
-def compile_front(model_identifier: str, out: Path) -> Path:
+def elf_symbols(binary: bytes, names: set[str]) -> dict[str, int]:
+    """Values of the named symbols in a 64-bit little-endian ELF file's .symtab (static symbol table)."""
+    import struct
+
+    if binary[:4] != b"\x7fELF" or binary[4] != 2 or binary[5] != 1:
+        return {}
+    shoff, = struct.unpack_from("<Q", binary, 0x28)
+    shentsize, shnum = struct.unpack_from("<HH", binary, 0x3A)
+    sections = [struct.unpack_from("<IIQQQQIIQQ", binary, shoff + i * shentsize) for i in range(shnum)]
+    found = {}
+    for sh_name, sh_type, _, _, offset, size, link, _, _, entsize in sections:
+        if sh_type != 2 or not entsize:  # SHT_SYMTAB
+            continue
+        strtab_offset = sections[link][4]
+        for i in range(size // entsize):
+            st_name, _, _, _, value, _ = struct.unpack_from("<IBBHQQ", binary, offset + i * entsize)
+            end = binary.index(b"\0", strtab_offset + st_name)
+            name = binary[strtab_offset + st_name:end].decode("ascii", "replace")
+            if name in names:
+                found[name] = value
+    return found
+
+
+def compile_front(model_identifier: str, out: Path, finalize_delta: int = 0) -> Path:
     """Compile harness/native/fmi2_front.c for one FMU (it forwards to <id>_pythonfmu.so beside it)."""
     compiler = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
     if compiler is None:
@@ -123,7 +146,7 @@ def compile_front(model_identifier: str, out: Path) -> Path:
     cmd = [compiler, "-shared", "-fPIC", "-O2", "-o", str(out), str(FRONT_SOURCE), f"-I{py['include']}",
            f"-I{headers}", f'-DHOSMC_INNER="{model_identifier}_pythonfmu.so"',
            f'-DHOSMC_LIBPYTHON="{py["libpython"]}"', f'-DHOSMC_PYHOME="{py["home"]}"',
-           f'-DHOSMC_SITE="{py["site"]}"', "-ldl"]
+           f'-DHOSMC_SITE="{py["site"]}"', f"-DHOSMC_FINALIZE_DELTA=({finalize_delta}L)", "-ldl"]
     done = subprocess.run(cmd, capture_output=True, text=True)
     if done.returncode != 0:
         raise BuildError(f"compiling the FMI front failed:\n{done.stderr}")
@@ -134,11 +157,16 @@ def install_front(fmu: Path, model_identifier: str) -> None:
     """Put the front in as binaries/linux64/<id>.so; pythonfmu's binary moves to <id>_pythonfmu.so."""
     if not sys.platform.startswith("linux"):
         return  # the front is written for Linux; elsewhere the FMU keeps pythonfmu's binary alone
-    with tempfile.TemporaryDirectory(prefix="hosmc_front_") as tmp:
-        front = compile_front(model_identifier, Path(tmp) / "front.so").read_bytes()
     inner = f"binaries/linux64/{model_identifier}.so"
     with zipfile.ZipFile(fmu) as archive:
         entries = {info.filename: archive.read(info) for info in archive.infolist()}
+    symbols = elf_symbols(entries[inner], {"fmi2Instantiate", "finalizePythonInterpreter"})
+    delta = symbols["finalizePythonInterpreter"] - symbols["fmi2Instantiate"] if len(symbols) == 2 else 0
+    if not delta:
+        print(f"warning: {inner} has no finalizePythonInterpreter symbol: processes that load this FMU may "
+              "abort at exit (pythonfmu's defect)", file=sys.stderr)
+    with tempfile.TemporaryDirectory(prefix="hosmc_front_") as tmp:
+        front = compile_front(model_identifier, Path(tmp) / "front.so", delta).read_bytes()
     entries[f"binaries/linux64/{model_identifier}_pythonfmu.so"] = entries.pop(inner)
     entries[inner] = front
     _write_zip(fmu, entries)

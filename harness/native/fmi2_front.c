@@ -9,7 +9,12 @@
  *   1. status: a call during which the FMU logged an error returns fmi2Error (unless it was already worse);
  *   2. a non-Python host: libpython (HOSMC_LIBPYTHON) is loaded with RTLD_GLOBAL, and the interpreter is
  *      started from the installation recorded at build time (HOSMC_PYHOME, plus HOSMC_SITE on sys.path);
- *   3. exit: the pythonfmu binary is unloaded when its last instance is freed;
+ *   3. exit: when its last instance is freed, pythonfmu's interpreter state is released (its
+ *      finalizePythonInterpreter, at HOSMC_FINALIZE_DELTA bytes from fmi2Instantiate, read from the ELF
+ *      symbol table at build time) and the binary is closed. Without this, pythonfmu's library (which
+ *      dlclose cannot unload: it has unique symbols) releases its static std::shared_ptr<PyState> twice at
+ *      process exit, once in the C++ static destructor and again in that ELF destructor: a double free that
+ *      aborts the process intermittently ("free(): corrupted unsorted chunks"), in every kind of host;
  *   4. after fmi2Fatal an instance is not called again (pythonfmu may have freed it): calls return fatal.
  * It compiles against the Python headers of the interpreter that builds the FMU and links nothing but libdl.
  */
@@ -25,6 +30,10 @@
 
 #if !defined(HOSMC_INNER) || !defined(HOSMC_LIBPYTHON) || !defined(HOSMC_PYHOME) || !defined(HOSMC_SITE)
 #error "define HOSMC_INNER, HOSMC_LIBPYTHON, HOSMC_PYHOME and HOSMC_SITE"
+#endif
+
+#ifndef HOSMC_FINALIZE_DELTA
+#define HOSMC_FINALIZE_DELTA 0 /* unknown layout: nothing to release early */
 #endif
 
 #define FMI2_FUNCTIONS(X)                                                                                   \
@@ -205,7 +214,11 @@ void fmi2FreeInstance(fmi2Component c) {
     if (!f) return;
     if (!f->dead) inner_FreeInstance(f->inner);
     free(f);
-    if (--live_instances == 0 && inner_library) { /* nothing of pythonfmu stays loaded until exit */
+    if (--live_instances == 0 && inner_library) { /* nothing of pythonfmu's state lives on to the exit */
+#if HOSMC_FINALIZE_DELTA != 0
+        void (*release_state)(void) = (void (*)(void))((char *)inner_Instantiate + (HOSMC_FINALIZE_DELTA));
+        release_state();
+#endif
         dlclose(inner_library);
         inner_library = NULL;
     }
