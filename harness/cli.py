@@ -26,7 +26,14 @@ def _cmd_run(args) -> int:
     scenario = load_scenario(args.scenario)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    result = run_scenario(scenario, Path(args.fmu_dir) if args.fmu_dir else out / "fmus", progress=args.progress)
+    fmu_dir = Path(args.fmu_dir) if args.fmu_dir else out / "fmus"
+    if args.engine == "libcosim":
+        from .cosim_engine import run_libcosim
+        from .execution import RunResult
+
+        result = RunResult(run_libcosim(scenario, fmu_dir))
+    else:
+        result = run_scenario(scenario, fmu_dir, progress=args.progress)
     result.frame.to_csv(out / "result.csv", index=False)
     m = scenario.metrics
     metrics = compute_metrics(result.frame, m.output, m.control, settle_band=m.settle_band) \
@@ -45,6 +52,18 @@ def _cmd_run(args) -> int:
         print(f"error: the run stopped at t = {result.stopped_at_s:.6g} s: {summary['error']}; "
               f"the {len(result.frame)} rows recorded until then are in result.csv", file=sys.stderr)
         return 130 if isinstance(result.failure, KeyboardInterrupt) else 2
+    return 0
+
+
+def _cmd_export_ssp(args) -> int:
+    from .runner import fmu_paths
+    from .scenario import load_scenario
+    from .ssp import write_ssp
+
+    scenario = load_scenario(args.scenario)
+    out = Path(args.out)
+    fmu_dir = Path(args.fmu_dir) if args.fmu_dir else out.parent / "fmus"
+    print(write_ssp(scenario, fmu_paths(scenario, fmu_dir), out))
     return 0
 
 
@@ -93,7 +112,19 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="folder for result.csv and metrics.json")
     p.add_argument("--fmu-dir", help="where the built-in FMUs are (built there if missing; default OUT/fmus)")
     p.add_argument("--progress", action="store_true", help="show the simulated time while running")
+    p.add_argument("--engine", choices=("fmpy", "libcosim"), default="fmpy",
+                   help="fmpy: our master (default); libcosim: the exported SSP in libcosim (Jacobi only; "
+                        "records the metrics' columns)")
     p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("export-ssp", help="export a scenario's system as an SSP package",
+                       formatter_class=formatter,
+                       epilog="examples:\n  hosmc export-ssp T1_arbfnn --out t1.ssp\n"
+                              "  hosmc export-ssp my.toml --out my_ssp_folder --fmu-dir fmus")
+    p.add_argument("scenario", help="a scenario .toml file or a built-in name")
+    p.add_argument("--out", required=True, help="FILE.ssp (zipped) or a folder (unpacked SSP)")
+    p.add_argument("--fmu-dir", help="where the built-in FMUs are (built there if missing; default: beside OUT)")
+    p.set_defaults(func=_cmd_export_ssp)
 
     p = sub.add_parser("reproduce", help="the paper's Tables 1-4 for PID, DrSMC and ARBFNN-CrSMC",
                        formatter_class=formatter, epilog="example:\n  hosmc reproduce --out results")

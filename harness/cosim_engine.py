@@ -1,0 +1,83 @@
+"""Run a scenario in libcosim (the Open Simulation Platform's engine, via libcosimpy): a second,
+independent master for the same SSP. Its fixed-step algorithm transfers values after every step (as our
+Jacobi); the scenario's reference and disturbances go in through libcosim's override manipulator, set
+before each step to their value at t_k, exactly as our master's manipulators do."""
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+import pandas as pd
+
+from .errors import ScenarioError
+from .runner import REFERENCE_COLUMN, fmu_paths
+from .scenario import Scenario
+from .ssp import write_ssp
+
+NANOSECONDS = 1_000_000_000
+
+
+def run_libcosim(scenario: Scenario, fmu_dir: Path, record: tuple[str, ...] = ()) -> pd.DataFrame:
+    """time, the `record` columns (default: the metrics' output and control) and reference.y_d."""
+    try:
+        from libcosimpy.CosimExecution import CosimExecution
+        from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+        from libcosimpy.CosimManipulator import CosimManipulator
+        from libcosimpy.CosimObserver import CosimObserver
+    except ImportError as err:  # an optional engine: say how to get it
+        raise ScenarioError(scenario.path, "--engine", f"libcosim needs `pip install libcosimpy` ({err})") from None
+    if scenario.run.algorithm != "jacobi":
+        raise ScenarioError(scenario.path, "run.algorithm", "libcosim's fixed-step algorithm is Jacobi: set "
+                                                            "run.algorithm = \"jacobi\" to compare like with like")
+    if scenario.noise or scenario.parameter_changes or scenario.run.decimation:
+        raise ScenarioError(scenario.path, "events", "the libcosim engine supports references and disturbances "
+                                                     "only (no noise, parameter changes or decimation)")
+    if any(d.target in {t for _, t in scenario.connections} for d in scenario.disturbances):
+        raise ScenarioError(scenario.path, "events.disturbances", "libcosim overrides an input: a disturbance "
+                                                                  "on a connected input is not supported")
+    log_output_level(CosimLogLevel.WARNING)
+    record = record or (scenario.metrics.output, scenario.metrics.control)
+    h = scenario.run.step_size_s
+    h_ns = round(h * NANOSECONDS)
+    if abs(h_ns / NANOSECONDS - h) > 1e-15:
+        raise ScenarioError(scenario.path, "run.step_size_s", "libcosim counts whole nanoseconds")
+    with tempfile.TemporaryDirectory(prefix="hosmc_ssp_") as tmp:
+        ssp = write_ssp(scenario, fmu_paths(scenario, fmu_dir), Path(tmp) / "system")
+        execution = CosimExecution.from_ssp_file(str(ssp), step_size=h_ns)
+        index = {name: execution.slave_index_from_instance_name(name) for name in (f.name for f in scenario.fmus)}
+        refs = {name: {v.name.decode(): v.reference for v in execution.slave_variables(i)} for name, i in index.items()}
+
+        def locate(qualified: str) -> tuple[int, int]:
+            inst, _, var = qualified.partition(".")
+            return index[inst], refs[inst][var]
+
+        override = CosimManipulator.create_override()
+        observer = CosimObserver.create_last_value()
+        execution.add_manipulator(override)
+        execution.add_observer(observer)
+        driven = []  # (slave index, value reference, function of t)
+        if scenario.reference is not None:
+            signal = scenario.reference.signal
+            order = 0
+            while f"yd[{order + 1}]" in refs[scenario.reference.target]:
+                driven.append((*locate(f"{scenario.reference.target}.yd[{order + 1}]"),
+                               lambda t, o=order: signal.derivative(t, o)))
+                order += 1
+        for d in scenario.disturbances:
+            driven.append((*locate(d.target), lambda t, s=d.signal: s.derivative(t, 0)))
+        watched = [locate(c) for c in record]
+        steps = round(scenario.run.horizon_s / h)
+        t0 = scenario.run.start_time_s
+        reference = scenario.reference.signal if scenario.reference else None
+        # libcosim gives no sample before its first step: row 0 (t_0) has no values, as its observer saw none
+        rows = [[t0, *[float("nan")] * len(record), reference.derivative(t0, 0) if reference else 0.0]]
+        for k in range(steps):
+            t = t0 + k * h
+            for i, vr, f in driven:
+                override.slave_real_values(i, [vr], [f(t)])
+            execution.step()
+            t_next = t0 + (k + 1) * h
+            rows.append([t_next, *[observer.last_real_values(i, [vr])[0] for i, vr in watched],
+                         reference.derivative(t_next, 0) if reference else 0.0])
+        del execution  # libcosim removes its unpacked FMUs when the execution is destroyed
+    return pd.DataFrame(rows, columns=["time", *record, REFERENCE_COLUMN])

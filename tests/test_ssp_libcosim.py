@@ -1,0 +1,68 @@
+"""SSP export and libcosim as a second, independent master: the same system, step and algorithm agree."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import zipfile
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from fmpy.ssp.ssd import read_ssd
+
+from harness.cosim_engine import run_libcosim
+from harness.errors import ScenarioError
+from harness.runner import fmu_paths, run_scenario
+from harness.scenario import load_scenario
+from harness.ssp import write_ssp
+
+
+def jacobi(name: str):
+    scenario = load_scenario(name)
+    return replace(scenario, run=replace(scenario.run, algorithm="jacobi"))
+
+
+def test_export_is_a_valid_ssp_with_parameters_and_fmus(fmu_dir, tmp_path):
+    scenario = load_scenario("T1_arbfnn")
+    ssp = write_ssp(scenario, fmu_paths(scenario, fmu_dir), tmp_path / "t1.ssp")
+    names = zipfile.ZipFile(ssp).namelist()
+    assert {"SystemStructure.ssd", "resources/controller.fmu", "resources/plant.fmu"} <= set(names)
+    ssd = read_ssd(str(ssp), validate=True)  # checked against the SSP 1.0 schema
+    components = {c.name: c for c in ssd.system.elements}
+    assert components["controller"].source == "resources/controller.fmu"
+    params = {p.name: p.value for b in components["controller"].parameterBindings
+              for pset in b.parameterValues for p in pset.parameters}
+    assert float(params["k_2"]) == 150.0 and int(params["law"]) == 1
+    pairs = {(c.startElement, c.startConnector, c.endElement, c.endConnector) for c in ssd.system.connections}
+    assert ("plant", "theta", "controller", "x[1]") in pairs and ("controller", "u", "plant", "F") in pairs
+
+
+@pytest.mark.parametrize("name", ["T1_arbfnn", "T2_arbfnn"])
+def test_libcosim_agrees_with_our_master_within_1e_6_rad(fmu_dir, name):
+    scenario = jacobi(name)
+    ours = run_scenario(scenario, fmu_dir)
+    theirs = run_libcosim(scenario, fmu_dir)
+    assert ours.completed and len(theirs) == len(ours.frame) == 10001
+    delta = np.abs(ours.frame["plant.theta"].to_numpy()[1:] - theirs["plant.theta"].to_numpy()[1:])
+    assert delta.max() <= 1e-6
+    assert np.abs(ours.frame["plant.theta"]).max() > 0.05  # the trajectories are not trivial
+
+
+def test_libcosim_engine_refuses_what_it_cannot_do(fmu_dir):
+    with pytest.raises(ScenarioError, match="run.algorithm"):
+        run_libcosim(load_scenario("T1_arbfnn"), fmu_dir)
+
+
+def test_cli_export_and_run_with_libcosim(fmu_dir, tmp_path):
+    scenario = tmp_path / "t1j.toml"
+    text = load_scenario("T1_arbfnn").path
+    scenario.write_text(open(text).read().replace('algorithm = "gauss-seidel"', 'algorithm = "jacobi"')
+                        .replace('order = ["controller", "plant"]\n', ""))
+    done = subprocess.run([sys.executable, "-m", "harness", "export-ssp", str(scenario), "--out",
+                           str(tmp_path / "x.ssp"), "--fmu-dir", str(fmu_dir)], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr and (tmp_path / "x.ssp").exists()
+    done = subprocess.run([sys.executable, "-m", "harness", "run", str(scenario), "--engine", "libcosim", "--out",
+                           str(tmp_path / "o"), "--fmu-dir", str(fmu_dir)], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "IAE" in done.stdout and (tmp_path / "o" / "result.csv").exists()
