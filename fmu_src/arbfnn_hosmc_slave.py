@@ -5,19 +5,17 @@ the default of `__init__`'s n. Errors are logged with the FMI logger (naming the
 returns False; nothing is raised across the FMI boundary (pythonfmu turns exceptions into fmi2Fatal).
 """
 
-import json
-from dataclasses import asdict
 
-from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
-from pythonfmu.enums import Fmi2Status
+from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Variability, Integer, Real
 
+from fmu_src.slave_base import HosmcSlave
 from fmu_src.laws import ControllerError, ControlOutput, make_controller
 from fmu_src.parameters import R_MAX, default_values, parameter_specs, validate
 
 _ZERO_OUTPUT = ControlOutput(0.0, 0.0, 0.0, (0.0,) * R_MAX, 0.0, 0.0, 0.0, 0.0, False)
 
 
-class ArbfnnHosmc(Fmi2Slave):
+class ArbfnnHosmc(HosmcSlave):
     """Adaptive RBF-neural-network r-th order sliding-mode controller (with DROSMC and PID baselines)."""
 
     author = "hosmc developers"
@@ -85,9 +83,6 @@ class ArbfnnHosmc(Fmi2Slave):
                                     getter=lambda: read(self._out)))
 
     # --- FMI callbacks ------------------------------------------------------------------------------
-    def _fail(self, message: str) -> bool:
-        self.log(f"{self.instance_name}: {message}", Fmi2Status.error)
-        return False
 
     def exit_initialization_mode(self):
         problems = validate(self.params, self.n)
@@ -126,7 +121,7 @@ class ArbfnnHosmc(Fmi2Slave):
     # --- state: the registered variables and every internal array ----------------------------------
     def _get_fmu_state(self) -> dict:
         return {"params": dict(self.params), "pending": dict(self._pending), "x": list(self._x),
-                "yd": list(self._yd), "out": asdict(self._out), "failure": self._failure,
+                "yd": list(self._yd), "out": self._out._asdict(), "failure": self._failure,
                 "controller": None if self.controller is None else self.controller.get_state()}
 
     def _set_fmu_state(self, state: dict) -> None:
@@ -146,11 +141,3 @@ class ArbfnnHosmc(Fmi2Slave):
             else:
                 self.controller.retune({k: v for k, v in self.params.items()})
             self.controller.set_state(state["controller"])
-
-    @staticmethod
-    def _fmu_state_to_bytes(state: dict) -> bytes:
-        return json.dumps(state).encode("utf-8")
-
-    @staticmethod
-    def _fmu_state_from_bytes(state: bytes) -> dict:
-        return json.loads(state.decode("utf-8"))

@@ -10,8 +10,7 @@ conditional integration); the surface filter keeps running.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Mapping, Sequence
+from typing import Mapping, NamedTuple, Sequence
 
 import numpy as np
 
@@ -30,8 +29,7 @@ class ControllerError(ValueError):
         self.variable, self.value, self.reason = variable, value, reason
 
 
-@dataclass(frozen=True)
-class ControlOutput:
+class ControlOutput(NamedTuple):
     """What one sample yields: the held control and the diagnostics the FMU exposes."""
 
     u: float
@@ -46,6 +44,8 @@ class ControlOutput:
 
 
 def _check_inputs(x: Sequence[float], yd: Sequence[float]) -> None:
+    if math.isfinite(sum(x) + sum(yd)):  # the common case in one test; a finite sum means finite terms
+        return
     for name, values in (("x", x), ("yd", yd)):
         for i, v in enumerate(values):
             if not math.isfinite(v):
@@ -214,14 +214,17 @@ class ArbfnnController(Controller):
 
     def _adapted(self, h, drive, u, psi, hold):
         if hold:
+            self._w_g_sum = float(self.w_g.sum())
             return (self.w_f, self.w_g, self.varsigma_hat)
         a_f, a_g, a_d = self.inv_gamma
-        keep = 1.0  # leakage: dW/dt = (adaptation law) - rate W, with rate = gain (sigma-) or gain |drive| (e-mod.)
-        if self.leakage:
-            keep -= h * self.leakage_gain * (abs(drive) if self.leakage == LEAKAGE_E else 1.0)
-        w_f = keep * self.w_f + (h * drive * a_f) * psi
-        w_g = keep * self.w_g + (h * drive * u * a_g) * psi
-        vh = keep * self.varsigma_hat + h * drive * a_d
+        w_f = self.w_f + (h * drive * a_f) * psi
+        w_g = self.w_g + (h * drive * u * a_g) * psi
+        vh = self.varsigma_hat + h * drive * a_d
+        if self.leakage:  # dW/dt = (adaptation law) - rate W; rate = gain (sigma-mod.) or gain |drive| (e-mod.)
+            rate = h * self.leakage_gain * (abs(drive) if self.leakage == LEAKAGE_E else 1.0)
+            w_f -= rate * self.w_f
+            w_g -= rate * self.w_g
+            vh -= rate * self.varsigma_hat
         return (w_f, self._project(w_g), vh)
 
     def _project(self, w_g: np.ndarray) -> np.ndarray:
@@ -230,19 +233,21 @@ class ArbfnnController(Controller):
         Since 0 < psi_l <= 1, W_g' Psi lies between the sum of the negative and the sum of the positive
         weights; scaling each part back to its bound keeps the whole set inside, for every x.
         """
-        pos = float(w_g[w_g > 0.0].sum())
-        neg = float(w_g[w_g < 0.0].sum())
         room_up, room_down = self.g_max - self.g_prior, self.g_min - self.g_prior
+        total, size = float(w_g.sum()), float(np.abs(w_g).sum())
+        self._w_g_sum = total  # reused by the finiteness check of the step
+        pos, neg = 0.5 * (size + total), 0.5 * (total - size)  # the sums of the positive and negative parts
         if pos > room_up or neg < room_down:
             w_g = w_g.copy()
             if pos > room_up:
                 w_g[w_g > 0.0] *= room_up / pos
             if neg < room_down:
                 w_g[w_g < 0.0] *= room_down / neg
+            self._w_g_sum = float(w_g.sum())
         return w_g
 
     def _adapted_check(self, adapted) -> float:
-        return float(adapted[0].sum()) + float(adapted[1].sum()) + adapted[2]
+        return float(adapted[0].sum()) + self._w_g_sum + adapted[2]
 
     def _commit(self, adapted) -> None:
         self.w_f, self.w_g, self.varsigma_hat = adapted

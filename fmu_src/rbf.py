@@ -19,13 +19,17 @@ class RbfLayer:
         self.centres = np.array(list(itertools.product(*axes)), dtype=float)  # shape (m, inputs)
         self.inputs = len(axes)
         self.size = len(self.centres)
-        self._inv_width2 = 1.0 / (width * width)
-        # ||x - c||^2 = ||x||^2 - 2 c.x + ||c||^2: one small matrix-vector product per evaluation
-        self._c2 = np.einsum("ij,ij->i", self.centres, self.centres)
-        self._minus2c = -2.0 * self.centres
+        inv_width2 = 1.0 / (width * width)
+        # -||x - c||^2 / sigma^2 = [2 c / sigma^2, -||c||^2 / sigma^2] . [x, 1] - ||x||^2 / sigma^2:
+        # one small matrix-vector product and an exp per evaluation
+        self._affine = np.hstack([2.0 * inv_width2 * self.centres,
+                                  -inv_width2 * np.einsum("ij,ij->i", self.centres, self.centres)[:, None]])
+        self._inv_width2 = inv_width2
 
     def activations(self, x: Sequence[float]) -> np.ndarray:
-        """Psi(x) for the leading `inputs` components of x (the rest is ignored)."""
-        xv = np.asarray(x[: self.inputs], dtype=float)
-        d2 = self._c2 + self._minus2c @ xv + float(xv @ xv)
-        return np.exp(-np.maximum(d2, 0.0) * self._inv_width2)
+        """Psi(x) for the leading `inputs` components of x (the rest is ignored); every psi_l in (0, 1]."""
+        head = list(x[: self.inputs])
+        z = self._affine @ np.array(head + [1.0])
+        z -= sum(v * v for v in head) * self._inv_width2
+        np.minimum(z, 0.0, out=z)  # rounding must not push a psi above 1 (the projection relies on it)
+        return np.exp(z, out=z)

@@ -65,7 +65,8 @@ def _build(package: Path, slave_module: str, dest: Path, class_name: str, newarg
     process that loaded one build (say n = 3) would run its cached code for every later one (n = 2).
     So the FMU ships `<package>_<digest>` and a slave module `<slave>_<digest>` importing it.
     """
-    sources = sorted(package.glob("*.py"))
+    shared = ROOT / "fmu_src" / "slave_base.py"  # both slaves derive from it; each FMU ships a copy
+    sources = sorted(set(package.glob("*.py")) | {shared})
     digest = hashlib.sha256(repr(sorted(newargs.items())).encode()
                             + b"".join(f.name.encode() + f.read_bytes() for f in sources)).hexdigest()[:10]
     core, module = f"{package.name}_{digest}", f"{slave_module}_{digest}"
@@ -77,6 +78,7 @@ def _build(package: Path, slave_module: str, dest: Path, class_name: str, newarg
             if f.stem != slave_module:
                 shutil.copy2(f, stage / core / f.name)
         text = (package / f"{slave_module}.py").read_text()
+        text = text.replace("from fmu_src.slave_base ", f"from {core}.slave_base ")
         (stage / f"{module}.py").write_text(text.replace(f"from {package.name}.", f"from {core}."))
         try:
             fmu = Path(FmuBuilder.build_FMU(stage / f"{module}.py", dest=dest, project_files=[stage / core],

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import shutil
 import tempfile
+from ctypes import c_double, c_int, c_uint
 from pathlib import Path
 from typing import Sequence
 
@@ -97,6 +98,29 @@ class Slave:
             self.set_value(name, value)
         self._call("fmi2ExitInitializationMode", self._fmu.exitInitializationMode)
         self._initialized = True
+        self._bind_hot_path()
+
+    def _bind_hot_path(self) -> None:
+        """The per-step calls go straight to fmpy's ctypes functions with preallocated arrays.
+
+        fmpy's wrapper around each FMI call (logging hooks, argument conversion) costs more than the
+        FMU's own work here; these calls keep its checks where they matter: any status but fmi2OK raises
+        the same SimulationError as before.
+        """
+        dll, self._component = self._fmu.dll, self._fmu.component
+        self._raw_do_step, self._raw_set_real = dll.fmi2DoStep, dll.fmi2SetReal
+        self._raw_get_real, self._raw_get_boolean = dll.fmi2GetReal, dll.fmi2GetBoolean
+        n_real, n_bool = len(self._out_real_vrs), len(self._out_bool_vrs)
+        self._real_vr_array = (c_uint * n_real)(*self._out_real_vrs)
+        self._real_values = (c_double * n_real)()
+        self._bool_vr_array = (c_uint * n_bool)(*self._out_bool_vrs)
+        self._bool_values = (c_int * n_bool)()
+        self._in_arrays: dict[tuple, tuple] = {}
+
+    def _raise(self, function: str, status: int) -> None:
+        label = _STATUS[status] if 0 <= status < 6 else str(status)
+        detail = " | ".join(m for m in self.messages[-3:] if not m.startswith("[ok]"))
+        raise SimulationError(self.name, function, label, self.time_s, detail)
 
     def set_value(self, name: str, value) -> None:
         """Set one variable by name, with the setter its type needs."""
@@ -108,18 +132,40 @@ class Slave:
         self._call(f"fmi2Set{var.type}({name})", setter, [var.valueReference], [value])
 
     def set_real(self, vrs: Sequence[int], values: Sequence[float]) -> None:
-        if vrs:
-            self._call("fmi2SetReal", self._fmu.setReal, vrs, values)
+        if not vrs:
+            return
+        key = tuple(vrs)
+        arrays = self._in_arrays.get(key)
+        if arrays is None:
+            arrays = self._in_arrays[key] = ((c_uint * len(vrs))(*vrs), (c_double * len(vrs))())
+        if len(values) != len(vrs):
+            raise ValueError(f"{self.name}: {len(vrs)} value references but {len(values)} values")
+        arrays[1][:] = values
+        status = self._raw_set_real(self._component, arrays[0], len(vrs), arrays[1])
+        if status:
+            self._raise("fmi2SetReal", status)
 
     def do_step(self, t: float, h: float) -> None:
         self.time_s = t
-        self._call("fmi2DoStep", self._fmu.doStep, t, h)
+        status = self._raw_do_step(self._component, t, h, 1)
+        if status:
+            self._raise("fmi2DoStep", status)
 
     def read_outputs(self) -> list[float]:
         """Every output, Real ones first then Boolean ones (as 0.0 / 1.0), in the order of `outputs`."""
-        values = list(self._call("fmi2GetReal", self._fmu.getReal, self._out_real_vrs)) if self._out_real_vrs else []
+        values = []
+        if self._out_real_vrs:
+            status = self._raw_get_real(self._component, self._real_vr_array, len(self._real_vr_array),
+                                        self._real_values)
+            if status:
+                self._raise("fmi2GetReal", status)
+            values = self._real_values[:]
         if self._out_bool_vrs:
-            values += [float(b) for b in self._call("fmi2GetBoolean", self._fmu.getBoolean, self._out_bool_vrs)]
+            status = self._raw_get_boolean(self._component, self._bool_vr_array, len(self._bool_vr_array),
+                                           self._bool_values)
+            if status:
+                self._raise("fmi2GetBoolean", status)
+            values += [1.0 if b else 0.0 for b in self._bool_values]
         return values
 
     def get_state(self):

@@ -4,12 +4,11 @@ Inputs are held over each communication step, which is split into equal RK4 subs
 max_internal_step_s, so any (variable) communication step works.
 """
 
-import json
 import math
 
-from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
-from pythonfmu.enums import Fmi2Status
+from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Variability, Real
 
+from fmu_src.slave_base import HosmcSlave
 from plant_fmu.dynamics import CartPoleParams, rk4_advance
 
 # name, default, unit, min, min exclusive, description
@@ -48,7 +47,7 @@ def check_parameters(values: dict) -> list[str]:
     return problems
 
 
-class CartPole(Fmi2Slave):
+class CartPole(HosmcSlave):
     """Cart-pole with severe model uncertainty against the controllers' nominal model, and disturbance inputs."""
 
     author = "hosmc developers"
@@ -91,9 +90,6 @@ class CartPole(Fmi2Slave):
         self.params[name] = value
         self._dirty = True  # checked and applied at the next exitInitializationMode or doStep
 
-    def _fail(self, message: str) -> bool:
-        self.log(f"{self.instance_name}: {message}", Fmi2Status.error)
-        return False
 
     def _apply_parameters(self) -> list[str]:
         problems = check_parameters(self.params)
@@ -147,11 +143,3 @@ class CartPole(Fmi2Slave):
         self._state = tuple(state["state"])
         self._failure = state["failure"]
         self._apply_parameters()
-
-    @staticmethod
-    def _fmu_state_to_bytes(state: dict) -> bytes:
-        return json.dumps(state).encode("utf-8")
-
-    @staticmethod
-    def _fmu_state_from_bytes(state: bytes) -> dict:
-        return json.loads(state.decode("utf-8"))

@@ -43,15 +43,19 @@ def rk4_advance(t: float, state: Sequence[float], inputs: Sequence[float], p: Ca
     """The state after h: classical RK4 on equal substeps no longer than max_step, inputs held."""
     count = max(1, math.ceil(h / max_step - 1e-9))
     dt = h / count
-    y = tuple(state)
+    half, sixth = 0.5 * dt, dt / 6.0
+    x, v, th, om = state
     for i in range(count):
         ti = t + i * dt
-        k1 = dynamics(ti, y, inputs, p)
-        k2 = dynamics(ti + 0.5 * dt, [a + 0.5 * dt * b for a, b in zip(y, k1)], inputs, p)
-        k3 = dynamics(ti + 0.5 * dt, [a + 0.5 * dt * b for a, b in zip(y, k2)], inputs, p)
-        k4 = dynamics(ti + dt, [a + dt * b for a, b in zip(y, k3)], inputs, p)
-        y = tuple(a + dt / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(y, k1, k2, k3, k4))
-    return y
+        a1, b1, c1, d1 = dynamics(ti, (x, v, th, om), inputs, p)
+        a2, b2, c2, d2 = dynamics(ti + half, (x + half * a1, v + half * b1, th + half * c1, om + half * d1), inputs, p)
+        a3, b3, c3, d3 = dynamics(ti + half, (x + half * a2, v + half * b2, th + half * c2, om + half * d2), inputs, p)
+        a4, b4, c4, d4 = dynamics(ti + dt, (x + dt * a3, v + dt * b3, th + dt * c3, om + dt * d3), inputs, p)
+        x += sixth * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        v += sixth * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+        th += sixth * (c1 + 2.0 * c2 + 2.0 * c3 + c4)
+        om += sixth * (d1 + 2.0 * d2 + 2.0 * d3 + d4)
+    return (x, v, th, om)
 
 
 def energy(state: Sequence[float], p: CartPoleParams) -> float:

@@ -33,7 +33,8 @@ def drive(slave, steps, start=0, n=2):
     rows = []
     for k in range(start, start + steps):
         t = k * H
-        slave.set_real(vrs, [0.1 * math.cos(3 * t), -0.3 * math.sin(3 * t)][:n] + sine_reference(t, n + 1, 0.05))
+        measured = ([0.1 * math.cos(3 * t), -0.3 * math.sin(3 * t)] + [0.0] * n)[:n]
+        slave.set_real(vrs, measured + sine_reference(t, n + 1, 0.05))
         slave.do_step(t, H)
         rows.append(slave.read_outputs())
     return rows
