@@ -199,14 +199,22 @@ class ArbfnnController(Controller):
             self.rbf = RbfLayer([v[f"rbf_lo[{i}]"] for i in range(1, inputs + 1)],
                                 [v[f"rbf_hi[{i}]"] for i in range(1, inputs + 1)], int(v["rbf_per_dim"]),
                                 v["rbf_width"])
-            self.w_f = np.zeros(self.rbf.size)
-            self.w_g = np.zeros(self.rbf.size)
+            self.weights = np.zeros((2, self.rbf.size))  # rows W_f and W_g: one product gives f_hat, g_hat
             self.varsigma_hat = 0.0
+            self._rates = np.zeros((2, 1))
+
+    @property
+    def w_f(self) -> np.ndarray:
+        return self.weights[0]
+
+    @property
+    def w_g(self) -> np.ndarray:
+        return self.weights[1]
 
     def _control(self, x, yd, e, s):
         psi = self.rbf.activations(x)
-        f_hat = float(self.w_f @ psi)
-        g_hat = self.g_prior + float(self.w_g @ psi)
+        f_hat, g_part = (self.weights @ psi).tolist()
+        g_hat = self.g_prior + g_part
         n_term = self.surface.shared_term(e, s, yd[self.n])
         drive, reaching = self._reaching(s, float)
         u_raw = (n_term - f_hat - reaching - self.varsigma_hat) / g_hat
@@ -214,18 +222,18 @@ class ArbfnnController(Controller):
 
     def _adapted(self, h, drive, u, psi, hold):
         if hold:
-            self._w_g_sum = float(self.w_g.sum())
-            return (self.w_f, self.w_g, self.varsigma_hat)
+            return (self.weights, self.varsigma_hat)
         a_f, a_g, a_d = self.inv_gamma
-        w_f = self.w_f + (h * drive * a_f) * psi
-        w_g = self.w_g + (h * drive * u * a_g) * psi
+        rates = self._rates
+        rates[0, 0], rates[1, 0] = h * drive * a_f, h * drive * u * a_g
+        weights = self.weights + rates * psi
         vh = self.varsigma_hat + h * drive * a_d
         if self.leakage:  # dW/dt = (adaptation law) - rate W; rate = gain (sigma-mod.) or gain |drive| (e-mod.)
             rate = h * self.leakage_gain * (abs(drive) if self.leakage == LEAKAGE_E else 1.0)
-            w_f -= rate * self.w_f
-            w_g -= rate * self.w_g
+            weights -= rate * self.weights
             vh -= rate * self.varsigma_hat
-        return (w_f, self._project(w_g), vh)
+        weights[1] = self._project(weights[1])
+        return (weights, vh)
 
     def _project(self, w_g: np.ndarray) -> np.ndarray:
         """Keep g_min <= g_0 + W_g' Psi <= g_max for every x.
@@ -235,7 +243,6 @@ class ArbfnnController(Controller):
         """
         room_up, room_down = self.g_max - self.g_prior, self.g_min - self.g_prior
         total, size = float(w_g.sum()), float(np.abs(w_g).sum())
-        self._w_g_sum = total  # reused by the finiteness check of the step
         pos, neg = 0.5 * (size + total), 0.5 * (total - size)  # the sums of the positive and negative parts
         if pos > room_up or neg < room_down:
             w_g = w_g.copy()
@@ -243,14 +250,13 @@ class ArbfnnController(Controller):
                 w_g[w_g > 0.0] *= room_up / pos
             if neg < room_down:
                 w_g[w_g < 0.0] *= room_down / neg
-            self._w_g_sum = float(w_g.sum())
         return w_g
 
     def _adapted_check(self, adapted) -> float:
-        return float(adapted[0].sum()) + self._w_g_sum + adapted[2]
+        return float(adapted[0].sum()) + adapted[1]
 
     def _commit(self, adapted) -> None:
-        self.w_f, self.w_g, self.varsigma_hat = adapted
+        self.weights, self.varsigma_hat = adapted
 
     def _estimate(self) -> float:
         return self.varsigma_hat
@@ -261,11 +267,11 @@ class ArbfnnController(Controller):
         return state
 
     def set_state(self, state: Mapping) -> None:
-        w_f, w_g = np.array(state["W_f"], dtype=float), np.array(state["W_g"], dtype=float)
-        if w_f.shape != (self.rbf.size,) or w_g.shape != (self.rbf.size,):
-            raise ControllerError("state.W_f", w_f.shape, f"expected {self.rbf.size} weights")
+        weights = np.array([state["W_f"], state["W_g"]], dtype=float)
+        if weights.shape != (2, self.rbf.size):
+            raise ControllerError("state.W_f", weights.shape, f"expected 2 x {self.rbf.size} weights")
         super().set_state(state)
-        self.w_f, self.w_g, self.varsigma_hat = w_f, w_g, float(state["varsigma_hat"])
+        self.weights, self.varsigma_hat = weights, float(state["varsigma_hat"])
 
 
 class DrosmcController(Controller):
