@@ -51,10 +51,12 @@ class RunResult:
 
 class Execution:
     def __init__(self, slaves: Sequence, connections: Sequence[Connection], algorithm, step_size_s: float,
-                 start_time_s: float = 0.0, decimation: dict[str, int] | None = None, name: str = "run"):
+                 start_time_s: float = 0.0, decimation: dict[str, int] | None = None, name: str = "run",
+                 record: Sequence[str] | None = None):
         if not step_size_s > 0:
             raise ValueError(f"step_size_s must be positive, got {step_size_s!r}")
         self.name = name
+        self.record = None if record is None else set(record)  # outputs to read besides the connected ones
         self.slaves = list(slaves)
         self.index = {s.name: i for i, s in enumerate(self.slaves)}
         self.connections = list(connections)
@@ -115,6 +117,13 @@ class Execution:
         if self._wired:
             return
         self._wired = True
+        if self.record is not None:  # read only what connections and the recorder need
+            needed: dict[int, set[str]] = {i: set() for i in range(len(self.slaves))}
+            for qualified in [c.source for c in self.connections] + sorted(self.record):
+                si, variable = self._resolve(qualified)
+                needed[si].add(variable)
+            for si, slave in enumerate(self.slaves):
+                slave.watch(needed[si])
         for c in self.connections:
             si, variable = self._resolve(c.source)
             slave = self.slaves[si]
@@ -200,7 +209,8 @@ class Execution:
                 t = self.start_time_s + k * self.step_size_s
                 self.time_s = t
                 for offsets in self._offset:
-                    offsets[:] = [0.0] * len(offsets)
+                    if any(offsets):
+                        offsets[:] = [0.0] * len(offsets)
                 for m in self.manipulators:
                     m.step_commencing(self, t)
                 self.algorithm.step(self, k, t)

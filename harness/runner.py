@@ -65,7 +65,9 @@ def build_execution(scenario: Scenario, paths: dict[str, Path], progress: bool =
     run = scenario.run
     algorithm = GaussSeidel(run.order) if run.algorithm == "gauss-seidel" else Jacobi()
     execution = Execution(slaves, [Connection(s, t) for s, t in scenario.connections], algorithm,
-                          run.step_size_s, run.start_time_s, run.decimation, name=scenario.name)
+                          run.step_size_s, run.start_time_s, run.decimation, name=scenario.name,
+                          record=None if run.record is None else set(run.record) | {scenario.metrics.output,
+                                                                                    scenario.metrics.control})
     by_name = {s.name: s for s in slaves}
     for i, (source, target) in enumerate(scenario.connections):
         for key, qualified in (("from", source), ("to", target)):

@@ -37,6 +37,7 @@ class RunSpec:
     order: tuple = ()
     decimation: dict = field(default_factory=dict)
     start_time_s: float = 0.0
+    record: tuple | None = None  # outputs to record (None: every output of every instance)
 
 
 @dataclass(frozen=True)
@@ -300,11 +301,18 @@ def parse_scenario(data: dict, file: str, base: Path) -> Scenario:
             _coerce(file, f"run.decimation.{inst}", d, int)
             if d < 1:
                 raise ScenarioError(file, f"run.decimation.{inst}", "must be at least 1")
+        record = run_sec.take("record", list, None)
+        if record is not None:
+            for i, item in enumerate(record):
+                problem = known_instance(item) if isinstance(item, str) else f"must be a string, got {item!r}"
+                if problem:
+                    raise ScenarioError(file, f"run.record[{i}]", problem)
+            record = tuple(record)
         run = RunSpec(run_sec.take("horizon_s", float, 10.0, check=_positive),
                       run_sec.take("step_size_s", float, 0.001, check=_positive),
                       run_sec.take("algorithm", str, "gauss-seidel", check=lambda a: None if a in _ALGORITHMS else
                                    f"must be one of {', '.join(_ALGORITHMS)}"),
-                      order, dict(decimation), run_sec.take("start_time_s", float, 0.0))
+                      order, dict(decimation), run_sec.take("start_time_s", float, 0.0), record)
         run_sec.done()
         if run.order and sorted(run.order) != sorted(names):
             raise ScenarioError(file, "run.order", "must name every instance exactly once")

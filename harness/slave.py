@@ -39,9 +39,7 @@ class Slave:
         self.real_outputs = [v.name for v in self.model.modelVariables if v.causality == "output" and v.type == "Real"]
         self.bool_outputs = [v.name for v in self.model.modelVariables
                              if v.causality == "output" and v.type == "Boolean"]
-        self.outputs = self.real_outputs + self.bool_outputs
-        self._out_real_vrs = [self.variables[n].valueReference for n in self.real_outputs]
-        self._out_bool_vrs = [self.variables[n].valueReference for n in self.bool_outputs]
+        self.watch(None)
         self.messages: list[str] = []
         self.time_s = 0.0
         self._fmu: FMU2Slave | None = None
@@ -52,6 +50,14 @@ class Slave:
         self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         # No fmpy.logging.addLoggerProxy: it keeps one callback for the whole process, so with two
         # instances every message would reach the last one. Our FMI front formats messages itself.
+
+    def watch(self, names: set[str] | None) -> None:
+        """Read only these outputs each step (None: all); call before `instantiate`."""
+        reals = [n for n in self.real_outputs if names is None or n in names]
+        bools = [n for n in self.bool_outputs if names is None or n in names]
+        self.outputs = reals + bools
+        self._out_real_vrs = [self.variables[n].valueReference for n in reals]
+        self._out_bool_vrs = [self.variables[n].valueReference for n in bools]
 
     # --- naming ----------------------------------------------------------------------------------
     def variable(self, name: str):

@@ -1,0 +1,87 @@
+"""The T1 ARBFNN closed loop (1 ms, 10 s) in every engine, side by side, as wall-time ratios.
+
+    python -m benchmarks.bench_loop [--rounds 5] [--horizon 10]
+
+Variants are run in interleaved rounds (ABCD ABCD ...) so that a noisy machine slows all alike; the
+table gives the median over the rounds. Rows: the in-process loop (the limit: no FMI), our fmpy master
+(Gauss-Seidel, every output recorded; and recording only theta, omega, u), our master in Jacobi, the
+exported SSP in libcosim (Jacobi), and a bare pair of trivial pythonfmu FMUs in our master (the floor
+that FMI and pythonfmu impose).
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from pythonfmu import FmuBuilder
+
+from harness.algorithms import GaussSeidel
+from harness.build import install_front
+from harness.execution import Connection, Execution
+from harness.inprocess import run_inprocess
+from harness.observers import Recorder
+from harness.runner import extracted, run_scenario
+from harness.scenario import load_scenario
+from harness.slave import Slave
+
+from .common import build_fmus, table
+
+
+def trivial_pair(fmu: Path, horizon_s: float, h: float) -> None:
+    slaves = [Slave(name, fmu, extracted(fmu)) for name in ("a", "b")]
+    ex = Execution(slaves, [Connection("a.out", "b.u_in"), Connection("b.out", "a.u_in")], GaussSeidel(), h)
+    ex.add_observer(Recorder())
+    ex.run(horizon_s)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--horizon", type=float, default=10.0)
+    args = parser.parse_args()
+    fmu_dir = build_fmus()
+    trivial = Path(FmuBuilder.build_FMU(Path(__file__).parent / "trivial_slave.py", dest=fmu_dir,
+                                        needsExecutionTool=False))
+    install_front(trivial, "Trivial")
+    base = load_scenario("T1_arbfnn")
+    scenario = replace(base, run=replace(base.run, horizon_s=args.horizon))
+    lean = replace(scenario, run=replace(scenario.run, record=("plant.theta", "plant.omega", "controller.u")))
+    jacobi = replace(scenario, run=replace(scenario.run, algorithm="jacobi"))
+    h = scenario.run.step_size_s
+    variants = {
+        "in-process loop (no FMI)": lambda: run_inprocess(scenario),
+        "fmpy master, Gauss-Seidel, all outputs": lambda: run_scenario(scenario, fmu_dir),
+        "fmpy master, Gauss-Seidel, theta/omega/u": lambda: run_scenario(lean, fmu_dir),
+        "fmpy master, Jacobi, all outputs": lambda: run_scenario(jacobi, fmu_dir),
+        "trivial pythonfmu pair, fmpy master": lambda: trivial_pair(trivial, args.horizon, h),
+    }
+    try:
+        from harness.cosim_engine import run_libcosim
+
+        variants["libcosim (exported SSP), Jacobi"] = lambda: run_libcosim(jacobi, fmu_dir)
+    except ImportError:  # pragma: no cover
+        pass
+    for run in variants.values():  # warm up: imports, extraction, first loads
+        run()
+    times: dict[str, list[float]] = {name: [] for name in variants}
+    for _ in range(args.rounds):
+        for name, run in variants.items():
+            start = time.perf_counter()
+            run()
+            times[name].append(time.perf_counter() - start)
+    steps = round(args.horizon / h)
+    limit = statistics.median(times["in-process loop (no FMI)"])
+    rows = []
+    for name, samples in times.items():
+        wall = statistics.median(samples)
+        rows.append([name, wall, steps / wall, args.horizon / wall, wall / limit, min(samples), max(samples)])
+    print(f"T1 ARBFNN closed loop, h = {h} s, {args.horizon} s simulated ({steps} steps), median of {args.rounds} "
+          "interleaved rounds")
+    print(table(["engine", "wall s", "steps/s", "x real time", "x in-process", "min s", "max s"], rows))
+
+
+if __name__ == "__main__":
+    main()
