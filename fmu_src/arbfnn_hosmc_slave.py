@@ -124,7 +124,7 @@ class ArbfnnHosmc(HosmcSlave):
                 "yd": list(self._yd), "out": self._out._asdict(), "failure": self._failure,
                 "controller": None if self.controller is None else self.controller.get_state()}
 
-    def _set_fmu_state(self, state: dict) -> None:
+    def _restore_state(self, state: dict) -> None:
         self.params = dict(state["params"])
         self._pending = dict(state["pending"])
         self._x[:] = state["x"]

@@ -44,10 +44,35 @@ class HosmcSlave(Fmi2Slave):
         self.log(f"{self.instance_name}: {message}", Fmi2Status.error)
         return False
 
+    def _restore_state(self, state: dict) -> None:  # pragma: no cover - each slave says what its state is
+        raise NotImplementedError
+
+    def _set_fmu_state(self, state) -> None:
+        """Restore a state; a malformed one is refused with an error (fmi2Error) and changes nothing."""
+        if not isinstance(state, dict) or "__refused__" in state:
+            self._fail("FMU state refused: " + (state.get("__refused__", "") if isinstance(state, dict) else
+                                                 f"not a state of this FMU ({type(state).__name__})"))
+            return
+        saved = self._get_fmu_state()
+        try:
+            self._restore_state(state)
+        except (KeyError, TypeError, ValueError, IndexError, AttributeError) as err:
+            self._restore_state(saved)
+            self._fail(f"FMU state refused: {err!r} (the previous state is kept)")
+
     @staticmethod
     def _fmu_state_to_bytes(state: dict) -> bytes:
         return json.dumps(state).encode("utf-8")  # JSON, never pickle: a state file cannot run code
 
     @staticmethod
     def _fmu_state_from_bytes(state: bytes) -> dict:
-        return json.loads(state.decode("utf-8"))
+        """pythonfmu calls this on the class (no instance to log with): a malformed state becomes a marker
+        that fmi2SetFMUstate then refuses with fmi2Error."""
+        try:
+            value = json.loads(bytes(state).decode("utf-8"))
+            if isinstance(value, dict):
+                return value
+            problem = "not a JSON object"
+        except (UnicodeDecodeError, ValueError) as err:
+            problem = f"not JSON ({err})"
+        return {"__refused__": f"serialized state {problem}; states are JSON and nothing else is read"}

@@ -33,7 +33,12 @@ def _cmd_run(args) -> int:
 
         result = RunResult(run_libcosim(scenario, fmu_dir))
     else:
-        result = run_scenario(scenario, fmu_dir, progress=args.progress)
+        pacer = None
+        if args.real_time:
+            from .observers import RealTimePacer
+
+            pacer = RealTimePacer(args.rt_factor, busy_wait=not args.rt_sleep)
+        result = run_scenario(scenario, fmu_dir, progress=args.progress, pacer=pacer)
     result.frame.to_csv(out / "result.csv", index=False)
     m = scenario.metrics
     metrics = compute_metrics(result.frame, m.output, m.control, settle_band=m.settle_band) \
@@ -41,6 +46,12 @@ def _cmd_run(args) -> int:
     summary = {"scenario": scenario.name, "completed": result.completed, "steps": result.steps,
                "step_size_s": scenario.run.step_size_s, "horizon_s": scenario.run.horizon_s,
                "wall_time_s": result.wall_time_s, "metrics": metrics}
+    if args.engine == "fmpy" and args.real_time:
+        summary["real_time"] = real_time_report(pacer, result)
+        rt = summary["real_time"]
+        print(f"real time x{args.rt_factor:g}: {rt['overruns']} deadline overruns in {result.steps} steps; "
+              f"controller doStep p50 {rt['do_step_us'].get('p50', 0):.1f} us, p99 "
+              f"{rt['do_step_us'].get('p99', 0):.1f} us, max {rt['do_step_us'].get('max', 0):.1f} us")
     if not result.completed:
         summary["error"] = str(result.failure) or type(result.failure).__name__
         summary["stopped_at_s"] = result.stopped_at_s
@@ -53,6 +64,24 @@ def _cmd_run(args) -> int:
               f"the {len(result.frame)} rows recorded until then are in result.csv", file=sys.stderr)
         return 130 if isinstance(result.failure, KeyboardInterrupt) else 2
     return 0
+
+
+def real_time_report(pacer, result) -> dict:
+    """Overruns and the doStep latency percentiles (microseconds) of every instance."""
+    import numpy as np
+
+    def percentiles(samples):
+        if not samples:
+            return {}
+        us = np.asarray(samples) * 1e6
+        return {"p50": float(np.percentile(us, 50)), "p99": float(np.percentile(us, 99)),
+                "p99.9": float(np.percentile(us, 99.9)), "max": float(us.max())}
+
+    per_instance = {name: percentiles(times) for name, times in result.step_times_s.items()}
+    return {"factor": pacer.factor, "overruns": pacer.overruns,
+            "max_lateness_us": max(pacer.lateness_s, default=0.0) * 1e6,
+            "do_step_us": per_instance.get("controller", next(iter(per_instance.values()), {})),
+            "do_step_us_per_instance": per_instance}
 
 
 def _cmd_export_ssp(args) -> int:
@@ -112,6 +141,11 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="folder for result.csv and metrics.json")
     p.add_argument("--fmu-dir", help="where the built-in FMUs are (built there if missing; default OUT/fmus)")
     p.add_argument("--progress", action="store_true", help="show the simulated time while running")
+    p.add_argument("--real-time", action="store_true",
+                   help="pace every step to the wall clock; report overruns and doStep latency percentiles")
+    p.add_argument("--rt-factor", type=float, default=1.0, help="with --real-time: simulated s per wall s")
+    p.add_argument("--rt-sleep", action="store_true",
+                   help="with --real-time: sleep between steps instead of spinning (frees the core, more jitter)")
     p.add_argument("--engine", choices=("fmpy", "libcosim"), default="fmpy",
                    help="fmpy: our master (default); libcosim: the exported SSP in libcosim (Jacobi only; "
                         "records the metrics' columns)")

@@ -6,6 +6,8 @@ the rows recorded so far are kept in the RunResult, with the reason it stopped.
 """
 from __future__ import annotations
 
+import signal
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Sequence
@@ -196,6 +198,10 @@ class Execution:
         recorder = next((o for o in self.observers if hasattr(o, "to_pandas")), None)
         failure, stopped_at, done = None, None, 0
         start = time.perf_counter()
+        interrupted = []  # Ctrl-C is taken at the next step boundary, never inside an FMU's Python code
+        previous = None
+        if threading.current_thread() is threading.main_thread():
+            previous = signal.signal(signal.SIGINT, lambda signum, frame: interrupted.append(signum))
         try:
             self.wire()
             for slave in self.slaves:
@@ -208,6 +214,8 @@ class Execution:
             for k in range(steps):
                 t = self.start_time_s + k * self.step_size_s
                 self.time_s = t
+                if interrupted:
+                    raise KeyboardInterrupt(f"interrupted (Ctrl-C) at t = {t:.6g} s")
                 for offsets in self._offset:
                     if any(offsets):
                         offsets[:] = [0.0] * len(offsets)
@@ -221,6 +229,8 @@ class Execution:
         except (SimulationError, KeyboardInterrupt) as err:
             failure, stopped_at = err, self.time_s
         finally:
+            if previous is not None:
+                signal.signal(signal.SIGINT, previous)
             for slave in self.slaves:
                 slave.close()
         frame = recorder.to_pandas() if recorder is not None else pd.DataFrame()

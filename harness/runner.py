@@ -108,10 +108,14 @@ def build_execution(scenario: Scenario, paths: dict[str, Path], progress: bool =
     return execution, parameters, recorder
 
 
-def run_scenario(scenario: Scenario, fmu_dir: Path, progress: bool = False, timing: bool = False) -> RunResult:
-    """Run a scenario in the fmpy master; a failure midway is in the result, with the rows recorded so far."""
+def run_scenario(scenario: Scenario, fmu_dir: Path, progress: bool = False, timing: bool = False,
+                 pacer=None) -> RunResult:
+    """Run a scenario in the fmpy master; a failure midway is in the result, with the rows recorded so far.
+    `pacer` (a RealTimePacer) paces the steps to the wall clock; `timing` keeps every doStep's duration."""
     execution, parameters, _ = build_execution(scenario, fmu_paths(scenario, fmu_dir), progress)
-    execution.timing = timing
+    execution.timing = timing or pacer is not None
+    if pacer is not None:
+        execution.add_observer(pacer)
     try:
         execution.wire()
     except KeyError as err:

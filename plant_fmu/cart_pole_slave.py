@@ -26,6 +26,7 @@ PARAMETERS = [
     ("max_internal_step_s", 0.001, "s", 0.0, True, "Longest RK4 substep inside a communication step"),
     ("fall_limit_rad", math.pi / 2, "rad", 0.0, True, "Angle magnitude beyond which the output 'fallen' is true"),
 ]
+MAX_SUBSTEPS = 1_000_000  # about 4 s of work: a larger communication step is refused, not ground through
 PHYSICAL = ("cart_mass_kg", "pole_mass_kg", "half_length_m", "gravity_m_s2", "pivot_damping_N_m_s",
             "cart_friction_N_s_m")
 INPUTS = [("F", "N", "Control force on the cart"), ("tau_d", "N.m", "Disturbance torque at the pivot"),
@@ -120,6 +121,9 @@ class CartPole(HosmcSlave):
                                   "(state kept from the last good step)")
         if not (math.isfinite(step_size) and step_size > 0.0):
             return self._fail(f"at t = {current_time:g} s: communication step {step_size!r} must be positive")
+        if step_size > MAX_SUBSTEPS * self.params["max_internal_step_s"]:  # never stall a rig
+            return self._fail(f"at t = {current_time:g} s: communication step {step_size!r} s would take more "
+                              f"than {MAX_SUBSTEPS} RK4 substeps of max_internal_step_s")
         try:
             new = rk4_advance(current_time, self._state, self._inputs, self._plant, step_size,
                               self.params["max_internal_step_s"])
@@ -137,7 +141,7 @@ class CartPole(HosmcSlave):
         return {"params": dict(self.params), "inputs": list(self._inputs), "state": list(self._state),
                 "failure": self._failure}
 
-    def _set_fmu_state(self, state: dict) -> None:
+    def _restore_state(self, state: dict) -> None:
         self.params = dict(state["params"])
         self._inputs[:] = state["inputs"]
         self._state = tuple(state["state"])

@@ -3,13 +3,16 @@ load our FMUs must exit cleanly)."""
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
+import time
 
 import pandas as pd
 import pytest
 
 from harness.reproduce import TABLE_COLUMNS
+from harness.scenario import BUILTIN_DIR as ROOT_SCENARIOS
 
 
 def hosmc(*args, timeout=300):
@@ -92,3 +95,37 @@ def test_reproduce_writes_the_tables_and_figures(tmp_path, fmu_dir):
         drsmc, arbfnn = rows.index[1], rows.index[2]
         assert rows.loc[drsmc, "tv_u_per_s"] >= 100 * rows.loc[arbfnn, "tv_u_per_s"]  # chattering removed
     assert "not comparable in absolute terms" in done.stdout and "ordering" in done.stdout
+
+
+def test_real_time_mode_paces_and_reports_latency(tmp_path, fmu_dir):
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(open(ROOT_SCENARIOS / "T1_arbfnn.toml").read().replace("horizon_s = 10.0", "horizon_s = 0.4"))
+    start = time.perf_counter()
+    done = hosmc("run", scenario, "--out", tmp_path / "o", "--fmu-dir", fmu_dir, "--real-time", "--rt-factor", "1")
+    wall = time.perf_counter() - start
+    assert done.returncode == 0, done.stderr
+    rt = json.loads((tmp_path / "o" / "metrics.json").read_text())["real_time"]
+    assert wall >= 0.4 and rt["factor"] == 1.0 and rt["overruns"] >= 0
+    assert 0 < rt["do_step_us"]["p50"] <= rt["do_step_us"]["p99"] <= rt["do_step_us"]["max"]
+    assert "deadline overruns" in done.stdout
+
+
+def test_ctrl_c_writes_the_partial_results(tmp_path, fmu_dir):
+    scenario = tmp_path / "long.toml"
+    scenario.write_text(open(ROOT_SCENARIOS / "T1_arbfnn.toml").read().replace("horizon_s = 10.0", "horizon_s = 500.0"))
+    proc = subprocess.Popen([sys.executable, "-m", "harness", "run", str(scenario), "--out", str(tmp_path / "o"),
+                             "--fmu-dir", str(fmu_dir), "--progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    deadline = time.time() + 60
+    while time.time() < deadline and proc.poll() is None:  # wait until the run is really stepping
+        time.sleep(0.5)
+        if (tmp_path / "o").exists() and time.time() > deadline - 57:
+            break
+    time.sleep(1.5)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    frame = pd.read_csv(tmp_path / "o" / "result.csv")
+    summary = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert len(frame) > 100 and not summary["completed"] and "Ctrl-C" in summary["error"]
+    assert frame["time"].iloc[-1] == pytest.approx(summary["stopped_at_s"])
