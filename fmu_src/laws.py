@@ -15,7 +15,8 @@ from typing import Mapping, NamedTuple, Sequence
 import numpy as np
 
 from .nominal import nominal_model_from_values
-from .parameters import (LAW_ARBFNN, LAW_DROSMC, LAW_PID, LEAKAGE_E, R_MAX, SURFACE_ZETA,
+from .parameters import (LAW_ARBFNN, LAW_DROSMC, LAW_ESO_STA, LAW_PID, LAW_QC, LAW_STA, LEAKAGE_E, R_MAX,
+                         SURFACE_ZETA,
                          default_values, validate)
 from .rbf import RbfLayer
 from .surface import SlidingSurface
@@ -303,7 +304,143 @@ def _sign(v: float) -> float:
     return 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
 
 
-LAWS = {LAW_ARBFNN: ArbfnnController, LAW_DROSMC: DrosmcController, LAW_PID: PidController}
+def _root(v: float) -> float:
+    """|v|^(1/2) sign(v): the super-twisting's continuous part."""
+    return math.copysign(math.sqrt(abs(v)), v) if v else 0.0
+
+
+class StaController(Controller):
+    """Super-twisting (Levant 1993) on the drive (s^(r-1), or zeta), with the nominal model cancelled:
+    u = [N - f_n - (k_{r-1} s^(r-2)) - k_r |drive|^(1/2) sign(drive) - R - v] / g_n, v' = sta_beta sign(drive).
+    v is integrated with the communication step (forward Euler, held while saturated)."""
+
+    law = LAW_STA
+
+    def _setup(self, v: Mapping[str, float]) -> None:
+        super()._setup(v)
+        self.sta_beta = v["sta_beta"]
+        if not hasattr(self, "v_sta"):
+            self.v_sta = 0.0
+
+    def _lumped_estimate(self, x, u_prev) -> float:
+        return self.model.f(x)
+
+    def _gain(self, x) -> float:
+        return min(self.g_max, max(self.g_min, self.model.g(x)))
+
+    def _control(self, x, yd, e, s):
+        drive, reaching = self._reaching(s, _root)
+        f_est, g_est = self._lumped_estimate(x, None), self._gain(x)
+        u_raw = (self.surface.shared_term(e, s, yd[self.n]) - f_est - reaching - self.v_sta) / g_est
+        return u_raw, drive, f_est, g_est, None
+
+    def _adapted(self, h, drive, u, pending, hold):
+        return (self.v_sta if hold else self.v_sta + h * self.sta_beta * _sign(drive),)
+
+    def _adapted_check(self, adapted) -> float:
+        return adapted[0]
+
+    def _commit(self, adapted) -> None:
+        self.v_sta = adapted[0]
+
+    def _estimate(self) -> float:
+        return self.v_sta
+
+    def get_state(self) -> dict:
+        return {**super().get_state(), "v_sta": self.v_sta}
+
+    def set_state(self, state: Mapping) -> None:
+        super().set_state(state)
+        self.v_sta = float(state["v_sta"])
+
+
+class EsoStaController(StaController):
+    """Super-twisting with an extended-state observer (Han, Gao) estimating the lumped disturbance
+    d = y^(n) - b0 u: observer states z_1..z_n ~ y..y^(n-1), z_{n+1} ~ d, error poles all at -eso_bandwidth,
+    driven by the measured y only, b0 = the nominal g_n(0). u = [N - z_{n+1} - reaching - v] / b0."""
+
+    law = LAW_ESO_STA
+
+    def _setup(self, v: Mapping[str, float]) -> None:
+        super()._setup(v)
+        w = v["eso_bandwidth"]
+        self.eso_gains = [math.comb(self.n + 1, i) * w ** i for i in range(1, self.n + 2)]
+        self.b0 = self.model.g0_prior
+        if not hasattr(self, "z_eso"):
+            self.z_eso = [0.0] * (self.n + 1)
+            self._eso_started = False
+
+    def _lumped_estimate(self, x, u_prev) -> float:
+        if not self._eso_started:  # start the observer on the first measurement, d = 0
+            self.z_eso = list(x[: self.n]) + [0.0]
+            self._eso_started = True
+        return self.z_eso[self.n]
+
+    def _gain(self, x) -> float:
+        return self.b0
+
+    def _adapted(self, h, drive, u, pending, hold):
+        (v_sta,) = super()._adapted(h, drive, u, pending, hold)
+        z, n = self.z_eso, self.n
+        innovation = self._y - z[0]
+        new = [z[i] + h * (z[i + 1] + self.eso_gains[i] * innovation) for i in range(n)]
+        new[n - 1] += h * self.b0 * u
+        new.append(z[n] + h * self.eso_gains[n] * innovation)
+        return (v_sta, new)
+
+    def step(self, x, yd, h):
+        self._y = x[0] if math.isfinite(x[0]) else 0.0
+        return super().step(x, yd, h)
+
+    def _adapted_check(self, adapted) -> float:
+        return adapted[0] + sum(adapted[1])
+
+    def _commit(self, adapted) -> None:
+        self.v_sta, self.z_eso = adapted
+
+    def get_state(self) -> dict:
+        return {**super().get_state(), "z_eso": list(self.z_eso), "eso_started": self._eso_started}
+
+    def set_state(self, state: Mapping) -> None:
+        super().set_state(state)
+        self.z_eso, self._eso_started = [float(v) for v in state["z_eso"]], bool(state["eso_started"])
+
+
+class QuasiContinuousController(Controller):
+    """Levant's quasi-continuous sliding-mode controller (2005) of order n on sigma = e, with the nominal
+    model cancelled: u = [y_d^(n) - f_n - qc_alpha Psi_{n-1}(e, ..., e^(n-1))] / g_n, where
+    Psi_0 = sign(e); n = 2: Psi_1 = (e' + |e|^(1/2) sign e) / (|e'| + |e|^(1/2));
+    n = 3: Psi_2 = [e'' + 2 (|e'| + |e|^(2/3))^(-1/2) (e' + |e|^(2/3) sign e)]
+                   / [|e''| + 2 (|e'| + |e|^(2/3))^(1/2)]  (0/0 taken as 0). Continuous except at e = e' = 0."""
+
+    law = LAW_QC
+
+    def _control(self, x, yd, e, s):
+        psi = _quasi_continuous(e)
+        f_n = self.model.f(x)
+        g_n = min(self.g_max, max(self.g_min, self.model.g(x)))
+        u_raw = (yd[self.n] - f_n - self.values["qc_alpha"] * psi) / g_n
+        return u_raw, psi, f_n, g_n, None
+
+
+def _quasi_continuous(e: Sequence[float]) -> float:
+    if len(e) == 1:
+        return _sign(e[0])
+    if len(e) == 2:
+        root = math.sqrt(abs(e[0]))
+        den = abs(e[1]) + root
+        return (e[1] + math.copysign(root, e[0])) / den if den else 0.0
+    m = abs(e[0]) ** (2.0 / 3.0)
+    inner = abs(e[1]) + m
+    if inner == 0.0:
+        return _sign(e[2])
+    num = e[2] + 2.0 * (e[1] + math.copysign(m, e[0])) / math.sqrt(inner)
+    den = abs(e[2]) + 2.0 * math.sqrt(inner)
+    return num / den
+
+
+LAWS = {LAW_ARBFNN: ArbfnnController, LAW_DROSMC: DrosmcController, LAW_PID: PidController,
+        LAW_STA: StaController, LAW_QC: QuasiContinuousController, LAW_ESO_STA: EsoStaController}
 
 
 def make_controller(n: int, values: Mapping[str, float] | None = None) -> Controller:

@@ -13,8 +13,9 @@ from typing import Mapping, Optional
 
 R_MAX = 4  # highest sliding order the FMU exposes gains for (alpha_0..alpha_{R_MAX-2}, k_1..k_{R_MAX})
 
-LAW_ARBFNN, LAW_DROSMC, LAW_PID = 1, 2, 3
-LAW_NAMES = {LAW_ARBFNN: "ARBFNN-CROSMC", LAW_DROSMC: "DROSMC", LAW_PID: "PID"}
+LAW_ARBFNN, LAW_DROSMC, LAW_PID, LAW_STA, LAW_QC, LAW_ESO_STA = 1, 2, 3, 4, 5, 6
+LAW_NAMES = {LAW_ARBFNN: "ARBFNN-CROSMC", LAW_DROSMC: "DROSMC", LAW_PID: "PID", LAW_STA: "STA",
+             LAW_QC: "QC-HOSM", LAW_ESO_STA: "ESO-STA"}
 NOMINAL_CONSTANT, NOMINAL_CARTPOLE = 0, 1
 SURFACE_PAPER, SURFACE_ZETA = 0, 1
 LEAKAGE_NONE, LEAKAGE_SIGMA, LEAKAGE_E = 0, 1, 2
@@ -41,8 +42,9 @@ def parameter_specs(n: int) -> list[ParamSpec]:
         raise ValueError(f"system order n must be at least 1, got {n}")
     P = ParamSpec
     specs = [
-        P("law", LAW_ARBFNN, "Control law: 1 = ARBFNN-CROSMC (eqs. 21-24, 31), 2 = DROSMC (eq. 18), 3 = PID",
-          kind="integer", min=1, max=3, tunable=False),
+        P("law", LAW_ARBFNN, "Control law: 1 = ARBFNN-CROSMC (eqs. 21-24, 31), 2 = DROSMC (eq. 18), 3 = PID, "
+          "4 = super-twisting (STA), 5 = Levant's quasi-continuous HOSM on e (n <= 3), 6 = ESO + super-twisting",
+          kind="integer", min=1, max=6, tunable=False),
         P("r", 2, f"Sliding order r of the surface filter (eq. 4), 1..{R_MAX}", kind="integer", min=1, max=R_MAX,
           tunable=False),
         P("surface_variant", SURFACE_PAPER,
@@ -74,6 +76,12 @@ def parameter_specs(n: int) -> list[ParamSpec]:
         P("leakage", LEAKAGE_NONE, "Leakage of the estimator states: 0 = none (paper), 1 = sigma-modification, "
           "2 = e-modification", kind="integer", min=0, max=2, tunable=False),
         P("leakage_gain", 0.01, "Leakage gain (1/s for sigma-modification)", min=0.0),
+        P("sta_beta", 50.0, "Super-twisting integral gain (laws 4, 6): v' = -sta_beta sign(drive); k_r is its "
+          "root gain: -k_r sqrt(abs(drive)) sign(drive) + v", min=0.0),
+        P("qc_alpha", 50.0, "Quasi-continuous HOSM gain (law 5): u = [y_d^(n) - f_n - qc_alpha Psi_{n-1}] / g_n",
+          min=0.0),
+        P("eso_bandwidth", 50.0, "Extended-state observer bandwidth omega_0 (law 6): poles of the observer error "
+          "at -omega_0", unit="1/s", min=0.0, min_exclusive=True),
         P("kp", 100.0, "PID proportional gain: u = -(kp e + ki I + kd e')", min=0.0),
         P("ki", 10.0, "PID integral gain", min=0.0),
         P("kd", 100.0, "PID derivative gain (uses the measured e' = x[2] - yd[2]; ignored when n = 1)", min=0.0),
@@ -151,6 +159,9 @@ def validate(values: Mapping[str, float], n: int) -> list[ParameterProblem]:
     get = lambda name: values.get(name, specs[name].default)  # noqa: E731
     if get("g_min") >= get("g_max"):
         problems.append(ParameterProblem("g_min", get("g_min"), f"must be below g_max = {get('g_max')!r}"))
+    if get("law") == LAW_QC and n > 3:
+        problems.append(ParameterProblem("law", get("law"), f"the quasi-continuous law is written for n <= 3, "
+                                                             f"this FMU has n = {n}"))
     if get("nominal_model") == NOMINAL_CARTPOLE and n != 2:
         problems.append(ParameterProblem("nominal_model", get("nominal_model"),
                                          f"the cart-pole model needs n = 2, this FMU has n = {n}"))

@@ -58,6 +58,27 @@ def build_all(out_dir: Path, n: int = 2) -> tuple[Path, Path]:
     return build_controller(out_dir, n), build_plant(out_dir)
 
 
+def _digest(package: Path, newargs: dict) -> tuple[list[Path], str]:
+    shared = ROOT / "fmu_src" / "slave_base.py"  # both slaves derive from it; each FMU ships a copy
+    sources = sorted(set(package.glob("*.py")) | {shared})
+    digest = hashlib.sha256(repr(sorted(newargs.items())).encode()
+                            + b"".join(f.name.encode() + f.read_bytes() for f in sources)).hexdigest()[:10]
+    return sources, digest
+
+
+def is_current(fmu: Path, n: int | None = None) -> bool:
+    """Whether a built-in FMU was built from the sources as they are now (its slave module names the digest)."""
+    if fmu.name == f"{CONTROLLER_NAME}.fmu":
+        package, slave, newargs = ROOT / "fmu_src", "arbfnn_hosmc_slave", {"n": n or 2}
+    else:
+        package, slave, newargs = ROOT / "plant_fmu", "cart_pole_slave", {}
+    try:
+        with zipfile.ZipFile(fmu) as archive:
+            return f"resources/{slave}_{_digest(package, newargs)[1]}.py" in archive.namelist()
+    except (OSError, zipfile.BadZipFile):
+        return False
+
+
 def _build(package: Path, slave_module: str, dest: Path, class_name: str, newargs: dict) -> Path:
     """Build one FMU whose slave and core carry names unique to their sources and build arguments.
 
@@ -65,10 +86,7 @@ def _build(package: Path, slave_module: str, dest: Path, class_name: str, newarg
     process that loaded one build (say n = 3) would run its cached code for every later one (n = 2).
     So the FMU ships `<package>_<digest>` and a slave module `<slave>_<digest>` importing it.
     """
-    shared = ROOT / "fmu_src" / "slave_base.py"  # both slaves derive from it; each FMU ships a copy
-    sources = sorted(set(package.glob("*.py")) | {shared})
-    digest = hashlib.sha256(repr(sorted(newargs.items())).encode()
-                            + b"".join(f.name.encode() + f.read_bytes() for f in sources)).hexdigest()[:10]
+    sources, digest = _digest(package, newargs)
     core, module = f"{package.name}_{digest}", f"{slave_module}_{digest}"
     saved_path = list(sys.path)
     with tempfile.TemporaryDirectory(prefix="hosmc_build_") as tmp:

@@ -96,6 +96,38 @@ def _cmd_export_ssp(args) -> int:
     return 0
 
 
+def _cmd_sweep(args) -> int:
+    from .sweep import load_sweep, plot_sweep, run_sweep
+
+    sweep = load_sweep(args.sweep)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    frame = run_sweep(sweep, Path(args.fmu_dir) if args.fmu_dir else out / "fmus", workers=args.workers,
+                      scheduler=args.scheduler, progress=not args.no_progress)
+    frame.to_csv(out / "runs.csv", index=False)
+    plots = plot_sweep(frame, sweep, out)
+    ok = frame[frame["status"] == "ok"]
+    for label, group in frame.groupby("label", sort=False) if "label" in frame else []:
+        good = ok[ok["label"] == label]
+        print(f"{label:>16}: {len(group)} runs, {len(group) - len(good)} failed, "
+              f"{int(group['fell'].sum())} fell, IAE median "
+              f"{good['IAE'].median():.4g} (p90 {good['IAE'].quantile(0.9):.4g}), TV(u)/s median "
+              f"{good['tv_u_per_s'].median():.4g}")
+    print(f"wrote {out / 'runs.csv'} ({len(frame)} runs)" + "".join(f", {p.name}" for p in plots))
+    return 0
+
+
+def _cmd_compare(args) -> int:
+    from .compare import compare
+
+    out = Path(args.out)
+    frame = compare(out, Path(args.fmu_dir) if args.fmu_dir else out / "fmus", workers=args.workers,
+                    search=not args.no_search)
+    print(f"wrote {out / 'compare.csv'}, {out / 'tradeoff.png'}" + ("" if args.no_search else
+                                                                 f", {out / 'matched.csv'}"))
+    return 0 if (frame["status"] == "ok").all() else 2
+
+
 def _cmd_reproduce(args) -> int:
     from .reproduce import reproduce
 
@@ -159,6 +191,26 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="FILE.ssp (zipped) or a folder (unpacked SSP)")
     p.add_argument("--fmu-dir", help="where the built-in FMUs are (built there if missing; default: beside OUT)")
     p.set_defaults(func=_cmd_export_ssp)
+
+    p = sub.add_parser("sweep", help="parameter sweeps and Monte Carlo studies on Dask", formatter_class=formatter,
+                       epilog="examples:\n  hosmc sweep montecarlo_uncertainty --out mc --workers 2\n"
+                              "  hosmc sweep stability_map --out map --scheduler tcp://127.0.0.1:8786")
+    p.add_argument("sweep", help="a sweep .toml file, or a built-in one (montecarlo_uncertainty, stability_map)")
+    p.add_argument("--out", required=True, help="folder for runs.csv and the PNG plots")
+    p.add_argument("--workers", type=int, default=2, help="worker processes of the local Dask cluster (default 2)")
+    p.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://HOST:8786")
+    p.add_argument("--fmu-dir", help="where the FMUs are (built there if missing; default OUT/fmus); a remote "
+                                     "cluster's workers must see the same path")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_sweep)
+
+    p = sub.add_parser("compare", help="every law on T1-T4, and a matched-smoothness gain search",
+                       formatter_class=formatter, epilog="example:\n  hosmc compare --out compare --workers 2")
+    p.add_argument("--out", required=True, help="folder for compare.csv, tradeoff.png, matched.csv")
+    p.add_argument("--workers", type=int, default=2, help="Dask worker processes (default 2)")
+    p.add_argument("--fmu-dir", help="where the FMUs are (built there if missing; default OUT/fmus)")
+    p.add_argument("--no-search", action="store_true", help="skip the matched-smoothness gain search")
+    p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser("reproduce", help="the paper's Tables 1-4 for PID, DrSMC and ARBFNN-CrSMC",
                        formatter_class=formatter, epilog="example:\n  hosmc reproduce --out results")

@@ -188,8 +188,10 @@ class Execution:
         return [v for values in self._applied for v in values]
 
     # --- running -------------------------------------------------------------------------------------
-    def run(self, stop_time_s: float, parameters: dict[str, dict] | None = None) -> RunResult:
-        """Initialise every slave with its parameters, step to stop_time_s, always close the slaves."""
+    def run(self, stop_time_s: float, parameters: dict[str, dict] | None = None, keep_instances: bool = False
+            ) -> RunResult:
+        """Initialise every slave with its parameters, step to stop_time_s, always close the slaves (or,
+        with keep_instances, terminate them and keep them for another run)."""
         steps = round((stop_time_s - self.start_time_s) / self.step_size_s)
         if steps < 0 or abs(self.start_time_s + steps * self.step_size_s - stop_time_s) > 1e-9 * max(1.0, stop_time_s):
             raise ValueError(f"the horizon {stop_time_s - self.start_time_s!r} s is not a whole number of steps "
@@ -232,7 +234,7 @@ class Execution:
             if previous is not None:
                 signal.signal(signal.SIGINT, previous)
             for slave in self.slaves:
-                slave.close()
+                slave.release() if keep_instances else slave.close()
         frame = recorder.to_pandas() if recorder is not None else pd.DataFrame()
         return RunResult(frame, failure, stopped_at, time.perf_counter() - start, done,
                          {k: list(v) for k, v in self.step_times_s.items()})

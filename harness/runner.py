@@ -7,7 +7,7 @@ import tempfile
 from pathlib import Path
 
 from .algorithms import GaussSeidel, Jacobi
-from .build import CONTROLLER_NAME, PLANT_NAME, build_controller, build_plant
+from .build import CONTROLLER_NAME, PLANT_NAME, build_controller, build_plant, is_current
 from .errors import ScenarioError
 from .execution import Connection, Execution, RunResult
 from .manipulators import InputSignal, ParameterChange, ReferenceGenerator, SensorNoise
@@ -22,16 +22,16 @@ _cache_root: Path | None = None
 
 
 def builtin_fmu_path(fmu_dir: Path, name: str, n: int | None) -> Path:
-    """Where a built-in FMU lives in fmu_dir (built there on first use)."""
+    """Where a built-in FMU lives in fmu_dir (built there on first use, rebuilt when its sources changed)."""
     fmu_dir = Path(fmu_dir)
     if name == CONTROLLER_NAME:
         n = n or 2
         path = fmu_dir / f"{CONTROLLER_NAME}.fmu" if n == 2 else fmu_dir / f"n{n}" / f"{CONTROLLER_NAME}.fmu"
-        if not path.exists():
+        if not is_current(path, n):
             build_controller(path.parent, n)
         return path
     path = fmu_dir / f"{PLANT_NAME}.fmu"
-    if not path.exists():
+    if not is_current(path):
         build_plant(fmu_dir)
     return path
 
@@ -59,9 +59,19 @@ def extracted(path: Path) -> Path:
     return _extracted[key]
 
 
-def build_execution(scenario: Scenario, paths: dict[str, Path], progress: bool = False):
-    """The Execution, the per-instance parameters and the Recorder that a scenario describes."""
-    slaves = [Slave(spec.name, paths[spec.name], extracted(paths[spec.name])) for spec in scenario.fmus]
+def build_execution(scenario: Scenario, paths: dict[str, Path], progress: bool = False,
+                    slave_cache: dict | None = None):
+    """The Execution, the per-instance parameters and the Recorder that a scenario describes.
+    With `slave_cache`, instances are taken from it (and put in it) to be reused across runs."""
+    def slave(spec):
+        if slave_cache is None:
+            return Slave(spec.name, paths[spec.name], extracted(paths[spec.name]))
+        key = (spec.name, str(paths[spec.name]))
+        if key not in slave_cache:
+            slave_cache[key] = Slave(spec.name, paths[spec.name], extracted(paths[spec.name]))
+        return slave_cache[key]
+
+    slaves = [slave(spec) for spec in scenario.fmus]
     run = scenario.run
     algorithm = GaussSeidel(run.order) if run.algorithm == "gauss-seidel" else Jacobi()
     execution = Execution(slaves, [Connection(s, t) for s, t in scenario.connections], algorithm,
@@ -109,10 +119,10 @@ def build_execution(scenario: Scenario, paths: dict[str, Path], progress: bool =
 
 
 def run_scenario(scenario: Scenario, fmu_dir: Path, progress: bool = False, timing: bool = False,
-                 pacer=None) -> RunResult:
+                 pacer=None, slave_cache: dict | None = None) -> RunResult:
     """Run a scenario in the fmpy master; a failure midway is in the result, with the rows recorded so far.
     `pacer` (a RealTimePacer) paces the steps to the wall clock; `timing` keeps every doStep's duration."""
-    execution, parameters, _ = build_execution(scenario, fmu_paths(scenario, fmu_dir), progress)
+    execution, parameters, _ = build_execution(scenario, fmu_paths(scenario, fmu_dir), progress, slave_cache)
     execution.timing = timing or pacer is not None
     if pacer is not None:
         execution.add_observer(pacer)
@@ -120,4 +130,5 @@ def run_scenario(scenario: Scenario, fmu_dir: Path, progress: bool = False, timi
         execution.wire()
     except KeyError as err:
         raise ScenarioError(scenario.path, "system.connections / events", str(err.args[0])) from None
-    return execution.run(scenario.run.start_time_s + scenario.run.horizon_s, parameters)
+    return execution.run(scenario.run.start_time_s + scenario.run.horizon_s, parameters,
+                         keep_instances=slave_cache is not None)

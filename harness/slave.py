@@ -89,8 +89,17 @@ class Slave:
             raise SimulationError(self.name, function, "fatal", self.time_s, str(err)) from None
 
     def instantiate(self, start_time_s: float, stop_time_s: float | None, parameters: dict) -> None:
-        """Instantiate, set the parameters and run the initialization; `parameters` are by name."""
+        """Instantiate (or, for an instance kept by `release`, reset), set the parameters by name and run
+        the initialization."""
         self.time_s = start_time_s
+        if self._fmu is not None:  # kept from an earlier run: fmi2Reset brings back the start values
+            try:
+                self._call("fmi2Reset", self._fmu.reset)
+            except SimulationError:
+                self.close()  # an instance that cannot reset (after fmi2Fatal) is replaced
+        if self._fmu is not None:
+            self._initialize(start_time_s, stop_time_s, parameters)
+            return
         self._fmu = FMU2Slave(guid=self.model.guid, unzipDirectory=str(self.unzip_dir),
                               modelIdentifier=self.model.coSimulation.modelIdentifier, instanceName=self.name)
         try:
@@ -98,6 +107,9 @@ class Slave:
         except Exception as err:
             self._fmu = None
             raise SimulationError(self.name, "fmi2Instantiate", "error", start_time_s, str(err)) from None
+        self._initialize(start_time_s, stop_time_s, parameters)
+
+    def _initialize(self, start_time_s: float, stop_time_s: float | None, parameters: dict) -> None:
         self._call("fmi2SetupExperiment", self._fmu.setupExperiment, None, start_time_s, stop_time_s)
         self._call("fmi2EnterInitializationMode", self._fmu.enterInitializationMode)
         for name, value in parameters.items():
@@ -188,6 +200,15 @@ class Slave:
 
     def free_state(self, state) -> None:
         self._call("fmi2FreeFMUstate", self._fmu.freeFMUstate, state)
+
+    def release(self) -> None:
+        """End the run but keep the instance for the next one (see `instantiate`); never raises."""
+        if self._fmu is not None and self._initialized:
+            try:
+                self._fmu.terminate()
+            except Exception:
+                self.close()
+        self._initialized = False
 
     def close(self) -> None:
         """Terminate (if initialised), free the instance and unload the library; never raises."""

@@ -129,3 +129,20 @@ def test_ctrl_c_writes_the_partial_results(tmp_path, fmu_dir):
     summary = json.loads((tmp_path / "o" / "metrics.json").read_text())
     assert len(frame) > 100 and not summary["completed"] and "Ctrl-C" in summary["error"]
     assert frame["time"].iloc[-1] == pytest.approx(summary["stopped_at_s"])
+
+
+def test_sweep_command(tmp_path, fmu_dir):
+    small = ROOT_SCENARIOS.parent.parent / "tests" / "sweeps" / "small.toml"
+    done = hosmc("sweep", small, "--out", tmp_path, "--fmu-dir", fmu_dir, "--workers", "1", "--no-progress")
+    assert done.returncode == 0, done.stderr
+    runs = pd.read_csv(tmp_path / "runs.csv")
+    assert len(runs) == 8 and (runs["status"] == "ok").all() and (tmp_path / "distributions.png").exists()
+    assert "ARBFNN-C2SMC: 4 runs, 0 failed, 0 fell" in done.stdout
+
+
+def test_compare_runs_every_law_on_every_table(tmp_path, fmu_dir):
+    done = hosmc("compare", "--out", tmp_path, "--fmu-dir", fmu_dir, "--workers", "2", "--no-search", timeout=600)
+    assert done.returncode == 0, done.stderr
+    table = pd.read_csv(tmp_path / "compare.csv")
+    assert len(table) == 24 and set(table["law"]) == {"PID", "DrSMC", "ARBFNN-CrSMC", "STA", "QC-HOSM", "ESO-STA"}
+    assert (table["status"] == "ok").all() and (tmp_path / "tradeoff.png").stat().st_size > 10_000

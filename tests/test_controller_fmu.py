@@ -70,7 +70,8 @@ def test_defaults_are_the_papers_t1_arbfnn_gains(controller_fmu):
         (0.8, 0.75, 1.0, 100.0, 150.0)
 
 
-@pytest.mark.parametrize("params", [{}, {"law": 2, "r": 3, "k_3": 40.0}, {"law": 3}, {"surface_variant": 1}])
+@pytest.mark.parametrize("params", [{}, {"law": 2, "r": 3, "k_3": 40.0}, {"law": 3}, {"surface_variant": 1},
+                                    {"law": 4, "r": 1, "k_1": 10.0}, {"law": 5}, {"law": 6, "r": 1, "k_1": 5.0}])
 def test_fmu_outputs_equal_the_core_called_in_process(controller_fmu, params):
     with opened(controller_fmu, params) as slave:
         fmu_rows = drive(slave, 300)
@@ -195,3 +196,16 @@ def test_builds_with_different_n_coexist_in_one_process(tmp_path, controller_fmu
     assert len(three.real_outputs) == len(two.real_outputs)
     assert "x[3]" in three.variables and "x[3]" not in two.variables
     assert all(math.isfinite(v) for v in rows3[-1] + rows2[-1])
+
+
+def test_builtin_fmus_are_rebuilt_when_their_sources_changed(tmp_path, controller_fmu):
+    from harness.build import is_current
+    from harness.runner import builtin_fmu_path
+
+    stale = tmp_path / "ArbfnnHosmc.fmu"
+    with zipfile.ZipFile(controller_fmu) as src, zipfile.ZipFile(stale, "w") as dst:
+        for item in src.infolist():  # the same FMU, but its slave module named for other sources
+            name = item.filename.replace("arbfnn_hosmc_slave_", "arbfnn_hosmc_slave_old")
+            dst.writestr(name, src.read(item))
+    assert is_current(controller_fmu) and not is_current(stale)
+    assert builtin_fmu_path(tmp_path, "ArbfnnHosmc", None) == stale and is_current(stale)

@@ -222,3 +222,44 @@ def test_cross_term_is_bounded():
     for top in np.linspace(-0.05, 0.05, 101):
         s = [0.3, -0.7, float(top)]
         assert abs(c._cross_term(s)) <= abs(2.0 * 0.3 * -0.7) / (2 * eps) + 1e-12
+
+
+NEW_LAWS = [(4, dict(r=1, lambda_I=0.0, k_1=5.0, sta_beta=20.0)), (5, dict(qc_alpha=20.0)),
+            (6, dict(r=1, lambda_I=0.0, k_1=5.0, sta_beta=20.0, eso_bandwidth=40.0))]
+SURFACES = {1: {}, 2: {"lambda_0": 5.0}, 3: {"lambda_0": 4.0, "lambda_1": 4.0}}  # (p + 5), (p + 2)^2
+
+
+@pytest.mark.parametrize("law,gains", NEW_LAWS)
+@pytest.mark.parametrize("n", [1, 2, 3])
+def test_the_state_of_the_art_laws_track_on_a_perturbed_plant(law, gains, n):
+    values = dict(law=law, nominal_model=0, g_0=1.0, g_min=0.2, g_max=5.0, rbf_inputs=min(n, 2), **gains,
+                  **SURFACES[n])
+    outs = closed_loop(make_controller(n, values), n, 15.0, f=lambda x: 0.3 * math.sin(x[0]) + 0.2,
+                       g=lambda x: 1.0 + 0.2 * math.cos(x[0]))
+    # a sampled sign law (QC at n = 1) keeps a band of order qc_alpha h: 10 % of e(0) for all
+    assert tail([o.e for o in outs]) < 0.1 * abs(outs[0].e)
+    assert all(math.isfinite(o.u) for o in outs)
+
+
+def test_quasi_continuous_law_is_refused_beyond_n_3():
+    with pytest.raises(ControllerError, match="n <= 3"):
+        make_controller(4, {"law": 5, "nominal_model": 0})
+
+
+def test_eso_estimates_the_lumped_disturbance():
+    n = 2
+    c = make_controller(n, dict(law=6, nominal_model=0, g_0=1.0, r=1, lambda_0=5.0, lambda_I=0.0, k_1=5.0,
+                                sta_beta=20.0, eso_bandwidth=60.0))
+    closed_loop(c, n, 6.0, f=lambda x: 0.7, g=lambda x: 1.0, reference=lambda t: [0.0, 0.0, 0.0])
+    assert c.z_eso[n] == pytest.approx(0.7, abs=0.02)  # d = f + (g - b0) u = 0.7
+
+
+@pytest.mark.parametrize("law,gains", NEW_LAWS)
+def test_state_round_trip_of_the_new_laws(law, gains):
+    a = make_controller(2, dict(law=law, **gains))
+    closed_loop(a, 2, 0.3)
+    b = make_controller(2, dict(law=law, **gains))
+    b.set_state(a.get_state())
+    for k in range(100):
+        x, yd = [0.1 * math.cos(k * H), 0.05], sine_reference(k * H, 3)
+        assert a.step(x, yd, H) == b.step(x, yd, H)

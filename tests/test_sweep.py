@@ -1,0 +1,144 @@
+"""Batch studies on Dask: expansion, identical results whatever the workers, an external scheduler and
+worker on loopback, instance reuse equal to fresh instances, failing runs recorded, bad sweep files."""
+from __future__ import annotations
+
+import math
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from harness.errors import ScenarioError
+from harness.runner import run_scenario
+from harness.sweep import apply, expand, load_sweep, run_one, run_sweep
+
+SMALL = Path(__file__).parent / "sweeps" / "small.toml"
+
+
+def comparable(frame: pd.DataFrame) -> pd.DataFrame:
+    return frame.drop(columns=["wall_time_s"]).reset_index(drop=True)
+
+
+def test_expansion_is_deterministic_with_common_random_numbers():
+    sweep = load_sweep(SMALL)
+    runs = expand(sweep)
+    assert len(runs) == 2 * 2 * 2 and runs == expand(load_sweep(SMALL))
+    by_sample = {}
+    for r in runs:
+        by_sample.setdefault(r["sample"], set()).add(r["plant.pole_mass_kg"])
+    assert all(len(values) == 1 for values in by_sample.values())  # the same plants for every law and gain
+    assert len({r["plant.pole_mass_kg"] for r in runs}) == 2
+
+
+@pytest.fixture(scope="module")
+def one_worker(fmu_dir):
+    return run_sweep(load_sweep(SMALL), fmu_dir, workers=1, progress=False)
+
+
+def test_results_do_not_depend_on_the_number_of_workers(fmu_dir, one_worker):
+    two = run_sweep(load_sweep(SMALL), fmu_dir, workers=2, progress=False)
+    assert (one_worker["status"] == "ok").all()
+    pd.testing.assert_frame_equal(comparable(one_worker), comparable(two))
+
+
+def test_reused_instances_give_what_fresh_ones_give(fmu_dir, one_worker):
+    for _, row in one_worker.iloc[[0, 5]].iterrows():
+        settings = {k: row[k] for k in ("run", "sample", "seed", "scenario", "controller.k_2",
+                                        "noise.controller.x[1]", "plant.pole_mass_kg")}
+        fresh = run_scenario(apply(settings, SMALL.parent), fmu_dir)
+        from harness.metrics import compute_metrics
+
+        assert compute_metrics(fresh.frame)["IAE"] == row["IAE"]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_an_external_scheduler_and_worker_on_loopback(fmu_dir, one_worker):
+    port = free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    scheduler = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
+                                  "--port", str(port), "--no-dashboard"], stdout=subprocess.DEVNULL,
+                                 stderr=subprocess.DEVNULL)
+    worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1",
+                               "--nworkers", "1", "--no-dashboard"], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
+    try:
+        from dask.distributed import Client
+
+        deadline = time.time() + 60
+        while True:
+            try:
+                with Client(address, timeout=5) as client:
+                    client.wait_for_workers(1, timeout=60)
+                break
+            except OSError:
+                if time.time() > deadline:
+                    raise
+                time.sleep(0.5)
+        remote = run_sweep(load_sweep(SMALL), fmu_dir, scheduler=address, progress=False)
+    finally:
+        for proc in (worker, scheduler):
+            proc.terminate()
+            proc.wait(timeout=30)
+    pd.testing.assert_frame_equal(comparable(one_worker), comparable(remote))
+
+
+def test_a_failing_run_is_recorded_and_the_study_goes_on(fmu_dir, tmp_path):
+    (tmp_path / "short_arbfnn.toml").write_text((SMALL.parent / "short_arbfnn.toml").read_text())
+    sweep_file = tmp_path / "failing.toml"
+    sweep_file.write_text('base = "short_arbfnn.toml"\n[grid]\n"controller.k_2" = [-1.0, 150.0]\n'
+                          '"run.step_size_s" = [0.001, 0.3]\n')
+    frame = run_sweep(load_sweep(sweep_file), fmu_dir, workers=1, progress=False)
+    assert len(frame) == 4
+    good = frame[(frame["controller.k_2"] == 150.0) & (frame["run.step_size_s"] == 0.001)]
+    assert list(good["status"]) == ["ok"]
+    bad = frame[frame["status"] == "failed"]
+    assert len(bad) == 3 and bad["error"].str.len().min() > 10
+    assert bad["error"].str.contains("k_2").any() and bad["error"].str.contains("whole number of steps").any()
+
+
+def test_run_one_never_raises(fmu_dir):
+    row = run_one({"run": 0, "sample": 0, "seed": 0, "scenario": "no_such_scenario"}, ".", str(fmu_dir))
+    assert row["status"] == "failed" and "no_such_scenario" in row["error"]
+
+
+@pytest.mark.parametrize("text,key", [
+    ('base = "T1_arbfnn"\ncolour = 1\n', "colour"),
+    ('base = "T1_arbfnn"\n[grid]\n"run.step_size_s" = 0.001\n', "grid.run.step_size_s"),
+    ('base = "T1_arbfnn"\n[grid]\n"run.algorithm" = ["jacobi"]\n', "grid.run.algorithm"),
+    ('base = "T1_arbfnn"\n[random]\n"plant.pole_mass_kg" = { beta = [1, 2] }\n', "random.plant.pole_mass_kg"),
+    ('base = "T1_arbfnn"\nsamples = 0\n', "samples"),
+    ('[grid]\n"controller.k_2" = [1.0]\n', "base"),
+])
+def test_malformed_sweeps_are_refused_naming_the_key(tmp_path, text, key):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ScenarioError) as err:
+        load_sweep(path)
+    assert err.value.key == key
+
+
+def test_builtin_sweeps_load():
+    mc, grid = load_sweep("montecarlo_uncertainty"), load_sweep("stability_map")
+    assert len(expand(mc)) >= 200 and len({r["scenario"] for r in expand(mc)}) == 3
+    assert len(expand(grid)) == 48
+
+
+def test_matched_smoothness_picks_the_lowest_error_within_the_budget():
+    from harness.compare import matched
+
+    rows = [("ESO-STA", 0.10, 30.0, 5.0), ("ESO-STA", 0.20, 8.0, 10.0), ("ESO-STA", 0.15, 9.0, 20.0),
+            ("QC-HOSM", 0.01, 1e5, 0.0)]
+    frame = pd.DataFrame([{"law_name": law, "IAE": iae, "ISE": iae / 10, "tv_u_per_s": tv, "status": "ok",
+                           "fell": False, "controller.k_1": k} for law, iae, tv, k in rows])
+    best = matched(frame, budget=9.5).set_index("law")
+    assert best.loc["ESO-STA", "best_IAE"] == 0.15 and "k_1=20" in best.loc["ESO-STA", "gains"]
+    assert math.isnan(best.loc["QC-HOSM", "best_IAE"]) and best.loc["QC-HOSM", "within_budget"] == 0
