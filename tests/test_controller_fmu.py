@@ -83,7 +83,7 @@ def test_fmu_outputs_equal_the_core_called_in_process(controller_fmu, params):
         t = k * H
         out = core.step([0.1 * math.cos(3 * t), -0.3 * math.sin(3 * t)], sine_reference(t, 3, 0.05), H)
         assert row[names.index("u")] == out.u
-        assert row[names.index("g_hat")] == out.g_hat and row[names.index("s_1")] == out.s[1]
+        assert row[names.index("g_hat")] == out.g_hat and row[names.index("s_0")] == out.s[0]
 
 
 def test_state_rollback_reproduces_the_outputs(controller_fmu):
