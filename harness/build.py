@@ -89,6 +89,12 @@ def _build(package: Path, slave_module: str, dest: Path, class_name: str, newarg
     sources, digest = _digest(package, newargs)
     core, module = f"{package.name}_{digest}", f"{slave_module}_{digest}"
     saved_path = list(sys.path)
+
+    def forget_staged_modules() -> None:  # a loaded FMU of the same sources leaves them in sys.modules, and
+        for name in [m for m in sys.modules if m == module or m == core or m.startswith(core + ".")]:
+            del sys.modules[name]  # pythonfmu's rewrite of n would then read the cached module's source
+
+    forget_staged_modules()
     with tempfile.TemporaryDirectory(prefix="hosmc_build_") as tmp:
         stage = Path(tmp)
         (stage / core).mkdir()
@@ -103,8 +109,7 @@ def _build(package: Path, slave_module: str, dest: Path, class_name: str, newarg
                                             newargs=newargs or None, **_OPTIONS))
         finally:
             sys.path[:] = saved_path  # the builder leaves the script's folder on sys.path
-            for name in [m for m in sys.modules if m == module or m == core or m.startswith(core + ".")]:
-                del sys.modules[name]  # the staged copies are gone with the folder
+            forget_staged_modules()  # the staged copies are gone with the folder
     slave = getattr(importlib.import_module(f"{package.name}.{slave_module}"), class_name)(
         instance_name="metadata", **newargs)
     complete_model_description(fmu, slave.variable_meta)

@@ -209,3 +209,10 @@ def test_builtin_fmus_are_rebuilt_when_their_sources_changed(tmp_path, controlle
             dst.writestr(name, src.read(item))
     assert is_current(controller_fmu) and not is_current(stale)
     assert builtin_fmu_path(tmp_path, "ArbfnnHosmc", None) == stale and is_current(stale)
+
+
+def test_building_after_loading_the_same_fmu_in_process(tmp_path, controller_fmu):
+    with opened(controller_fmu) as slave:  # its slave module is now in sys.modules
+        drive(slave, 2)
+        rebuilt = build_controller(tmp_path, n=2)
+    assert validate_fmu(str(rebuilt)) == []
