@@ -212,17 +212,20 @@ def _signal(sec: _Section, base: Path) -> Any:
 _SIGNAL_KINDS = ("constant", "step", "pulse", "ramp", "sine", "table", "csv")
 
 
+def read_toml(path: Path) -> dict:
+    """A TOML file as data; an unreadable file or a syntax error is a ScenarioError naming the file."""
+    try:
+        return tomllib.loads(Path(path).read_text())
+    except OSError as err:
+        raise ScenarioError(str(path), "(file)", f"cannot be read: {err}") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ScenarioError(str(path), "(syntax)", str(err)) from None
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Read and check a scenario file (a path, or the name of a built-in scenario such as T1_arbfnn)."""
     path = resolve_scenario_path(path)
-    file = str(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except OSError as err:
-        raise ScenarioError(file, "(file)", f"cannot be read: {err}") from None
-    except tomllib.TOMLDecodeError as err:
-        raise ScenarioError(file, "(syntax)", str(err)) from None
-    return parse_scenario(data, file, path.parent)
+    return parse_scenario(read_toml(path), str(path), path.parent)
 
 
 def resolve_scenario_path(path: str | Path) -> Path:

@@ -27,7 +27,6 @@ import itertools
 import math
 import sys
 import time
-import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -36,7 +35,7 @@ import pandas as pd
 
 from .errors import ScenarioError
 from .metrics import METRIC_NAMES, compute_metrics
-from .scenario import Noise, Scenario, load_scenario, resolve_scenario_path
+from .scenario import Noise, Scenario, load_scenario, read_toml, resolve_scenario_path
 from .signals import Step
 
 BUILTIN_SWEEPS = Path(__file__).resolve().parent / "sweeps"
@@ -57,12 +56,7 @@ def load_sweep(path: str | Path) -> Sweep:
     if not p.exists() and (BUILTIN_SWEEPS / f"{p.stem}.toml").exists():
         p = BUILTIN_SWEEPS / f"{p.stem}.toml"
     file = str(p)
-    try:
-        data = tomllib.loads(p.read_text())
-    except OSError as err:
-        raise ScenarioError(file, "(file)", f"cannot be read: {err}") from None
-    except tomllib.TOMLDecodeError as err:
-        raise ScenarioError(file, "(syntax)", str(err)) from None
+    data = read_toml(p)
     unknown = sorted(set(data) - {"base", "seed", "samples", "grid", "random"})
     if unknown:
         raise ScenarioError(file, unknown[0], "unknown key")

@@ -2,7 +2,6 @@
 the in-process loop, failures midway keep their partial results, manipulators and decimation."""
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 from pathlib import Path
 from types import SimpleNamespace
