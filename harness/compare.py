@@ -5,6 +5,9 @@ alternatives join: the super-twisting algorithm (STA), Levant's quasi-continuous
 super-twisting with an extended-state observer (ESO-STA). Their gains are this project's choice (below),
 the same in every table; the paper's three laws keep the paper's gains.
 
+The ARBFNN variants (zeta surface, faster lumped-uncertainty estimation, leakage, tighter g bounds) run
+with each table's paper gains, so that the paper-faithful law stays the default and stays reproducible.
+
 A law that switches at the sample rate can always show a lower error, so the matched comparison gives
 each law a scripted gain search on the batch engine (T1, grids below) and keeps its lowest IAE among the
 gains whose chattering TV(u)/s stays within the budget: the TV(u)/s of the paper's ARBFNN gains on T1.
@@ -29,6 +32,13 @@ NEW_LAWS = {
                 "controller.k_1": 5.0, "controller.sta_beta": 20.0, "controller.eso_bandwidth": 100.0},
 }
 PAPER_LAWS = {"PID": "pid", "DrSMC": "drsmc", "ARBFNN-CrSMC": "arbfnn"}
+# improvements of the ARBFNN law that control-laws.md suggests, as named variants on the paper's gains
+VARIANTS = {
+    "ARBFNN-zeta": {"controller.surface_variant": 1, "controller.zeta_pole": 5.0},  # relative degree one
+    "ARBFNN-fast-delta": {"controller.gamma_delta": 0.05},  # 20x faster lumped-uncertainty estimate
+    "ARBFNN-leakage": {"controller.leakage": 1, "controller.leakage_gain": 0.01},  # sigma-modification
+    "ARBFNN-tight-g": {"controller.g_min": 0.6, "controller.g_max": 2.5},  # better-conditioned g_hat
+}
 # the gain grids of the matched-smoothness search (on T1)
 SEARCH = {
     "PID": ("T1_pid", {"controller.kp": [50.0, 100.0, 200.0, 400.0], "controller.kd": [20.0, 50.0, 100.0, 200.0]}),
@@ -44,7 +54,7 @@ SEARCH = {
 
 
 def _settings(index: int, scenario: str, law: str, extra: dict) -> dict:
-    fixed = NEW_LAWS.get(law, {})
+    fixed = NEW_LAWS.get(law, VARIANTS.get(law, {}))
     return {"run": index, "sample": 0, "seed": 0, "scenario": scenario, "law_name": law, **fixed, **extra}
 
 
@@ -53,7 +63,7 @@ def table_runs() -> list[dict]:
     for table in (1, 2, 3, 4):
         for law, suffix in PAPER_LAWS.items():
             runs.append(_settings(len(runs), f"T{table}_{suffix}", law, {}))
-        for law in NEW_LAWS:
+        for law in [*NEW_LAWS, *VARIANTS]:
             runs.append(_settings(len(runs), f"T{table}_arbfnn", law, {}))
     return runs
 

@@ -144,5 +144,6 @@ def test_compare_runs_every_law_on_every_table(tmp_path, fmu_dir):
     done = hosmc("compare", "--out", tmp_path, "--fmu-dir", fmu_dir, "--workers", "2", "--no-search", timeout=600)
     assert done.returncode == 0, done.stderr
     table = pd.read_csv(tmp_path / "compare.csv")
-    assert len(table) == 24 and set(table["law"]) == {"PID", "DrSMC", "ARBFNN-CrSMC", "STA", "QC-HOSM", "ESO-STA"}
+    assert len(table) == 40 and {"PID", "DrSMC", "ARBFNN-CrSMC", "STA", "QC-HOSM", "ESO-STA", "ARBFNN-zeta",
+                                 "ARBFNN-leakage"} <= set(table["law"])
     assert (table["status"] == "ok").all() and (tmp_path / "tradeoff.png").stat().st_size > 10_000
