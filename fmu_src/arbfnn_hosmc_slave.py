@@ -13,6 +13,14 @@ from fmu_src.laws import ControllerError, ControlOutput, make_controller
 from fmu_src.parameters import R_MAX, default_values, parameter_specs, validate
 
 _ZERO_OUTPUT = ControlOutput(0.0, 0.0, 0.0, (0.0,) * R_MAX, 0.0, 0.0, 0.0, 0.0, False)
+_OUTPUTS = [("u", "Control input, held over the step (saturated to u_max)"),
+            ("e", "Tracking error e = y - y_d at the step's start"),
+            ("sigma", "Right-hand side of eq. 4: sigma = e^(n-1) + sum lambda_i e^(i) + lambda_I int e")] + \
+    [(f"s_{j}", f"Sliding variable s^({j}) (0 when j >= r)") for j in range(R_MAX)] + \
+    [("drive", "Variable the reaching law acts on: s^(r-1), or zeta"),
+     ("f_hat", "Estimated f: W_f' Psi (ARBFNN) or nominal f_n (DROSMC)"),
+     ("g_hat", "Estimated g: g_0 + W_g' Psi (ARBFNN) or g_n (DROSMC)"),
+     ("varsigma_hat", "Estimated lumped uncertainty (eq. 39), or the law's own estimate (v, ESO)")]
 
 
 class ArbfnnHosmc(HosmcSlave):
@@ -32,6 +40,7 @@ class ArbfnnHosmc(HosmcSlave):
         self._x = [0.0] * n
         self._yd = [0.0] * (n + 1)
         self._out = _ZERO_OUTPUT
+        self._published = [0.0] * len(_OUTPUTS)  # the outputs as floats, what get_real reads
         self._pending: dict[str, float] = {}
         self._failure: str | None = None
         self.controller = None
@@ -41,17 +50,8 @@ class ArbfnnHosmc(HosmcSlave):
             self._register_input(f"x[{i + 1}]", self._x, i, f"Measured state y^({i}) (d^{i}y/dt^{i})")
         for i in range(n + 1):
             self._register_input(f"yd[{i + 1}]", self._yd, i, f"Reference derivative y_d^({i})")
-        self._register_output("u", lambda o: o.u, "Control input, held over the step (saturated to u_max)")
-        self._register_output("e", lambda o: o.e, "Tracking error e = y - y_d at the step's start")
-        self._register_output("sigma", lambda o: o.sigma, "Right-hand side of eq. 4: sigma = e^(n-1) + "
-                                                           "sum lambda_i e^(i) + lambda_I int e")
-        for j in range(R_MAX):
-            self._register_output(f"s_{j}", lambda o, j=j: o.s[j] if j < len(o.s) else 0.0,
-                                  f"Sliding variable s^({j}) (0 when j >= r)")
-        self._register_output("drive", lambda o: o.drive, "Variable the reaching law acts on: s^(r-1), or zeta")
-        self._register_output("f_hat", lambda o: o.f_hat, "Estimated f: W_f' Psi (ARBFNN) or nominal f_n (DROSMC)")
-        self._register_output("g_hat", lambda o: o.g_hat, "Estimated g: g_0 + W_g' Psi (ARBFNN) or g_n (DROSMC)")
-        self._register_output("varsigma_hat", lambda o: o.varsigma_hat, "Estimated lumped uncertainty (eq. 39)")
+        for index, (name, description) in enumerate(_OUTPUTS):
+            self.register_slot(name, self._published, index, Fmi2Causality.output, description)
         self.register_variable(Boolean("saturated", causality=Fmi2Causality.output,
                                        variability=Fmi2Variability.discrete,
                                        description="True when u was clipped to +-u_max at the last step",
@@ -75,12 +75,12 @@ class ArbfnnHosmc(HosmcSlave):
         self.variable_meta[spec.name] = {"unit": spec.unit, "min": spec.min, "max": spec.max}
 
     def _register_input(self, name: str, store: list, index: int, description: str) -> None:
-        self.register_variable(Real(name, causality=Fmi2Causality.input, description=description,
-                                    getter=lambda: store[index], setter=lambda v: store.__setitem__(index, v)))
+        self.register_slot(name, store, index, Fmi2Causality.input, description)
 
-    def _register_output(self, name: str, read, description: str) -> None:
-        self.register_variable(Real(name, causality=Fmi2Causality.output, description=description,
-                                    getter=lambda: read(self._out)))
+    def _publish(self, out: ControlOutput) -> None:
+        self._out = out
+        s = out.s + (0.0,) * (R_MAX - len(out.s))
+        self._published[:] = (out.u, out.e, out.sigma, *s, out.drive, out.f_hat, out.g_hat, out.varsigma_hat)
 
     # --- FMI callbacks ------------------------------------------------------------------------------
 
@@ -110,7 +110,7 @@ class ArbfnnHosmc(HosmcSlave):
                                   f"{err.reason} (previous values kept)")
             self.params.update(changes)
         try:
-            self._out = self.controller.step(self._x, self._yd, step_size)
+            self._publish(self.controller.step(self._x, self._yd, step_size))
         except ControllerError as err:
             return self._fail(f"at t = {current_time:g} s: {err} (state and output kept from the last good step)")
         except (ArithmeticError, ValueError) as err:  # an overflow inside the law: refused like a bad input
@@ -131,7 +131,7 @@ class ArbfnnHosmc(HosmcSlave):
         self._yd[:] = state["yd"]
         out = dict(state["out"])
         out["s"] = tuple(out["s"])
-        self._out = ControlOutput(**out)
+        self._publish(ControlOutput(**out))
         self._failure = state["failure"]
         if state["controller"] is None:
             self.controller = None

@@ -7,37 +7,41 @@ up by value reference and fall back to pythonfmu's checks for anything else.
 """
 import json
 
-from pythonfmu import Fmi2Slave, Real
+from pythonfmu import Fmi2Causality, Fmi2Slave, Real
 from pythonfmu.enums import Fmi2Status
 
 
 class HosmcSlave(Fmi2Slave):
-    _real_get = None
-    _real_set = None
+    """Inputs and outputs live in plain lists ("slots"); get_real/set_real index them by value reference."""
 
-    def _index_reals(self) -> None:
-        reals = [v for v in self.vars.values() if isinstance(v, Real)]
-        self._real_get = {v.value_reference: v.getter for v in reals}
-        self._real_set = {v.value_reference: v.setter for v in reals if v.setter is not None}
+    def register_slot(self, name: str, store: list, index: int, causality: Fmi2Causality, description: str,
+                      **attributes) -> None:
+        """A Real input or output held in store[index]: registered for pythonfmu, and indexed for speed."""
+        writable = causality == Fmi2Causality.input
+        self.register_variable(Real(name, causality=causality, description=description,
+                                    getter=lambda: store[index],
+                                    setter=(lambda v: store.__setitem__(index, v)) if writable else None,
+                                    **attributes))
+        vr = len(self.vars) - 1
+        if "_read_slots" not in self.__dict__:
+            self._read_slots, self._write_slots = {}, {}
+        self._read_slots[vr] = (store, index)
+        if writable:
+            self._write_slots[vr] = (store, index)
 
     def get_real(self, vrs):
-        if self._real_get is None:
-            self._index_reals()
         try:
-            getters = self._real_get
-            return [getters[vr]() for vr in vrs]
-        except KeyError:
+            return [store[i] for store, i in map(self._read_slots.__getitem__, vrs)]
+        except (KeyError, AttributeError):  # parameters: pythonfmu's checked path
             return super().get_real(vrs)
 
     def set_real(self, vrs, values):
-        if self._real_set is None:
-            self._index_reals()
-        setters = self._real_set
-        if all(vr in setters for vr in vrs):
-            for vr, value in zip(vrs, values):
-                setters[vr](value)
-        else:
-            super().set_real(vrs, values)
+        try:
+            slots = [self._write_slots[vr] for vr in vrs]
+        except (KeyError, AttributeError):
+            return super().set_real(vrs, values)
+        for (store, i), value in zip(slots, values):
+            store[i] = value
 
     def _fail(self, message: str) -> bool:
         """Log an error naming this instance; the FMI front turns the call's status into fmi2Error."""

@@ -62,7 +62,7 @@ class CartPole(HosmcSlave):
         self.params = {name: default for name, default, *_ in PARAMETERS}
         self.variable_meta: dict[str, dict] = {}
         self._inputs = [0.0, 0.0, 0.0]
-        self._state = (0.0, 0.0, 0.0, 0.0)
+        self._state = [0.0, 0.0, 0.0, 0.0]  # changed in place: the output slots read it
         self._plant = CartPoleParams()
         self._failure: str | None = None
         self._dirty = True
@@ -74,13 +74,10 @@ class CartPole(HosmcSlave):
                 getter=lambda name=name: self.params[name], setter=lambda v, name=name: self._set_parameter(name, v)))
             self.variable_meta[name] = {"unit": unit, "min": low, "max": None}
         for i, (name, unit, description) in enumerate(INPUTS):
-            self.register_variable(Real(name, causality=Fmi2Causality.input, description=description,
-                                        getter=lambda i=i: self._inputs[i],
-                                        setter=lambda v, i=i: self._inputs.__setitem__(i, v)))
+            self.register_slot(name, self._inputs, i, Fmi2Causality.input, description)
             self.variable_meta[name] = {"unit": unit, "min": None, "max": None}
         for name, unit, index, description in OUTPUTS:
-            self.register_variable(Real(name, causality=Fmi2Causality.output, description=description,
-                                        getter=lambda index=index: self._state[index]))
+            self.register_slot(name, self._state, index, Fmi2Causality.output, description)
             self.variable_meta[name] = {"unit": unit, "min": None, "max": None}
         self.register_variable(Boolean("fallen", causality=Fmi2Causality.output,
                                        variability=Fmi2Variability.discrete,
@@ -105,7 +102,7 @@ class CartPole(HosmcSlave):
             self._failure = "; ".join(problems)
             return self._fail(self._failure)
         p = self.params
-        self._state = (p["x_0_m"], p["v_0_m_s"], p["theta_0_rad"], p["omega_0_rad_s"])
+        self._state[:] = (p["x_0_m"], p["v_0_m_s"], p["theta_0_rad"], p["omega_0_rad_s"])
         return True
 
     def do_step(self, current_time: float, step_size: float) -> bool:
@@ -134,7 +131,7 @@ class CartPole(HosmcSlave):
             if not math.isfinite(new[index]):
                 return self._fail(f"at t = {current_time:g} s: state {name} became {new[index]!r} "
                                   "(step refused, state kept from the last good step)")
-        self._state = new
+        self._state[:] = new
         return True
 
     def _get_fmu_state(self) -> dict:
@@ -144,6 +141,6 @@ class CartPole(HosmcSlave):
     def _restore_state(self, state: dict) -> None:
         self.params = dict(state["params"])
         self._inputs[:] = state["inputs"]
-        self._state = tuple(state["state"])
+        self._state[:] = [float(v) for v in state["state"]]
         self._failure = state["failure"]
         self._apply_parameters()
