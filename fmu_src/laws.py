@@ -322,7 +322,7 @@ class StaController(Controller):
         if not hasattr(self, "v_sta"):
             self.v_sta = 0.0
 
-    def _lumped_estimate(self, x, u_prev) -> float:
+    def _lumped_estimate(self, x) -> float:
         return self.model.f(x)
 
     def _gain(self, x) -> float:
@@ -330,7 +330,7 @@ class StaController(Controller):
 
     def _control(self, x, yd, e, s):
         drive, reaching = self._reaching(s, _root)
-        f_est, g_est = self._lumped_estimate(x, None), self._gain(x)
+        f_est, g_est = self._lumped_estimate(x), self._gain(x)
         u_raw = (self.surface.shared_term(e, s, yd[self.n]) - f_est - reaching - self.v_sta) / g_est
         return u_raw, drive, f_est, g_est, None
 
@@ -370,7 +370,7 @@ class EsoStaController(StaController):
             self.z_eso = [0.0] * (self.n + 1)
             self._eso_started = False
 
-    def _lumped_estimate(self, x, u_prev) -> float:
+    def _lumped_estimate(self, x) -> float:
         if not self._eso_started:  # start the observer on the first measurement, d = 0
             self.z_eso = list(x[: self.n]) + [0.0]
             self._eso_started = True
