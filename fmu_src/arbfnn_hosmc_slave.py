@@ -139,5 +139,5 @@ class ArbfnnHosmc(HosmcSlave):
             if self.controller is None:
                 self.controller = make_controller(self.n, self.params)
             else:
-                self.controller.retune({k: v for k, v in self.params.items()})
+                self.controller.retune(dict(self.params))
             self.controller.set_state(state["controller"])

@@ -84,6 +84,8 @@ class Controller:
         self.u_max = v["u_max"]
         self.g_min, self.g_max = v["g_min"], v["g_max"]
         self.model = nominal_model_from_values(v)
+        r, lc = self.r, v["zeta_pole"]  # (p + lambda_c)^(r-1) = sum c_i p^i, computed once, not per step
+        self.zeta_coefficients = [math.comb(r - 1, i) * lc ** (r - 1 - i) for i in range(r - 1)]
 
     def retune(self, values: Mapping[str, float]) -> None:
         """Apply changed tunable gains, keeping the state; refuses an invalid set as a whole."""
@@ -109,10 +111,8 @@ class Controller:
 
     def _zeta(self, s: Sequence[float]) -> tuple[float, float]:
         """zeta = s^(r-1) + sum c_i s^(i) and sum c_i s^(i+1), with (p + lambda_c)^(r-1) = sum c_i p^i."""
-        r, lc = self.r, self.values["zeta_pole"]
-        zeta, dz = s[r - 1], 0.0
-        for i in range(r - 1):
-            c = math.comb(r - 1, i) * lc ** (r - 1 - i)
+        zeta, dz = s[self.r - 1], 0.0
+        for i, c in enumerate(self.zeta_coefficients):
             zeta += c * s[i]
             dz += c * s[i + 1]
         return zeta, dz

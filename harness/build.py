@@ -34,6 +34,8 @@ UNITS = {
     "N": {"kg": 1, "m": 1, "s": -2}, "N.m": {"kg": 1, "m": 2, "s": -2},
     "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1}, "N.s/m": {"kg": 1, "s": -1},
 }
+_SOURCES = {CONTROLLER_NAME: (ROOT / "fmu_src", "arbfnn_hosmc_slave"),  # package, slave module
+            PLANT_NAME: (ROOT / "plant_fmu", "cart_pole_slave")}
 FRONT_SOURCE = Path(__file__).resolve().parent / "native" / "fmi2_front.c"
 _OPTIONS = dict(needsExecutionTool=False, canHandleVariableCommunicationStepSize=True,
                 canGetAndSetFMUstate=True, canSerializeFMUstate=True)
@@ -43,13 +45,12 @@ def build_controller(out_dir: Path, n: int = 2) -> Path:
     """DIR/ArbfnnHosmc.fmu for system order n (n fixes the number of x and yd ports)."""
     if n < 1:
         raise ValueError(f"--n must be at least 1, got {n}")
-    return _build(ROOT / "fmu_src", "arbfnn_hosmc_slave", out_dir / f"{CONTROLLER_NAME}.fmu", CONTROLLER_NAME,
-                  {"n": n})
+    return _build(*_SOURCES[CONTROLLER_NAME], out_dir / f"{CONTROLLER_NAME}.fmu", CONTROLLER_NAME, {"n": n})
 
 
 def build_plant(out_dir: Path) -> Path:
     """DIR/CartPole.fmu."""
-    return _build(ROOT / "plant_fmu", "cart_pole_slave", out_dir / f"{PLANT_NAME}.fmu", PLANT_NAME, {})
+    return _build(*_SOURCES[PLANT_NAME], out_dir / f"{PLANT_NAME}.fmu", PLANT_NAME, {})
 
 
 def build_all(out_dir: Path, n: int = 2) -> tuple[Path, Path]:
@@ -68,10 +69,9 @@ def _digest(package: Path, newargs: dict) -> tuple[list[Path], str]:
 
 def is_current(fmu: Path, n: int | None = None) -> bool:
     """Whether a built-in FMU was built from the sources as they are now (its slave module names the digest)."""
-    if fmu.name == f"{CONTROLLER_NAME}.fmu":
-        package, slave, newargs = ROOT / "fmu_src", "arbfnn_hosmc_slave", {"n": n or 2}
-    else:
-        package, slave, newargs = ROOT / "plant_fmu", "cart_pole_slave", {}
+    is_controller = fmu.name == f"{CONTROLLER_NAME}.fmu"
+    package, slave = _SOURCES[CONTROLLER_NAME if is_controller else PLANT_NAME]
+    newargs = {"n": n or 2} if is_controller else {}
     try:
         with zipfile.ZipFile(fmu) as archive:
             return f"resources/{slave}_{_digest(package, newargs)[1]}.py" in archive.namelist()

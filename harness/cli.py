@@ -10,6 +10,16 @@ from . import __version__
 from .errors import ScenarioError
 
 
+def _fmu_dir(args, default: Path | None) -> Path | None:
+    """--fmu-dir if given, else the command's default folder."""
+    return Path(args.fmu_dir) if args.fmu_dir else default
+
+
+def _add_fmu_dir(parser, default: str = "OUT/fmus") -> None:
+    parser.add_argument("--fmu-dir", help=f"where the built-in FMUs are (built there if missing or stale; "
+                                          f"default {default})")
+
+
 def _cmd_build(args) -> int:
     from .build import build_all
 
@@ -26,7 +36,7 @@ def _cmd_run(args) -> int:
     scenario = load_scenario(args.scenario)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    fmu_dir = Path(args.fmu_dir) if args.fmu_dir else out / "fmus"
+    fmu_dir = _fmu_dir(args, out / "fmus")
     if args.engine == "libcosim":
         from .cosim_engine import run_libcosim
         from .execution import RunResult
@@ -91,7 +101,7 @@ def _cmd_export_ssp(args) -> int:
 
     scenario = load_scenario(args.scenario)
     out = Path(args.out)
-    fmu_dir = Path(args.fmu_dir) if args.fmu_dir else out.parent / "fmus"
+    fmu_dir = _fmu_dir(args, out.parent / "fmus")
     print(write_ssp(scenario, fmu_paths(scenario, fmu_dir), out))
     return 0
 
@@ -102,7 +112,7 @@ def _cmd_sweep(args) -> int:
     sweep = load_sweep(args.sweep)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    frame = run_sweep(sweep, Path(args.fmu_dir) if args.fmu_dir else out / "fmus", workers=args.workers,
+    frame = run_sweep(sweep, _fmu_dir(args, out / "fmus"), workers=args.workers,
                       scheduler=args.scheduler, progress=not args.no_progress)
     frame.to_csv(out / "runs.csv", index=False)
     plots = plot_sweep(frame, sweep, out)
@@ -121,7 +131,7 @@ def _cmd_compare(args) -> int:
     from .compare import compare
 
     out = Path(args.out)
-    frame = compare(out, Path(args.fmu_dir) if args.fmu_dir else out / "fmus", workers=args.workers,
+    frame = compare(out, _fmu_dir(args, out / "fmus"), workers=args.workers,
                     search=not args.no_search)
     print(f"wrote {out / 'compare.csv'}, {out / 'tradeoff.png'}" + ("" if args.no_search else
                                                                  f", {out / 'matched.csv'}"))
@@ -131,7 +141,7 @@ def _cmd_compare(args) -> int:
 def _cmd_reproduce(args) -> int:
     from .reproduce import reproduce
 
-    frame = reproduce(Path(args.out), Path(args.fmu_dir) if args.fmu_dir else None, plots=not args.no_plots)
+    frame = reproduce(Path(args.out), _fmu_dir(args, None), plots=not args.no_plots)
     return 0 if bool(frame["completed"].all()) else 2
 
 
@@ -171,7 +181,7 @@ def make_parser() -> argparse.ArgumentParser:
                               "  hosmc run my_scenario.toml --out out/mine --fmu-dir fmus")
     p.add_argument("scenario", help="a scenario .toml file, or a built-in one by name (T1_arbfnn ... T4_pid)")
     p.add_argument("--out", required=True, help="folder for result.csv and metrics.json")
-    p.add_argument("--fmu-dir", help="where the built-in FMUs are (built there if missing; default OUT/fmus)")
+    _add_fmu_dir(p)
     p.add_argument("--progress", action="store_true", help="show the simulated time while running")
     p.add_argument("--real-time", action="store_true",
                    help="pace every step to the wall clock; report overruns and doStep latency percentiles")
@@ -189,7 +199,7 @@ def make_parser() -> argparse.ArgumentParser:
                               "  hosmc export-ssp my.toml --out my_ssp_folder --fmu-dir fmus")
     p.add_argument("scenario", help="a scenario .toml file or a built-in name")
     p.add_argument("--out", required=True, help="FILE.ssp (zipped) or a folder (unpacked SSP)")
-    p.add_argument("--fmu-dir", help="where the built-in FMUs are (built there if missing; default: beside OUT)")
+    _add_fmu_dir(p, "beside OUT")
     p.set_defaults(func=_cmd_export_ssp)
 
     p = sub.add_parser("sweep", help="parameter sweeps and Monte Carlo studies on Dask", formatter_class=formatter,
@@ -199,8 +209,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="folder for runs.csv and the PNG plots")
     p.add_argument("--workers", type=int, default=2, help="worker processes of the local Dask cluster (default 2)")
     p.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://HOST:8786")
-    p.add_argument("--fmu-dir", help="where the FMUs are (built there if missing; default OUT/fmus); a remote "
-                                     "cluster's workers must see the same path")
+    _add_fmu_dir(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_sweep)
 
@@ -208,14 +217,14 @@ def make_parser() -> argparse.ArgumentParser:
                        formatter_class=formatter, epilog="example:\n  hosmc compare --out compare --workers 2")
     p.add_argument("--out", required=True, help="folder for compare.csv, tradeoff.png, matched.csv")
     p.add_argument("--workers", type=int, default=2, help="Dask worker processes (default 2)")
-    p.add_argument("--fmu-dir", help="where the FMUs are (built there if missing; default OUT/fmus)")
+    _add_fmu_dir(p)
     p.add_argument("--no-search", action="store_true", help="skip the matched-smoothness gain search")
     p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser("reproduce", help="the paper's Tables 1-4 for PID, DrSMC and ARBFNN-CrSMC",
                        formatter_class=formatter, epilog="example:\n  hosmc reproduce --out results")
     p.add_argument("--out", required=True, help="folder for tables.csv and the PNG figures")
-    p.add_argument("--fmu-dir", help="where the FMUs are (built there if missing; default OUT/fmus)")
+    _add_fmu_dir(p)
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.set_defaults(func=_cmd_reproduce)
 

@@ -18,14 +18,11 @@ TABLE_COLUMNS = ["table", "algorithm", "ITAE", "IAE", "ISE", "tv_u_per_s", "rms_
                  "settling_time_s", "step_s", "horizon_s", "completed"]
 
 
-def run_table(table: int, fmu_dir: Path, step_size_s: float | None = None) -> tuple[list[dict], dict]:
+def run_table(table: int, fmu_dir: Path) -> tuple[list[dict], dict]:
     """The three runs of one table: their metric rows and their result frames by label."""
     rows, frames = [], {}
     for controller in CONTROLLERS:
         scenario = load_scenario(f"T{table}_{controller}")
-        if step_size_s is not None:
-            from dataclasses import replace
-            scenario = replace(scenario, run=replace(scenario.run, step_size_s=step_size_s))
         result = run_scenario(scenario, fmu_dir)
         m = scenario.metrics
         metrics = compute_metrics(result.frame, m.output, m.control, settle_band=m.settle_band) \

@@ -82,9 +82,7 @@ class Slave:
         try:
             return fn(*args)
         except FMICallException as err:
-            status = _STATUS[err.status] if 0 <= err.status < 6 else str(err.status)
-            detail = " | ".join(m for m in self.messages[-3:] if not m.startswith("[ok]"))
-            raise SimulationError(self.name, function, status, self.time_s, detail) from None
+            self._raise(function, err.status)
         except OSError as err:  # the library itself crashed or could not load
             raise SimulationError(self.name, function, "fatal", self.time_s, str(err)) from None
 
@@ -136,9 +134,10 @@ class Slave:
         self._in_arrays: dict[tuple, tuple] = {}
 
     def _raise(self, function: str, status: int) -> None:
+        """The SimulationError of a failed call, with the FMU's last messages as its detail."""
         label = _STATUS[status] if 0 <= status < 6 else str(status)
         detail = " | ".join(m for m in self.messages[-3:] if not m.startswith("[ok]"))
-        raise SimulationError(self.name, function, label, self.time_s, detail)
+        raise SimulationError(self.name, function, label, self.time_s, detail) from None
 
     def set_value(self, name: str, value) -> None:
         """Set one variable by name, with the setter its type needs."""

@@ -128,12 +128,8 @@ def test_an_instance_that_failed_can_be_reset_and_reused(controller_fmu):
             slave.do_step(0.0, 1e-3)
         except SimulationError:
             pass
-        fmu = slave._fmu
-        fmu.reset()  # back to the state after instantiation: parameters at their start values
-        fmu.setupExperiment(startTime=0.0)
-        fmu.enterInitializationMode()
-        fmu.exitInitializationMode()
-        slave._bind_hot_path()
+        slave.release()  # the instance is kept; the next instantiate resets it (fmi2Reset): start values again
+        slave.instantiate(0.0, 10.0, {})
         slave.set_real([slave.vr("x[1]")], [0.1])
         slave.do_step(0.0, 1e-3)
         after_reset = slave.read_outputs()
