@@ -6,9 +6,9 @@ returns False; nothing is raised across the FMI boundary (pythonfmu turns except
 """
 
 
-from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Variability, Integer, Real
+from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Variability, Integer, Real
 
-from fmu_src.slave_base import HosmcSlave
+from fmu_src.slave_base import HosmcSlave, fill, flag_slots, real_slots
 from fmu_src.laws import ControllerError, ControlOutput, make_controller
 from fmu_src.parameters import R_MAX, default_values, parameter_specs, validate
 
@@ -37,10 +37,11 @@ class ArbfnnHosmc(HosmcSlave):
         self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.001)
         self.params = default_values(n)
         self.variable_meta: dict[str, dict] = {}  # unit, min, max: copied into modelDescription.xml at build
-        self._x = [0.0] * n
-        self._yd = [0.0] * (n + 1)
+        self._x = real_slots(n)
+        self._yd = real_slots(n + 1)
         self._out = _ZERO_OUTPUT
-        self._published = [0.0] * len(_OUTPUTS)  # the outputs as floats, what get_real reads
+        self._published = real_slots(len(_OUTPUTS))  # the outputs as floats, what get_real reads
+        self._saturated = flag_slots(1)
         self._pending: dict[str, float] = {}
         self._failure: str | None = None
         self.controller = None
@@ -52,10 +53,7 @@ class ArbfnnHosmc(HosmcSlave):
             self._register_input(f"yd[{i + 1}]", self._yd, i, f"Reference derivative y_d^({i})")
         for index, (name, description) in enumerate(_OUTPUTS):
             self.register_slot(name, self._published, index, Fmi2Causality.output, description)
-        self.register_variable(Boolean("saturated", causality=Fmi2Causality.output,
-                                       variability=Fmi2Variability.discrete,
-                                       description="True when u was clipped to +-u_max at the last step",
-                                       getter=lambda: self._out.saturated))
+        self.register_flag("saturated", self._saturated, 0, "True when u was clipped to +-u_max at the last step")
 
     # --- registration -------------------------------------------------------------------------------
     def _register_parameter(self, spec) -> None:
@@ -80,7 +78,8 @@ class ArbfnnHosmc(HosmcSlave):
     def _publish(self, out: ControlOutput) -> None:
         self._out = out
         s = out.s + (0.0,) * (R_MAX - len(out.s))
-        self._published[:] = (out.u, out.e, out.sigma, *s, out.drive, out.f_hat, out.g_hat, out.varsigma_hat)
+        fill(self._published, (out.u, out.e, out.sigma, *s, out.drive, out.f_hat, out.g_hat, out.varsigma_hat))
+        self._saturated[0] = int(out.saturated)
 
     # --- FMI callbacks ------------------------------------------------------------------------------
 
@@ -127,8 +126,8 @@ class ArbfnnHosmc(HosmcSlave):
     def _restore_state(self, state: dict) -> None:
         self.params = dict(state["params"])
         self._pending = dict(state["pending"])
-        self._x[:] = state["x"]
-        self._yd[:] = state["yd"]
+        fill(self._x, state["x"])
+        fill(self._yd, state["yd"])
         out = dict(state["out"])
         out["s"] = tuple(out["s"])
         self._publish(ControlOutput(**out))

@@ -63,7 +63,8 @@ def _digest(package: Path, newargs: dict) -> tuple[list[Path], str]:
     shared = ROOT / "fmu_src" / "slave_base.py"  # both slaves derive from it; each FMU ships a copy
     sources = sorted(set(package.glob("*.py")) | {shared})
     digest = hashlib.sha256(repr(sorted(newargs.items())).encode()
-                            + b"".join(f.name.encode() + f.read_bytes() for f in sources)).hexdigest()[:10]
+                            + b"".join(f.name.encode() + f.read_bytes() for f in sources)
+                            + FRONT_SOURCE.read_bytes()).hexdigest()[:10]  # the front is built in too
     return sources, digest
 
 
@@ -113,7 +114,7 @@ def _build(package: Path, slave_module: str, dest: Path, class_name: str, newarg
     slave = getattr(importlib.import_module(f"{package.name}.{slave_module}"), class_name)(
         instance_name="metadata", **newargs)
     complete_model_description(fmu, slave.variable_meta)
-    install_front(fmu, class_name)
+    install_front(fmu, class_name, direct_slots=True)
     return fmu
 
 
@@ -157,8 +158,9 @@ def elf_symbols(binary: bytes, names: set[str]) -> dict[str, int]:
     return found
 
 
-def compile_front(model_identifier: str, out: Path, finalize_delta: int = 0) -> Path:
-    """Compile harness/native/fmi2_front.c for one FMU (it forwards to <id>_pythonfmu.so beside it)."""
+def compile_front(model_identifier: str, out: Path, finalize_delta: int = 0, direct_slots: bool = False) -> Path:
+    """Compile harness/native/fmi2_front.c for one FMU (it forwards to <id>_pythonfmu.so beside it);
+    direct_slots only for a slave that serves the slot table (fmu_src.slave_base.HosmcSlave)."""
     compiler = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
     if compiler is None:
         raise BuildError("no C compiler (gcc or cc) on PATH: the FMI front cannot be built")
@@ -171,15 +173,18 @@ def compile_front(model_identifier: str, out: Path, finalize_delta: int = 0) -> 
     cmd = [compiler, "-shared", "-fPIC", "-O2", "-o", str(out), str(FRONT_SOURCE), f"-I{py['include']}",
            f"-I{headers}", f'-DHOSMC_INNER="{model_identifier}_pythonfmu.so"',
            f'-DHOSMC_LIBPYTHON="{py["libpython"]}"', f'-DHOSMC_PYHOME="{py["home"]}"',
-           f'-DHOSMC_SITE="{py["site"]}"', f"-DHOSMC_FINALIZE_DELTA=({finalize_delta}L)", "-ldl"]
+           f'-DHOSMC_SITE="{py["site"]}"', f"-DHOSMC_FINALIZE_DELTA=({finalize_delta}L)", f"-DHOSMC_SLOT_TABLE={int(direct_slots)}", "-ldl"]
     done = subprocess.run(cmd, capture_output=True, text=True)
     if done.returncode != 0:
         raise BuildError(f"compiling the FMI front failed:\n{done.stderr}")
     return out
 
 
-def install_front(fmu: Path, model_identifier: str) -> None:
-    """Put the front in as binaries/linux64/<id>.so; pythonfmu's binary moves to <id>_pythonfmu.so."""
+def install_front(fmu: Path, model_identifier: str, direct_slots: bool = False) -> None:
+    """Put the front in as binaries/linux64/<id>.so; pythonfmu's binary moves to <id>_pythonfmu.so.
+
+    direct_slots: the slave is a HosmcSlave, whose inputs and outputs the front reads and writes itself.
+    """
     if not sys.platform.startswith("linux"):
         return  # the front is written for Linux; elsewhere the FMU keeps pythonfmu's binary alone
     inner = f"binaries/linux64/{model_identifier}.so"
@@ -191,7 +196,7 @@ def install_front(fmu: Path, model_identifier: str) -> None:
         print(f"warning: {inner} has no finalizePythonInterpreter symbol: processes that load this FMU may "
               "abort at exit (pythonfmu's defect)", file=sys.stderr)
     with tempfile.TemporaryDirectory(prefix="hosmc_front_") as tmp:
-        front = compile_front(model_identifier, Path(tmp) / "front.so", delta).read_bytes()
+        front = compile_front(model_identifier, Path(tmp) / "front.so", delta, direct_slots).read_bytes()
     entries[f"binaries/linux64/{model_identifier}_pythonfmu.so"] = entries.pop(inner)
     entries[inner] = front
     _write_zip(fmu, entries)

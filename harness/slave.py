@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import shutil
 import tempfile
-from ctypes import c_double, c_int, c_uint
+from ctypes import PYFUNCTYPE, c_double, c_int, c_size_t, c_uint, c_void_p, cast
 from pathlib import Path
 from typing import Sequence
 
@@ -117,20 +117,31 @@ class Slave:
         self._bind_hot_path()
 
     def _bind_hot_path(self) -> None:
-        """The per-step calls go straight to fmpy's ctypes functions with preallocated arrays.
+        """The per-step calls go straight to the FMU's functions with preallocated arguments.
 
         fmpy's wrapper around each FMI call (logging hooks, argument conversion) costs more than the
-        FMU's own work here; these calls keep its checks where they matter: any status but fmi2OK raises
-        the same SimulationError as before.
+        FMU's own work here. The value calls are bound without argument conversion and keep the GIL
+        (ctypes would release and take it back around each, for a call that with our FMI front never
+        enters Python); doStep keeps it too for a Python FMU, which needs it anyway. Any status but
+        fmi2OK raises the same SimulationError as before.
         """
-        dll, self._component = self._fmu.dll, self._fmu.component
-        self._raw_do_step, self._raw_set_real = dll.fmi2DoStep, dll.fmi2SetReal
-        self._raw_get_real, self._raw_get_boolean = dll.fmi2GetReal, dll.fmi2GetBoolean
+        dll, self._component = self._fmu.dll, c_void_p(self._fmu.component)
+        unconverted = PYFUNCTYPE(c_int)
+        self._raw_set_real = unconverted(cast(dll.fmi2SetReal, c_void_p).value)
+        self._raw_get_real = unconverted(cast(dll.fmi2GetReal, c_void_p).value)
+        self._raw_get_boolean = unconverted(cast(dll.fmi2GetBoolean, c_void_p).value)
+        if (self.model.generationTool or "").startswith("PythonFMU"):
+            self._raw_do_step = PYFUNCTYPE(c_int, c_void_p, c_double, c_double, c_int)(
+                cast(dll.fmi2DoStep, c_void_p).value)
+        else:  # a compiled FMU: other Python threads may run while it steps
+            self._raw_do_step = dll.fmi2DoStep
         n_real, n_bool = len(self._out_real_vrs), len(self._out_bool_vrs)
         self._real_vr_array = (c_uint * n_real)(*self._out_real_vrs)
         self._real_values = (c_double * n_real)()
+        self._real_count = c_size_t(n_real)
         self._bool_vr_array = (c_uint * n_bool)(*self._out_bool_vrs)
         self._bool_values = (c_int * n_bool)()
+        self._bool_count = c_size_t(n_bool)
         self._in_arrays: dict[tuple, tuple] = {}
 
     def _raise(self, function: str, status: int) -> None:
@@ -154,11 +165,11 @@ class Slave:
         key = tuple(vrs)
         arrays = self._in_arrays.get(key)
         if arrays is None:
-            arrays = self._in_arrays[key] = ((c_uint * len(vrs))(*vrs), (c_double * len(vrs))())
+            arrays = self._in_arrays[key] = ((c_uint * len(vrs))(*vrs), (c_double * len(vrs))(), c_size_t(len(vrs)))
         if len(values) != len(vrs):
             raise ValueError(f"{self.name}: {len(vrs)} value references but {len(values)} values")
         arrays[1][:] = values
-        status = self._raw_set_real(self._component, arrays[0], len(vrs), arrays[1])
+        status = self._raw_set_real(self._component, arrays[0], arrays[2], arrays[1])
         if status:
             self._raise("fmi2SetReal", status)
 
@@ -172,13 +183,12 @@ class Slave:
         """Every output, Real ones first then Boolean ones (as 0.0 / 1.0), in the order of `outputs`."""
         values = []
         if self._out_real_vrs:
-            status = self._raw_get_real(self._component, self._real_vr_array, len(self._real_vr_array),
-                                        self._real_values)
+            status = self._raw_get_real(self._component, self._real_vr_array, self._real_count, self._real_values)
             if status:
                 self._raise("fmi2GetReal", status)
             values = self._real_values[:]
         if self._out_bool_vrs:
-            status = self._raw_get_boolean(self._component, self._bool_vr_array, len(self._bool_vr_array),
+            status = self._raw_get_boolean(self._component, self._bool_vr_array, self._bool_count,
                                            self._bool_values)
             if status:
                 self._raise("fmi2GetBoolean", status)

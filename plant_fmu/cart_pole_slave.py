@@ -6,9 +6,9 @@ max_internal_step_s, so any (variable) communication step works.
 
 import math
 
-from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Variability, Real
+from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Variability, Real
 
-from fmu_src.slave_base import HosmcSlave
+from fmu_src.slave_base import HosmcSlave, fill, flag_slots, real_slots
 from plant_fmu.dynamics import CartPoleParams, rk4_advance
 
 # name, default, unit, min, min exclusive, description
@@ -61,8 +61,9 @@ class CartPole(HosmcSlave):
         self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.001)
         self.params = {name: default for name, default, *_ in PARAMETERS}
         self.variable_meta: dict[str, dict] = {}
-        self._inputs = [0.0, 0.0, 0.0]
-        self._state = [0.0, 0.0, 0.0, 0.0]  # changed in place: the output slots read it
+        self._inputs = real_slots(len(INPUTS))
+        self._state = real_slots(4)  # changed in place: the output slots read it
+        self._fallen = flag_slots(1)
         self._plant = CartPoleParams()
         self._failure: str | None = None
         self._dirty = True
@@ -79,14 +80,16 @@ class CartPole(HosmcSlave):
         for name, unit, index, description in OUTPUTS:
             self.register_slot(name, self._state, index, Fmi2Causality.output, description)
             self.variable_meta[name] = {"unit": unit, "min": None, "max": None}
-        self.register_variable(Boolean("fallen", causality=Fmi2Causality.output,
-                                       variability=Fmi2Variability.discrete,
-                                       description="True when the angle magnitude exceeds fall_limit_rad",
-                                       getter=lambda: abs(self._state[2]) > self.params["fall_limit_rad"]))
+        self.register_flag("fallen", self._fallen, 0, "True when the angle magnitude exceeds fall_limit_rad")
 
     def _set_parameter(self, name: str, value: float) -> None:
         self.params[name] = value
         self._dirty = True  # checked and applied at the next exitInitializationMode or doStep
+        self._update_fallen()
+
+    def _update_fallen(self) -> None:
+        """The 'fallen' output follows the state and fall_limit_rad (a NaN limit counts as not fallen)."""
+        self._fallen[0] = int(abs(self._state[2]) > self.params["fall_limit_rad"])
 
 
     def _apply_parameters(self) -> list[str]:
@@ -102,7 +105,8 @@ class CartPole(HosmcSlave):
             self._failure = "; ".join(problems)
             return self._fail(self._failure)
         p = self.params
-        self._state[:] = (p["x_0_m"], p["v_0_m_s"], p["theta_0_rad"], p["omega_0_rad_s"])
+        fill(self._state, (p["x_0_m"], p["v_0_m_s"], p["theta_0_rad"], p["omega_0_rad_s"]))
+        self._update_fallen()
         return True
 
     def do_step(self, current_time: float, step_size: float) -> bool:
@@ -131,7 +135,8 @@ class CartPole(HosmcSlave):
             if not math.isfinite(new[index]):
                 return self._fail(f"at t = {current_time:g} s: state {name} became {new[index]!r} "
                                   "(step refused, state kept from the last good step)")
-        self._state[:] = new
+        fill(self._state, new)
+        self._update_fallen()
         return True
 
     def _get_fmu_state(self) -> dict:
@@ -140,7 +145,8 @@ class CartPole(HosmcSlave):
 
     def _restore_state(self, state: dict) -> None:
         self.params = dict(state["params"])
-        self._inputs[:] = state["inputs"]
-        self._state[:] = [float(v) for v in state["state"]]
+        fill(self._inputs, state["inputs"])
+        fill(self._state, state["state"])
         self._failure = state["failure"]
         self._apply_parameters()
+        self._update_fallen()

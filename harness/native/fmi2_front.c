@@ -15,13 +15,25 @@
  *      dlclose cannot unload: it has unique symbols) releases its static std::shared_ptr<PyState> twice at
  *      process exit, once in the C++ static destructor and again in that ELF destructor: a double free that
  *      aborts the process intermittently ("free(): corrupted unsorted chunks"), in every kind of host;
- *   4. after fmi2Fatal an instance is not called again (pythonfmu may have freed it): calls return fatal.
+ *   4. after fmi2Fatal an instance is not called again (pythonfmu may have freed it): calls return fatal;
+ *   5. direct slots: fmi2SetReal of inputs and fmi2GetReal/fmi2GetBoolean of outputs read and write the
+ *      slave's C arrays themselves, without entering Python. Right after instantiation and reset, the front
+ *      asks the slave for the Real at HOSMC_SLOT_TABLE_VR (in no model description); the answer is the
+ *      address of its slot table (fmu_src/slave_base.py). A call that names anything else (a parameter, a
+ *      local) goes to pythonfmu whole, which reads the same storage. HOSMC_DIRECT_SLOTS=0 in the
+ *      environment turns this off (every call through pythonfmu, for comparison). Built in only when
+ *      HOSMC_SLOT_TABLE is 1: a plain pythonfmu slave would raise on that value reference;
+ *   6. direct step: with the slot table comes the slave's step function, which fmi2DoStep calls itself
+ *      (holding the GIL, as pythonfmu does). Its result says whether the step was refused or raised and
+ *      whether messages wait in the slave's log queue; if they do, an empty fmi2GetReal through pythonfmu
+ *      delivers them (to the logger, and to the status of this call).
  * It compiles against the Python headers of the interpreter that builds the FMU and links nothing but libdl.
  */
 #define _GNU_SOURCE
 #include <Python.h>
 #include <dlfcn.h>
 #include <stdarg.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -30,6 +42,10 @@
 
 #if !defined(HOSMC_INNER) || !defined(HOSMC_LIBPYTHON) || !defined(HOSMC_PYHOME) || !defined(HOSMC_SITE)
 #error "define HOSMC_INNER, HOSMC_LIBPYTHON, HOSMC_PYHOME and HOSMC_SITE"
+#endif
+
+#ifndef HOSMC_SLOT_TABLE
+#define HOSMC_SLOT_TABLE 0 /* 1: the slave serves a slot table (a plain pythonfmu slave would raise) */
 #endif
 
 #ifndef HOSMC_FINALIZE_DELTA
@@ -50,6 +66,21 @@ FMI2_FUNCTIONS(DECLARE)
 static void *inner_library = NULL;
 static int live_instances = 0;
 
+#define HOSMC_SLOT_TABLE_VR 0x7FFFFF00u
+#define HOSMC_SLOT_TABLE_MAGIC 0x484F534D
+#define HOSMC_SLOT_TABLE_VERSION 2
+#define HOSMC_STEP_LOGGED 1
+#define HOSMC_STEP_REFUSED 2
+#define HOSMC_STEP_RAISED 4
+#define HOSMC_MAX_SLOT_VR (1u << 20)
+enum { SLOT_NONE = 0, SLOT_REAL, SLOT_BOOLEAN };
+
+typedef struct {
+    void *address;          /* a double (Real) or an int (Boolean) inside the slave's array */
+    unsigned char kind;     /* SLOT_NONE: this value reference goes through pythonfmu */
+    unsigned char writable; /* inputs */
+} Slot;
+
 typedef struct {
     fmi2Component inner;
     fmi2CallbackFunctions host;  /* what the importer gave us */
@@ -57,8 +88,26 @@ typedef struct {
     fmi2String name;
     fmi2Status worst;            /* worst status logged during the current call */
     int logging_on;
+    int quiet;                   /* the front's own probe: record the status, tell the host nothing */
     int dead;                    /* pythonfmu answered fmi2Fatal: do not call it again */
+    int inner_alive;             /* the fatal status was the front's own: pythonfmu's instance still exists */
+    Slot *slots;                 /* indexed by value reference; NULL: every call through pythonfmu */
+    size_t slot_count;
+    PyObject *slave, *step;      /* borrowed: the slave and its class's _direct_step; NULL: via pythonfmu */
+    fmi2Real last_successful_time;
 } Front;
+
+/* The Python C API, resolved at load time from the process (a Python host, or the libpython we loaded) */
+static struct {
+    PyGILState_STATE (*ensure)(void);
+    void (*release)(PyGILState_STATE);
+    PyObject *(*from_double)(double);
+    PyObject *(*call)(PyObject *, ...);
+    long (*as_long)(PyObject *);
+    void (*decref)(PyObject *);
+    PyObject *(*occurred)(void);
+    void (*clear)(void);
+} py;
 
 /* ---- loading ----------------------------------------------------------------------------------- */
 
@@ -121,6 +170,17 @@ static int load_inner(char *error, size_t size) {
     inner_library = dlopen(path, RTLD_NOW | RTLD_LOCAL);
     if (!inner_library) { snprintf(error, size, "cannot load %s: %s", path, dlerror()); return 0; }
     const char *missing = NULL;
+#define RESOLVE_PY(field, symbol) \
+    py.field = dlsym(RTLD_DEFAULT, symbol); \
+    if (!py.field && !missing) missing = symbol;
+    RESOLVE_PY(ensure, "PyGILState_Ensure") RESOLVE_PY(release, "PyGILState_Release")
+    RESOLVE_PY(from_double, "PyFloat_FromDouble") RESOLVE_PY(call, "PyObject_CallFunctionObjArgs")
+    RESOLVE_PY(as_long, "PyLong_AsLong") RESOLVE_PY(decref, "Py_DecRef") RESOLVE_PY(occurred, "PyErr_Occurred")
+    RESOLVE_PY(clear, "PyErr_Clear")
+    if (missing) {
+        snprintf(error, size, "libpython lacks %s", missing);
+        return 0;
+    }
 #define RESOLVE(name)                                                                   \
     inner_##name = (fmi2##name##TYPE *)dlsym(inner_library, "fmi2" #name);              \
     if (!inner_##name && !missing) missing = "fmi2" #name;
@@ -140,7 +200,7 @@ static void front_logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2
                          fmi2String category, fmi2String message, ...) {
     Front *f = (Front *)env;
     if (status > f->worst) f->worst = status;
-    if (!f->host.logger || (!f->logging_on && status < fmi2Warning)) return;
+    if (f->quiet || !f->host.logger || (!f->logging_on && status < fmi2Warning)) return;
     char text[8192], escaped[16384];
     va_list args;
     va_start(args, message);
@@ -176,6 +236,96 @@ static fmi2Status settle(Front *f, fmi2Status status) {
         return settle(f_, inner_##name(f_->inner));              \
     } while (0)
 
+/* ---- direct slots ----------------------------------------------------------------------------- */
+
+static void unbind_slots(Front *f) {
+    free(f->slots);
+    f->slots = NULL;
+    f->slot_count = 0;
+    f->slave = f->step = NULL;
+}
+
+/* Read the slave's slot table; on anything unexpected, keep every call on pythonfmu's path. */
+static void bind_slots(Front *f) {
+    unbind_slots(f);
+    const char *setting = getenv("HOSMC_DIRECT_SLOTS");
+    if (!HOSMC_SLOT_TABLE || (setting && strcmp(setting, "0") == 0)) return;
+    fmi2ValueReference vr = HOSMC_SLOT_TABLE_VR;
+    fmi2Real address = 0.0;
+    f->quiet = 1;
+    f->worst = fmi2OK;
+    fmi2Status status = inner_GetReal(f->inner, &vr, 1, &address);
+    f->quiet = 0;
+    if (status != fmi2OK || f->worst != fmi2OK || !(address > 0.0) || address >= 9007199254740992.0) return;
+    const double *table = (const double *)(uintptr_t)address;
+    if (table[0] != HOSMC_SLOT_TABLE_MAGIC || table[1] != HOSMC_SLOT_TABLE_VERSION) return;
+    double count = table[2], slave = table[3], step = table[4];
+    if (!(count >= 0.0 && count <= HOSMC_MAX_SLOT_VR) || !(slave > 0.0) || !(step > 0.0)) return;
+    size_t n = (size_t)count, top = 0;
+    for (size_t i = 0; i < n; i++) {
+        const double *row = table + 5 + 4 * i;
+        if (!(row[0] >= 0.0 && row[0] < HOSMC_MAX_SLOT_VR && row[3] > 0.0)) return;
+        if ((size_t)row[0] + 1 > top) top = (size_t)row[0] + 1;
+    }
+    Slot *slots = (Slot *)calloc(top ? top : 1, sizeof(Slot));
+    if (!slots) return;
+    for (size_t i = 0; i < n; i++) {
+        const double *row = table + 5 + 4 * i;
+        Slot *slot = &slots[(size_t)row[0]];
+        slot->kind = row[1] == 0.0 ? SLOT_REAL : row[1] == 1.0 ? SLOT_BOOLEAN : SLOT_NONE;
+        slot->writable = row[2] != 0.0;
+        slot->address = (void *)(uintptr_t)row[3];
+    }
+    f->slots = slots;
+    f->slot_count = top;
+    f->slave = (PyObject *)(uintptr_t)slave;
+    f->step = (PyObject *)(uintptr_t)step;
+}
+
+/* fmi2DoStep through the slave's step method (item 6 above). */
+static fmi2Status direct_step(Front *f, fmi2Real t, fmi2Real h) {
+    PyGILState_STATE gil = py.ensure();
+    PyObject *t_obj = py.from_double(t), *h_obj = py.from_double(h), *result = NULL;
+    if (t_obj && h_obj) result = py.call(f->step, f->slave, t_obj, h_obj, NULL);
+    long code = result ? py.as_long(result) : HOSMC_STEP_RAISED;
+    if (py.occurred()) { /* the method lets no Exception out; anything else (a SystemExit, say) ends here */
+        py.clear();
+        code = HOSMC_STEP_RAISED;
+    }
+    if (result) py.decref(result);
+    if (t_obj) py.decref(t_obj);
+    if (h_obj) py.decref(h_obj);
+    py.release(gil);
+    f->worst = fmi2OK;
+    if (code & HOSMC_STEP_LOGGED) { /* pythonfmu delivers the queued messages at the end of any call */
+        fmi2ValueReference none = 0;
+        fmi2Real ignored = 0.0;
+        inner_GetReal(f->inner, &none, 0, &ignored);
+    }
+    if (code & HOSMC_STEP_RAISED) {
+        if (!(code & HOSMC_STEP_LOGGED) && f->host.logger)
+            f->host.logger(f->host.componentEnvironment, f->name, fmi2Fatal, "logStatusFatal",
+                           "doStep failed in Python and left no message");
+        f->dead = f->inner_alive = 1;
+        return fmi2Fatal;
+    }
+    if (code & HOSMC_STEP_REFUSED) return settle(f, fmi2Discard);
+    f->last_successful_time = t + h;
+    return settle(f, fmi2OK);
+}
+
+/* True when every value reference of the call is a slot of this kind (and writable, for a set). */
+static int direct(const Front *f, const fmi2ValueReference vr[], size_t n, const void *values, int kind,
+                  int write) {
+    if (!f || f->dead || !f->slots || n == 0 || !vr || !values) return 0;
+    for (size_t i = 0; i < n; i++) {
+        if (vr[i] >= f->slot_count) return 0;
+        const Slot *slot = &f->slots[vr[i]];
+        if (slot->kind != kind || (write && !slot->writable)) return 0;
+    }
+    return 1;
+}
+
 /* ---- the FMI 2.0 API ---------------------------------------------------------------------------- */
 
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
@@ -206,13 +356,15 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
         return NULL;
     }
     live_instances++;
+    bind_slots(f);
     return f;
 }
 
 void fmi2FreeInstance(fmi2Component c) {
     Front *f = (Front *)c;
     if (!f) return;
-    if (!f->dead) inner_FreeInstance(f->inner);
+    if (!f->dead || f->inner_alive) inner_FreeInstance(f->inner);
+    unbind_slots(f);
     free(f);
     if (--live_instances == 0 && inner_library) { /* nothing of pythonfmu's state lives on to the exit */
 #if HOSMC_FINALIZE_DELTA != 0
@@ -231,25 +383,49 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const 
 }
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tol_defined, fmi2Real tol, fmi2Real start,
                                fmi2Boolean stop_defined, fmi2Real stop) {
+    if (c) ((Front *)c)->last_successful_time = start;
     FORWARD(SetupExperiment, tol_defined, tol, start, stop_defined, stop);
 }
 fmi2Status fmi2EnterInitializationMode(fmi2Component c) { FORWARD0(EnterInitializationMode); }
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) { FORWARD0(ExitInitializationMode); }
 fmi2Status fmi2Terminate(fmi2Component c) { FORWARD0(Terminate); }
-fmi2Status fmi2Reset(fmi2Component c) { FORWARD0(Reset); }
+fmi2Status fmi2Reset(fmi2Component c) { /* pythonfmu makes a new slave: its slots are elsewhere */
+    Front *f = (Front *)c;
+    if (!f || f->dead) return fmi2Fatal;
+    unbind_slots(f);
+    f->worst = fmi2OK;
+    fmi2Status status = settle(f, inner_Reset(f->inner));
+    if (status <= fmi2Warning) bind_slots(f);
+    return status;
+}
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]) {
+    Front *f = (Front *)c;
+    if (direct(f, vr, n, v, SLOT_REAL, 0)) {
+        for (size_t i = 0; i < n; i++) v[i] = *(const double *)f->slots[vr[i]].address;
+        return fmi2OK;
+    }
     FORWARD(GetReal, vr, n, v);
 }
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]) {
     FORWARD(GetInteger, vr, n, v);
 }
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]) {
+    Front *f = (Front *)c;
+    if (direct(f, vr, n, v, SLOT_BOOLEAN, 0)) {
+        for (size_t i = 0; i < n; i++) v[i] = *(const int *)f->slots[vr[i]].address ? fmi2True : fmi2False;
+        return fmi2OK;
+    }
     FORWARD(GetBoolean, vr, n, v);
 }
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]) {
     FORWARD(GetString, vr, n, v);
 }
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]) {
+    Front *f = (Front *)c;
+    if (direct(f, vr, n, v, SLOT_REAL, 1)) {
+        for (size_t i = 0; i < n; i++) *(double *)f->slots[vr[i]].address = v[i];
+        return fmi2OK;
+    }
     FORWARD(SetReal, vr, n, v);
 }
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]) {
@@ -286,11 +462,20 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
     FORWARD(GetRealOutputDerivatives, vr, n, order, v);
 }
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_prior) {
+    Front *f = (Front *)c;
+    if (f && !f->dead && f->step) return direct_step(f, t, h);
     FORWARD(DoStep, t, h, no_prior);
 }
 fmi2Status fmi2CancelStep(fmi2Component c) { FORWARD0(CancelStep); }
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Status *v) { FORWARD(GetStatus, k, v); }
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *v) { FORWARD(GetRealStatus, k, v); }
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *v) {
+    Front *f = (Front *)c; /* pythonfmu did not see the steps the front made itself */
+    if (f && !f->dead && f->step && k == fmi2LastSuccessfulTime && v) {
+        *v = f->last_successful_time;
+        return fmi2OK;
+    }
+    FORWARD(GetRealStatus, k, v);
+}
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind k, fmi2Integer *v) {
     FORWARD(GetIntegerStatus, k, v);
 }
