@@ -21,6 +21,8 @@ from .parameters import (LAW_ARBFNN, LAW_DROSMC, LAW_ESO_STA, LAW_PID, LAW_QC, L
 from .rbf import RbfLayer
 from .surface import SlidingSurface
 
+_add = np.add.reduce  # what ndarray.sum() calls, without its Python-level wrapper: the same sum, 0.4 us sooner
+
 
 class ControllerError(ValueError):
     """An input, parameter or internal state the controller refuses; `variable` names the culprit."""
@@ -233,7 +235,10 @@ class ArbfnnController(Controller):
             rate = h * self.leakage_gain * (abs(drive) if self.leakage == LEAKAGE_E else 1.0)
             weights -= rate * self.weights
             vh -= rate * self.varsigma_hat
-        weights[1] = self._project(weights[1])
+        row = weights[1]
+        projected = self._project(row)
+        if projected is not row:  # scaled back: copy it in (untouched, it is already there)
+            weights[1] = projected
         return (weights, vh)
 
     def _project(self, w_g: np.ndarray) -> np.ndarray:
@@ -243,7 +248,7 @@ class ArbfnnController(Controller):
         weights; scaling each part back to its bound keeps the whole set inside, for every x.
         """
         room_up, room_down = self.g_max - self.g_prior, self.g_min - self.g_prior
-        total, size = float(w_g.sum()), float(np.abs(w_g).sum())
+        total, size = float(_add(w_g)), float(_add(np.abs(w_g)))
         pos, neg = 0.5 * (size + total), 0.5 * (total - size)  # the sums of the positive and negative parts
         if pos > room_up or neg < room_down:
             w_g = w_g.copy()
@@ -254,7 +259,7 @@ class ArbfnnController(Controller):
         return w_g
 
     def _adapted_check(self, adapted) -> float:
-        return float(adapted[0].sum()) + adapted[1]
+        return float(_add(adapted[0], None)) + adapted[1]
 
     def _commit(self, adapted) -> None:
         self.weights, self.varsigma_hat = adapted

@@ -6,6 +6,7 @@ the rows recorded so far are kept in the RunResult, with the reason it stopped.
 """
 from __future__ import annotations
 
+import gc
 import signal
 import threading
 import time
@@ -76,9 +77,13 @@ class Execution:
         self._sources: list[list[tuple[int, int] | None]] = [[] for _ in self.slaves]
         self._base: list[list[float]] = [[] for _ in self.slaves]  # value of unconnected inputs
         self._offset: list[list[float]] = [[] for _ in self.slaves]
-        self._applied: list[list[float]] = [[] for _ in self.slaves]
+        self._applied: list[list[float]] = [[] for _ in self.slaves]  # replaced, never changed in place
         self._slot: dict[str, tuple[int, int]] = {}
-        self._outputs: list[list[float]] = [[] for _ in self.slaves]
+        self._outputs: list[list[float]] = [[] for _ in self.slaves]  # replaced, never changed in place
+        self._offsets_set: list[tuple[int, int]] = []  # slots given an offset this step (reset at the next)
+        self._senders: list = []  # per slave: send(values) for its driven inputs (bound at each run)
+        self._step_h: list[float] = []
+        self._orders: dict[tuple, list[int]] = {}
         self._wired = False
 
     # --- wiring ------------------------------------------------------------------------------------
@@ -144,6 +149,7 @@ class Execution:
     def add_input(self, qualified: str, value: float) -> None:
         si, j = self._slot[qualified]
         self._offset[si][j] += value
+        self._offsets_set.append((si, j))
 
     def set_parameter(self, qualified: str, value) -> None:
         si, variable = self._resolve(qualified)
@@ -151,25 +157,27 @@ class Execution:
 
     # --- what algorithms call ------------------------------------------------------------------------
     def step_order(self, order: Sequence[str] | None) -> list[int]:
-        return [self.index[name] for name in order] if order else list(range(len(self.slaves)))
+        key = tuple(order or ())
+        if key not in self._orders:
+            self._orders[key] = [self.index[name] for name in order] if order else list(range(len(self.slaves)))
+        return self._orders[key]
 
     def transfer(self, si: int) -> None:
         """Hand slave si its inputs: connected ones from the latest outputs, plus every offset."""
-        values = self._applied[si]
-        for j, source in enumerate(self._sources[si]):
-            base = self._outputs[source[0]][source[1]] if source is not None else self._base[si][j]
-            values[j] = base + self._offset[si][j]
-        self.slaves[si].set_real(self._input_vrs[si], values)
+        outputs = self._outputs
+        self._applied[si] = values = [(outputs[source[0]][source[1]] if source is not None else base) + offset
+                                      for source, base, offset in zip(self._sources[si], self._base[si],
+                                                                      self._offset[si])]
+        self._senders[si](values)
 
     def advance(self, si: int, t: float) -> None:
         slave = self.slaves[si]
-        h = self.step_size_s * self.decimation[si]
         if self.timing:
             start = time.perf_counter()
-            slave.do_step(t, h)
+            slave.do_step(t, self._step_h[si])
             self.step_times_s[slave.name].append(time.perf_counter() - start)
         else:
-            slave.do_step(t, h)
+            slave.do_step(t, self._step_h[si])
 
     def refresh(self, si: int) -> None:
         self._outputs[si] = self.slaves[si].read_outputs()
@@ -187,6 +195,11 @@ class Execution:
     def input_values(self) -> list[float]:
         return [v for values in self._applied for v in values]
 
+    def snapshot(self) -> tuple[tuple, tuple]:
+        """The latest outputs and applied inputs, per slave: lists that are replaced, never changed, so a
+        recorder may keep them as they are (cheaper than copying every value at every step)."""
+        return tuple(self._outputs), tuple(self._applied)
+
     # --- running -------------------------------------------------------------------------------------
     def run(self, stop_time_s: float, parameters: dict[str, dict] | None = None, keep_instances: bool = False
             ) -> RunResult:
@@ -202,6 +215,9 @@ class Execution:
         start = time.perf_counter()
         interrupted = []  # Ctrl-C is taken at the next step boundary, never inside an FMU's Python code
         previous = None
+        frozen = gc.get_freeze_count() == 0  # (a caller's own freeze is left alone)
+        if frozen:  # the cyclic collector scans only what the run allocates, not the whole heap again and
+            gc.freeze()  # again as the results grow: 5 % of the loop, and its pauses, gone (README)
         if threading.current_thread() is threading.main_thread():
             previous = signal.signal(signal.SIGINT, lambda signum, frame: interrupted.append(signum))
         try:
@@ -209,6 +225,8 @@ class Execution:
             for slave in self.slaves:
                 self.time_s = self.start_time_s
                 slave.instantiate(self.start_time_s, stop_time_s, (parameters or {}).get(slave.name, {}))
+            self._senders = [slave.input_sender(vrs) for slave, vrs in zip(self.slaves, self._input_vrs)]
+            self._step_h = [self.step_size_s * d for d in self.decimation]
             for si in range(len(self.slaves)):
                 self.refresh(si)
             for observer in self.observers:
@@ -218,9 +236,10 @@ class Execution:
                 self.time_s = t
                 if interrupted:
                     raise KeyboardInterrupt(f"interrupted (Ctrl-C) at t = {t:.6g} s")
-                for offsets in self._offset:
-                    if any(offsets):
-                        offsets[:] = [0.0] * len(offsets)
+                if self._offsets_set:
+                    for si, j in self._offsets_set:
+                        self._offset[si][j] = 0.0
+                    self._offsets_set.clear()
                 for m in self.manipulators:
                     m.step_commencing(self, t)
                 self.algorithm.step(self, k, t)
@@ -231,6 +250,8 @@ class Execution:
         except (SimulationError, KeyboardInterrupt) as err:
             failure, stopped_at = err, self.time_s
         finally:
+            if frozen:
+                gc.unfreeze()
             if previous is not None:
                 signal.signal(signal.SIGINT, previous)
             for slave in self.slaves:

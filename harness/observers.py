@@ -5,6 +5,7 @@ import sys
 import time
 from typing import Callable, Mapping
 
+import numpy as np
 import pandas as pd
 
 
@@ -13,28 +14,37 @@ class Recorder:
 
     Row k holds the outputs at t_k and the inputs that were held over the step that ended at t_k (for the
     row at t_0: the values after initialization). `signals` add columns computed from the row's time (the
-    reference, for instance).
+    reference, for instance). Each step keeps the Execution's snapshot as it is (a few references); the
+    table is assembled once, in `to_pandas`, so recording costs the loop almost nothing.
     """
 
     def __init__(self, signals: Mapping[str, Callable[[float], float]] | None = None):
         self.signals = dict(signals or {})
         self.columns: list[str] = []
-        self.rows: list[list[float]] = []
+        self.times: list[float] = []
+        self.snapshots: list[tuple[tuple, tuple]] = []
 
     def simulation_initialized(self, execution, t: float) -> None:
         self.columns = ["time"] + execution.output_columns() + execution.input_columns() + list(self.signals)
-        self.rows = []
-        self._record(execution, t)
+        self.times, self.snapshots = [], []
+        self.step_complete(execution, t)
 
     def step_complete(self, execution, t: float) -> None:
-        self._record(execution, t)
-
-    def _record(self, execution, t: float) -> None:
-        self.rows.append([t] + execution.output_values() + execution.input_values()
-                         + [f(t) for f in self.signals.values()])
+        self.times.append(t)
+        self.snapshots.append(execution.snapshot())
 
     def to_pandas(self) -> pd.DataFrame:
-        return pd.DataFrame(self.rows, columns=self.columns)
+        count = len(self.times)
+        if count == 0:
+            return pd.DataFrame(columns=self.columns)
+        blocks = [np.array(self.times, dtype=float).reshape(count, 1)]
+        first = self.snapshots[0]
+        for group in (0, 1):  # every slave's outputs, then every slave's inputs: the order of `columns`
+            for index, values in enumerate(first[group]):
+                blocks.append(np.array([snap[group][index] for snap in self.snapshots], dtype=float)
+                              .reshape(count, len(values)))
+        blocks += [np.array([f(t) for t in self.times], dtype=float).reshape(count, 1) for f in self.signals.values()]
+        return pd.DataFrame(np.hstack(blocks), columns=self.columns)
 
 
 class RealTimePacer:

@@ -142,7 +142,7 @@ class Slave:
         self._bool_vr_array = (c_uint * n_bool)(*self._out_bool_vrs)
         self._bool_values = (c_int * n_bool)()
         self._bool_count = c_size_t(n_bool)
-        self._in_arrays: dict[tuple, tuple] = {}
+        self._in_arrays: dict[tuple, object] = {}  # set_real's senders by value references
 
     def _raise(self, function: str, status: int) -> None:
         """The SimulationError of a failed call, with the FMU's last messages as its detail."""
@@ -160,18 +160,29 @@ class Slave:
         self._call(f"fmi2Set{var.type}({name})", setter, [var.valueReference], [value])
 
     def set_real(self, vrs: Sequence[int], values: Sequence[float]) -> None:
-        if not vrs:
-            return
         key = tuple(vrs)
-        arrays = self._in_arrays.get(key)
-        if arrays is None:
-            arrays = self._in_arrays[key] = ((c_uint * len(vrs))(*vrs), (c_double * len(vrs))(), c_size_t(len(vrs)))
-        if len(values) != len(vrs):
-            raise ValueError(f"{self.name}: {len(vrs)} value references but {len(values)} values")
-        arrays[1][:] = values
-        status = self._raw_set_real(self._component, arrays[0], arrays[2], arrays[1])
-        if status:
-            self._raise("fmi2SetReal", status)
+        send = self._in_arrays.get(key)
+        if send is None:
+            send = self._in_arrays[key] = self.input_sender(key)
+        send(values)
+
+    def input_sender(self, vrs: Sequence[int]):
+        """send(values): fmi2SetReal of these value references, with its arrays made once (valid until the
+        next instantiate)."""
+        count = len(vrs)
+        if count == 0:
+            return lambda values: None
+        vr_array, value_array, size = (c_uint * count)(*vrs), (c_double * count)(), c_size_t(count)
+        raw, component = self._raw_set_real, self._component
+
+        def send(values: Sequence[float]) -> None:
+            if len(values) != count:
+                raise ValueError(f"{self.name}: {count} value references but {len(values)} values")
+            value_array[:] = values
+            status = raw(component, vr_array, size, value_array)
+            if status:
+                self._raise("fmi2SetReal", status)
+        return send
 
     def do_step(self, t: float, h: float) -> None:
         self.time_s = t

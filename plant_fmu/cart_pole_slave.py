@@ -116,10 +116,11 @@ class CartPole(HosmcSlave):
             problems = self._apply_parameters()
             if problems:
                 return self._fail(f"at t = {current_time:g} s: " + "; ".join(problems))
-        for (name, _, _), v in zip(INPUTS, self._inputs):
-            if not math.isfinite(v):
-                return self._fail(f"at t = {current_time:g} s: input {name} = {v!r} is not finite "
-                                  "(state kept from the last good step)")
+        if not math.isfinite(sum(self._inputs)):  # rare: name the culprit (a finite sum means finite terms)
+            for (name, _, _), v in zip(INPUTS, self._inputs):
+                if not math.isfinite(v):
+                    return self._fail(f"at t = {current_time:g} s: input {name} = {v!r} is not finite "
+                                      "(state kept from the last good step)")
         if not (math.isfinite(step_size) and step_size > 0.0):
             return self._fail(f"at t = {current_time:g} s: communication step {step_size!r} must be positive")
         if step_size > MAX_SUBSTEPS * self.params["max_internal_step_s"]:  # never stall a rig
@@ -131,12 +132,14 @@ class CartPole(HosmcSlave):
         except (ArithmeticError, ValueError) as err:  # math.sin(inf), overflow: the state left the floats
             return self._fail(f"at t = {current_time:g} s: the state became non-finite ({err}); "
                               "step refused, state kept from the last good step")
-        for (name, _, index, _) in OUTPUTS:
-            if not math.isfinite(new[index]):
-                return self._fail(f"at t = {current_time:g} s: state {name} became {new[index]!r} "
-                                  "(step refused, state kept from the last good step)")
-        fill(self._state, new)
-        self._update_fallen()
+        if not math.isfinite(sum(new)):
+            for (name, _, index, _) in OUTPUTS:
+                if not math.isfinite(new[index]):
+                    return self._fail(f"at t = {current_time:g} s: state {name} became {new[index]!r} "
+                                      "(step refused, state kept from the last good step)")
+        state = self._state
+        state[0], state[1], state[2], state[3] = new  # in place: the FMI front reads these slots
+        self._fallen[0] = abs(new[2]) > self.params["fall_limit_rad"]
         return True
 
     def _get_fmu_state(self) -> dict:

@@ -51,6 +51,9 @@ class FakeSlave:
         for vr, v in zip(vrs, values):
             self.held = v
 
+    def input_sender(self, vrs):
+        return lambda values: self.set_real(vrs, values)
+
     def do_step(self, t, h):
         self.steps.append((round(t, 12), round(h, 12)))
         self.value = t + h if self.kind == "clock" else self.held
