@@ -3,6 +3,10 @@
 Time is integer: t_k = t_0 + k h. Each step: manipulators are asked (`step_commencing`), the Algorithm
 transfers and steps, observers are told (`step_complete`). A failing FMU call or Ctrl-C ends the run;
 the rows recorded so far are kept in the RunResult, with the reason it stopped.
+
+A slave (harness.slave.Slave, or a stand-in for unit tests) offers `instantiate`, `input_sender(vrs)`,
+`step(t, h)`, `read()` (its outputs, in the order of `outputs`), `set_value`, `release` and `close`;
+the per-step ones are bound once per run, so a step calls them without any lookup.
 """
 from __future__ import annotations
 
@@ -82,6 +86,8 @@ class Execution:
         self._outputs: list[list[float]] = [[] for _ in self.slaves]  # replaced, never changed in place
         self._offsets_set: list[tuple[int, int]] = []  # slots given an offset this step (reset at the next)
         self._senders: list = []  # per slave: send(values) for its driven inputs (bound at each run)
+        self._steps: list = []  # per slave: its step(t, h) and read(), bound at each run
+        self._reads: list = []
         self._step_h: list[float] = []
         self._orders: dict[tuple, list[int]] = {}
         self._wired = False
@@ -171,16 +177,15 @@ class Execution:
         self._senders[si](values)
 
     def advance(self, si: int, t: float) -> None:
-        slave = self.slaves[si]
         if self.timing:
             start = time.perf_counter()
-            slave.do_step(t, self._step_h[si])
-            self.step_times_s[slave.name].append(time.perf_counter() - start)
+            self._steps[si](t, self._step_h[si])
+            self.step_times_s[self.slaves[si].name].append(time.perf_counter() - start)
         else:
-            slave.do_step(t, self._step_h[si])
+            self._steps[si](t, self._step_h[si])
 
     def refresh(self, si: int) -> None:
-        self._outputs[si] = self.slaves[si].read_outputs()
+        self._outputs[si] = self._reads[si]()
 
     # --- what observers read -------------------------------------------------------------------------
     def output_columns(self) -> list[str]:
@@ -226,6 +231,7 @@ class Execution:
                 self.time_s = self.start_time_s
                 slave.instantiate(self.start_time_s, stop_time_s, (parameters or {}).get(slave.name, {}))
             self._senders = [slave.input_sender(vrs) for slave, vrs in zip(self.slaves, self._input_vrs)]
+            self._steps, self._reads = [s.step for s in self.slaves], [s.read for s in self.slaves]
             self._step_h = [self.step_size_s * d for d in self.decimation]
             for si in range(len(self.slaves)):
                 self.refresh(si)

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import shutil
 import tempfile
-from ctypes import PYFUNCTYPE, c_double, c_int, c_size_t, c_uint, c_void_p, cast
 from pathlib import Path
 from typing import Sequence
 
@@ -18,6 +17,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, free)
 
+from . import calls
 from .errors import ScenarioError, SimulationError
 from .unpack import safe_extract
 
@@ -41,7 +41,8 @@ class Slave:
                              if v.causality == "output" and v.type == "Boolean"]
         self.watch(None)
         self.messages: list[str] = []
-        self.time_s = 0.0
+        self._start_s = 0.0
+        self._main = None  # the per-step calls, bound after each initialization
         self._fmu: FMU2Slave | None = None
         self._initialized = False
         self._callbacks = fmi2CallbackFunctions()
@@ -78,6 +79,11 @@ class Slave:
         self.messages.append(f"[{_STATUS[status] if 0 <= status < 6 else status}] {text}")
         del self.messages[:-50]
 
+    @property
+    def time_s(self) -> float:
+        """The simulation time of the latest doStep (before the first: the start time), for messages."""
+        return self._main.time_s if self._main is not None else self._start_s
+
     def _call(self, function: str, fn, *args):
         try:
             return fn(*args)
@@ -89,7 +95,7 @@ class Slave:
     def instantiate(self, start_time_s: float, stop_time_s: float | None, parameters: dict) -> None:
         """Instantiate (or, for an instance kept by `release`, reset), set the parameters by name and run
         the initialization."""
-        self.time_s = start_time_s
+        self._start_s, self._main = start_time_s, None
         if self._fmu is not None:  # kept from an earlier run: fmi2Reset brings back the start values
             try:
                 self._call("fmi2Reset", self._fmu.reset)
@@ -117,32 +123,20 @@ class Slave:
         self._bind_hot_path()
 
     def _bind_hot_path(self) -> None:
-        """The per-step calls go straight to the FMU's functions with preallocated arguments.
+        """The per-step calls (harness.calls): compiled, or ctypes, straight to the FMU's functions.
 
         fmpy's wrapper around each FMI call (logging hooks, argument conversion) costs more than the
-        FMU's own work here. The value calls are bound without argument conversion and keep the GIL
-        (ctypes would release and take it back around each, for a call that with our FMI front never
-        enters Python); doStep keeps it too for a Python FMU, which needs it anyway. Any status but
-        fmi2OK raises the same SimulationError as before.
+        FMU's own work here; these keep its checks where they matter: any status but fmi2OK raises
+        the same SimulationError as before.
         """
-        dll, self._component = self._fmu.dll, c_void_p(self._fmu.component)
-        unconverted = PYFUNCTYPE(c_int)
-        self._raw_set_real = unconverted(cast(dll.fmi2SetReal, c_void_p).value)
-        self._raw_get_real = unconverted(cast(dll.fmi2GetReal, c_void_p).value)
-        self._raw_get_boolean = unconverted(cast(dll.fmi2GetBoolean, c_void_p).value)
-        if (self.model.generationTool or "").startswith("PythonFMU"):
-            self._raw_do_step = PYFUNCTYPE(c_int, c_void_p, c_double, c_double, c_int)(
-                cast(dll.fmi2DoStep, c_void_p).value)
-        else:  # a compiled FMU: other Python threads may run while it steps
-            self._raw_do_step = dll.fmi2DoStep
-        n_real, n_bool = len(self._out_real_vrs), len(self._out_bool_vrs)
-        self._real_vr_array = (c_uint * n_real)(*self._out_real_vrs)
-        self._real_values = (c_double * n_real)()
-        self._real_count = c_size_t(n_real)
-        self._bool_vr_array = (c_uint * n_bool)(*self._out_bool_vrs)
-        self._bool_values = (c_int * n_bool)()
-        self._bool_count = c_size_t(n_bool)
-        self._in_arrays: dict[tuple, object] = {}  # set_real's senders by value references
+        python_fmu = (self.model.generationTool or "").startswith("PythonFMU")
+        fmu = self._fmu
+        self._bind = lambda inputs, reals=(), bools=(): calls.binding(
+            fmu.dll, fmu.component, inputs, reals, bools, not python_fmu, self._raise)
+        self._main = self._bind((), self._out_real_vrs, self._out_bool_vrs)
+        self._main.time_s = self._start_s
+        self.step, self.read = self._main.step, self._main.read  # what the Execution calls every step
+        self._senders: dict[tuple, object] = {}  # set_real's, by value references
 
     def _raise(self, function: str, status: int) -> None:
         """The SimulationError of a failed call, with the FMU's last messages as its detail."""
@@ -161,50 +155,21 @@ class Slave:
 
     def set_real(self, vrs: Sequence[int], values: Sequence[float]) -> None:
         key = tuple(vrs)
-        send = self._in_arrays.get(key)
+        send = self._senders.get(key)
         if send is None:
-            send = self._in_arrays[key] = self.input_sender(key)
+            send = self._senders[key] = self.input_sender(key)
         send(values)
 
     def input_sender(self, vrs: Sequence[int]):
-        """send(values): fmi2SetReal of these value references, with its arrays made once (valid until the
-        next instantiate)."""
-        count = len(vrs)
-        if count == 0:
-            return lambda values: None
-        vr_array, value_array, size = (c_uint * count)(*vrs), (c_double * count)(), c_size_t(count)
-        raw, component = self._raw_set_real, self._component
-
-        def send(values: Sequence[float]) -> None:
-            if len(values) != count:
-                raise ValueError(f"{self.name}: {count} value references but {len(values)} values")
-            value_array[:] = values
-            status = raw(component, vr_array, size, value_array)
-            if status:
-                self._raise("fmi2SetReal", status)
-        return send
+        """send(values): fmi2SetReal of these value references (valid until the next instantiate)."""
+        return self._bind(vrs).send
 
     def do_step(self, t: float, h: float) -> None:
-        self.time_s = t
-        status = self._raw_do_step(self._component, t, h, 1)
-        if status:
-            self._raise("fmi2DoStep", status)
+        self.step(t, h)
 
     def read_outputs(self) -> list[float]:
         """Every output, Real ones first then Boolean ones (as 0.0 / 1.0), in the order of `outputs`."""
-        values = []
-        if self._out_real_vrs:
-            status = self._raw_get_real(self._component, self._real_vr_array, self._real_count, self._real_values)
-            if status:
-                self._raise("fmi2GetReal", status)
-            values = self._real_values[:]
-        if self._out_bool_vrs:
-            status = self._raw_get_boolean(self._component, self._bool_vr_array, self._bool_count,
-                                           self._bool_values)
-            if status:
-                self._raise("fmi2GetBoolean", status)
-            values += [1.0 if b else 0.0 for b in self._bool_values]
-        return values
+        return self.read()
 
     def get_state(self):
         return self._call("fmi2GetFMUstate", self._fmu.getFMUstate)

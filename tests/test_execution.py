@@ -61,6 +61,8 @@ class FakeSlave:
     def read_outputs(self):
         return [self.value]
 
+    step, read = do_step, read_outputs
+
     def set_value(self, name, value):
         self.params = {name: value}
 
