@@ -5,6 +5,7 @@ Both step slave i at base step k only when k is a multiple of its decimation d_i
   step have just produced (controller first: the plant sees u(t_k) over [t_k, t_k + h], no delay).
 - Jacobi: every slave is fed with the outputs at t_k, then all step (one communication step of delay on
   every connection).
+The Execution calls `start` once per run, then `step` at every base step.
 """
 from __future__ import annotations
 
@@ -16,10 +17,15 @@ class GaussSeidel:
 
     def __init__(self, order: Sequence[str] | None = None):
         self.order = list(order) if order else None
+        self._plan: list[tuple[int, int]] = []
+
+    def start(self, execution) -> None:
+        """Called once per run, before the first step: the order and decimations, resolved."""
+        self._plan = [(index, execution.decimation[index]) for index in execution.step_order(self.order)]
 
     def step(self, execution, k: int, t: float) -> None:
-        for index in execution.step_order(self.order):
-            if k % execution.decimation[index] == 0:
+        for index, every in self._plan:
+            if every == 1 or k % every == 0:
                 execution.transfer(index)
                 execution.advance(index, t)
                 execution.refresh(index)
@@ -27,6 +33,9 @@ class GaussSeidel:
 
 class Jacobi:
     name = "jacobi"
+
+    def start(self, execution) -> None:
+        pass
 
     def step(self, execution, k: int, t: float) -> None:
         due = [i for i in range(len(execution.slaves)) if k % execution.decimation[i] == 0]

@@ -45,12 +45,12 @@ def build_controller(out_dir: Path, n: int = 2) -> Path:
     """DIR/ArbfnnHosmc.fmu for system order n (n fixes the number of x and yd ports)."""
     if n < 1:
         raise ValueError(f"--n must be at least 1, got {n}")
-    return _build(*_SOURCES[CONTROLLER_NAME], out_dir / f"{CONTROLLER_NAME}.fmu", CONTROLLER_NAME, {"n": n})
+    return build_package(*_SOURCES[CONTROLLER_NAME], out_dir / f"{CONTROLLER_NAME}.fmu", CONTROLLER_NAME, {"n": n})
 
 
 def build_plant(out_dir: Path) -> Path:
     """DIR/CartPole.fmu."""
-    return _build(*_SOURCES[PLANT_NAME], out_dir / f"{PLANT_NAME}.fmu", PLANT_NAME, {})
+    return build_package(*_SOURCES[PLANT_NAME], out_dir / f"{PLANT_NAME}.fmu", PLANT_NAME, {})
 
 
 def build_all(out_dir: Path, n: int = 2) -> tuple[Path, Path]:
@@ -80,8 +80,12 @@ def is_current(fmu: Path, n: int | None = None) -> bool:
         return False
 
 
-def _build(package: Path, slave_module: str, dest: Path, class_name: str, newargs: dict) -> Path:
-    """Build one FMU whose slave and core carry names unique to their sources and build arguments.
+def build_package(package: Path, slave_module: str, dest: Path, class_name: str, newargs: dict,
+                  import_name: str | None = None) -> Path:
+    """Build one FMU from a package holding a HosmcSlave (`slave_module`, class `class_name`) and its core;
+    `import_name` is the package's importable name when it is not the folder's name (a test fixture).
+
+    The slave and core carry names unique to their sources and build arguments.
 
     pythonfmu imports the slave module by name, and Python caches modules by name: with plain names, a
     process that loaded one build (say n = 3) would run its cached code for every later one (n = 2).
@@ -111,7 +115,7 @@ def _build(package: Path, slave_module: str, dest: Path, class_name: str, newarg
         finally:
             sys.path[:] = saved_path  # the builder leaves the script's folder on sys.path
             forget_staged_modules()  # the staged copies are gone with the folder
-    slave = getattr(importlib.import_module(f"{package.name}.{slave_module}"), class_name)(
+    slave = getattr(importlib.import_module(f"{import_name or package.name}.{slave_module}"), class_name)(
         instance_name="metadata", **newargs)
     complete_model_description(fmu, slave.variable_meta)
     install_front(fmu, class_name, direct_slots=True)

@@ -152,6 +152,12 @@ class Execution:
         si, j = self._slot[qualified]
         self._base[si][j] = value
 
+    def set_inputs(self, qualified: Sequence[str], values: Sequence[float]) -> None:
+        slots = self._slot
+        for name, value in zip(qualified, values):
+            si, j = slots[name]
+            self._base[si][j] = value
+
     def add_input(self, qualified: str, value: float) -> None:
         si, j = self._slot[qualified]
         self._offset[si][j] += value
@@ -237,22 +243,26 @@ class Execution:
                 self.refresh(si)
             for observer in self.observers:
                 observer.simulation_initialized(self, self.start_time_s)
+            t0, h, offsets_set, offset = self.start_time_s, self.step_size_s, self._offsets_set, self._offset
+            commencing = [m.step_commencing for m in self.manipulators]  # bound once: this loop is hot
+            completed = [o.step_complete for o in self.observers]
+            self.algorithm.start(self)
+            algorithm_step = self.algorithm.step
             for k in range(steps):
-                t = self.start_time_s + k * self.step_size_s
-                self.time_s = t
+                self.time_s = t = t0 + k * h
                 if interrupted:
                     raise KeyboardInterrupt(f"interrupted (Ctrl-C) at t = {t:.6g} s")
-                if self._offsets_set:
-                    for si, j in self._offsets_set:
-                        self._offset[si][j] = 0.0
-                    self._offsets_set.clear()
-                for m in self.manipulators:
-                    m.step_commencing(self, t)
-                self.algorithm.step(self, k, t)
+                if offsets_set:
+                    for si, j in offsets_set:
+                        offset[si][j] = 0.0
+                    offsets_set.clear()
+                for step_commencing in commencing:
+                    step_commencing(self, t)
+                algorithm_step(self, k, t)
                 done = k + 1
-                t_next = self.start_time_s + done * self.step_size_s
-                for observer in self.observers:
-                    observer.step_complete(self, t_next)
+                t_next = t0 + done * h
+                for step_complete in completed:
+                    step_complete(self, t_next)
         except (SimulationError, KeyboardInterrupt) as err:
             failure, stopped_at = err, self.time_s
         finally:

@@ -64,5 +64,5 @@ class ReferenceGenerator:
         return self.signal.derivative(t, 0)
 
     def step_commencing(self, execution, t: float) -> None:
-        for order, target in enumerate(self.targets):
-            execution.set_input(target, self.signal.derivative(t, order))
+        derivative = self.signal.derivative
+        execution.set_inputs(self.targets, [derivative(t, order) for order in range(self.count)])

@@ -11,7 +11,7 @@ import pytest
 from pythonfmu import FmuBuilder
 
 from harness.algorithms import GaussSeidel, Jacobi
-from harness.build import install_front
+from harness.build import build_package, install_front
 from harness.execution import Connection, Execution
 from harness.inprocess import run_inprocess
 from harness.manipulators import InputSignal, ParameterChange, SensorNoise
@@ -151,11 +151,16 @@ def test_jacobi_on_the_real_loop_delays_u_by_one_step(fmu_dir):
     assert np.array_equal(frame["plant.F"].to_numpy()[2:], frame["controller.u"].to_numpy()[1:-1])
 
 
-@pytest.fixture(scope="module")
-def failing_fmu(tmp_path_factory) -> Path:
+@pytest.fixture(scope="module", params=["pythonfmu", "direct"])
+def failing_fmu(request, tmp_path_factory) -> Path:
+    """The same failing slave twice: plain pythonfmu behind the front, and a HosmcSlave whose calls take
+    the front's direct paths (slots and step), so that both report failures alike."""
     out = tmp_path_factory.mktemp("failing")
-    fmu = FmuBuilder.build_FMU(Path(__file__).parent / "fixtures" / "failing_slave.py", dest=out,
-                               needsExecutionTool=False)
+    fixtures = Path(__file__).parent / "fixtures"
+    if request.param == "direct":
+        return build_package(fixtures / "failing_slots", "failing_slots_slave", out / "FailingSlots.fmu",
+                             "FailingSlots", {}, import_name="tests.fixtures.failing_slots")
+    fmu = FmuBuilder.build_FMU(fixtures / "failing_slave.py", dest=out, needsExecutionTool=False)
     install_front(Path(fmu), "Failing")
     return Path(fmu)
 
@@ -181,3 +186,5 @@ def test_a_failure_midway_keeps_the_results_and_says_where(fmu_dir, failing_fmu,
     assert np.isfinite(result.frame["plant.theta"]).all()
     if mode == 1:
         assert "failing on purpose" in err.detail
+    if mode == 3:
+        assert "raised on purpose" in err.detail

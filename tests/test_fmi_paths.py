@@ -1,0 +1,109 @@
+"""The fast paths of issue 8, each against the slow path it replaces: the FMI front's direct slots and
+direct step (against pythonfmu's own calls) and the harness's compiled calls (against ctypes). Same
+numbers, same errors; and the fast paths really are the ones taken."""
+from __future__ import annotations
+
+import gc
+import sys
+from dataclasses import replace
+
+import pytest
+from fmpy.fmi2 import fmi2LastSuccessfulTime
+
+from harness import calls
+from harness.errors import SimulationError
+from harness.runner import run_scenario
+from harness.scenario import load_scenario
+
+from .conftest import opened
+
+
+def short(name: str, horizon_s: float = 3.0):
+    scenario = load_scenario(name)
+    return replace(scenario, run=replace(scenario.run, horizon_s=horizon_s))
+
+
+def python_slave(class_name: str, instance_name: str):
+    """The pythonfmu slave object behind an instance of this process (the FMUs run in this interpreter)."""
+    gc.collect()  # a reset leaves the previous slave object to the collector
+    found = [o for o in gc.get_objects() if type(o).__name__ == class_name and o.instance_name == instance_name]
+    assert len(found) == 1, found
+    return found[0]
+
+
+@pytest.mark.parametrize("scenario", ["T3_arbfnn", "T2_drsmc"])
+def test_direct_slots_and_step_give_the_numbers_of_pythonfmus_own_calls(fmu_dir, monkeypatch, scenario):
+    fast = run_scenario(short(scenario), fmu_dir).frame
+    monkeypatch.setenv("HOSMC_DIRECT_SLOTS", "0")  # read by the front at each instantiation and reset
+    slow = run_scenario(short(scenario), fmu_dir).frame
+    assert len(fast) == 3001 and fast.equals(slow)
+
+
+@pytest.mark.parametrize("scenario", ["T1_arbfnn", "T4_pid"])
+def test_compiled_calls_give_the_numbers_of_ctypes(fmu_dir, monkeypatch, scenario):
+    assert calls.native_available(), "harness._fmi_calls was not built (pip install -e . compiles it)"
+    fast = run_scenario(short(scenario), fmu_dir).frame
+    monkeypatch.setenv("HOSMC_NATIVE_CALLS", "0")
+    assert not calls.native_available()
+    slow = run_scenario(short(scenario), fmu_dir).frame
+    assert fast.equals(slow)
+
+
+def test_inputs_and_outputs_never_enter_python_but_parameters_do(controller_fmu, monkeypatch):
+    with opened(controller_fmu, name="slots") as slave:
+        python = python_slave("ArbfnnHosmc", "slots")
+        seen = []
+        for method in ("set_real", "get_real"):
+            original = getattr(python, method)
+            monkeypatch.setattr(python, method, lambda *a, _m=method, _f=original: (seen.append(_m), _f(*a))[1])
+        slave.set_real([slave.vr("x[1]"), slave.vr("yd[1]")], [0.2, 0.05])
+        slave.do_step(0.0, 0.001)
+        outputs = dict(zip(slave.outputs, slave.read_outputs()))
+        assert seen == []  # all three calls served by the front from the slots
+        assert outputs["e"] == pytest.approx(0.15) and python._x[0] == 0.2
+        slave.set_value("k_2", 140.0)  # a parameter: through pythonfmu, whole
+        slave.set_real([slave.vr("x[1]"), slave.vr("k_1")], [0.1, 90.0])  # mixed: through pythonfmu, whole
+        assert seen == ["set_real", "set_real"] and python._x[0] == 0.1 and python._pending["k_1"] == 90.0
+        assert slave._fmu.getReal([slave.vr("k_1"), slave.vr("u")])[0] == 90.0
+        assert seen[-1] == "get_real"
+
+
+def test_the_step_is_the_fronts_own_call_and_reports_the_last_successful_time(plant_fmu, monkeypatch):
+    with opened(plant_fmu, name="stepper") as slave:
+        python = python_slave("CartPole", "stepper")
+        callers = []
+        original = python.do_step
+        monkeypatch.setattr(python, "do_step",
+                            lambda t, h: (callers.append(sys._getframe(1).f_code.co_name), original(t, h))[1])
+        for k in range(3):
+            slave.do_step(k * 0.01, 0.01)
+        assert callers == ["_direct_step"] * 3  # not pythonfmu's own DoStep
+        assert slave._fmu.getRealStatus(fmi2LastSuccessfulTime) == pytest.approx(0.03)
+
+
+def test_a_reset_binds_the_new_slaves_slots(controller_fmu):
+    with opened(controller_fmu, name="reset") as slave:
+        fresh = slave.read_outputs()
+        slave.set_real([slave.vr("x[1]")], [0.3])
+        slave.do_step(0.0, 0.001)
+        assert slave.read_outputs() != fresh
+        slave.release()
+        slave.instantiate(0.0, 10.0, {})  # fmi2Reset: pythonfmu makes a new slave object
+        assert slave.read_outputs() == fresh
+        slave.set_real([slave.vr("x[1]")], [0.3])
+        assert python_slave("ArbfnnHosmc", "reset")._x[0] == 0.3  # the new object's slot, not the old one's
+
+
+@pytest.mark.parametrize("native", [True, False])
+def test_both_call_paths_refuse_wrong_input_counts_and_report_fmu_errors(controller_fmu, monkeypatch, native):
+    if not native:
+        monkeypatch.setenv("HOSMC_NATIVE_CALLS", "0")
+    with opened(controller_fmu, name="errors") as slave:
+        send = slave.input_sender([slave.vr("x[1]"), slave.vr("x[2]")])
+        with pytest.raises(ValueError, match="2 value references but 1 values"):
+            send([0.1])
+        send([float("nan"), 0.0])
+        with pytest.raises(SimulationError) as err:
+            slave.step(0.25, 0.001)
+        assert (err.value.function, err.value.status, err.value.time_s) == ("fmi2DoStep", "error", 0.25)
+        assert "x[1]" in err.value.detail and "nan" in err.value.detail
