@@ -5,12 +5,16 @@
 Variants are run in interleaved rounds (ABCD ABCD ...) so that a noisy machine slows all alike; the
 table gives the median over the rounds. Rows: the in-process loop (the limit: no FMI), our fmpy master
 (Gauss-Seidel, every output recorded; and recording only theta, omega, u), our master in Jacobi, the
-exported SSP in libcosim (Jacobi), and a bare pair of trivial pythonfmu FMUs in our master (the floor
-that FMI and pythonfmu impose).
+exported SSP in libcosim (Jacobi), and bare pairs of trivial FMUs in our master: plain pythonfmu (the
+floor that FMI and pythonfmu impose) and through the hosmc front's direct paths (our floor).
+The ablation rows undo one speed-up each, on the every-output run: the compiled per-step calls
+(HOSMC_NATIVE_CALLS=0: ctypes), the front's direct slots and step (HOSMC_DIRECT_SLOTS=0: every call
+through pythonfmu), the frozen heap (FREEZE_GC off), and all three.
 """
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 from dataclasses import replace
@@ -19,7 +23,8 @@ from pathlib import Path
 from pythonfmu import FmuBuilder
 
 from harness.algorithms import GaussSeidel
-from harness.build import install_front
+from harness import execution
+from harness.build import build_package, install_front
 from harness.execution import Connection, Execution
 from harness.inprocess import run_inprocess
 from harness.observers import Recorder
@@ -28,6 +33,21 @@ from harness.scenario import load_scenario
 from harness.slave import Slave
 
 from .common import build_fmus, table
+
+
+def undone(run, env: dict[str, str] | None = None, freeze_gc: bool = True):
+    """`run` with speed-ups switched off: environment switches read at each instantiation, the GC freeze."""
+    def variant():
+        saved = {k: os.environ.get(k) for k in env or {}}
+        os.environ.update(env or {})
+        execution.FREEZE_GC = freeze_gc
+        try:
+            run()
+        finally:
+            execution.FREEZE_GC = True
+            for k, v in saved.items():
+                os.environ.pop(k) if v is None else os.environ.__setitem__(k, v)
+    return variant
 
 
 def trivial_pair(fmu: Path, horizon_s: float, h: float) -> None:
@@ -46,6 +66,9 @@ def main() -> None:
     trivial = Path(FmuBuilder.build_FMU(Path(__file__).parent / "trivial_slave.py", dest=fmu_dir,
                                         needsExecutionTool=False))
     install_front(trivial, "Trivial")
+    trivial_slots = build_package(Path(__file__).parent / "trivial_slots", "trivial_slots_slave",
+                                  fmu_dir / "TrivialSlots.fmu", "TrivialSlots", {},
+                                  import_name="benchmarks.trivial_slots")
     base = load_scenario("T1_arbfnn")
     scenario = replace(base, run=replace(base.run, horizon_s=args.horizon))
     lean = replace(scenario, run=replace(scenario.run, record=("plant.theta", "plant.omega", "controller.u")))
@@ -57,7 +80,15 @@ def main() -> None:
         "fmpy master, Gauss-Seidel, theta/omega/u": lambda: run_scenario(lean, fmu_dir),
         "fmpy master, Jacobi, all outputs": lambda: run_scenario(jacobi, fmu_dir),
         "trivial pythonfmu pair, fmpy master": lambda: trivial_pair(trivial, args.horizon, h),
+        "trivial pair, hosmc front (direct paths)": lambda: trivial_pair(trivial_slots, args.horizon, h),
     }
+    full = variants["fmpy master, Gauss-Seidel, all outputs"]
+    variants.update({
+        "  ablation: ctypes calls": undone(full, {"HOSMC_NATIVE_CALLS": "0"}),
+        "  ablation: no direct slots/step": undone(full, {"HOSMC_DIRECT_SLOTS": "0"}),
+        "  ablation: heap not frozen": undone(full, freeze_gc=False),
+        "  ablation: all three undone": undone(full, {"HOSMC_NATIVE_CALLS": "0", "HOSMC_DIRECT_SLOTS": "0"}, False),
+    })
     try:
         from harness.cosim_engine import run_libcosim
 

@@ -21,6 +21,8 @@ import pandas as pd
 
 from .errors import SimulationError
 
+FREEZE_GC = True  # freeze the heap during a run (see run); a switch for the benchmarks' ablation only
+
 
 @dataclass(frozen=True)
 class Connection:
@@ -79,6 +81,7 @@ class Execution:
         self._inputs: list[list[str]] = [[] for _ in self.slaves]  # driven input names per slave
         self._input_vrs: list[list[int]] = [[] for _ in self.slaves]
         self._sources: list[list[tuple[int, int] | None]] = [[] for _ in self.slaves]
+        self._start_values: list[list[float]] = [[] for _ in self.slaves]  # of the driven inputs
         self._base: list[list[float]] = [[] for _ in self.slaves]  # value of unconnected inputs
         self._offset: list[list[float]] = [[] for _ in self.slaves]
         self._applied: list[list[float]] = [[] for _ in self.slaves]  # replaced, never changed in place
@@ -121,9 +124,7 @@ class Execution:
         self._inputs[si].append(variable)
         self._input_vrs[si].append(slave.vr(variable))
         self._sources[si].append(source)
-        self._base[si].append(float(slave.variable(variable).start or 0.0))
-        self._offset[si].append(0.0)
-        self._applied[si].append(self._base[si][-1])
+        self._start_values[si].append(float(slave.variable(variable).start or 0.0))
 
     def wire(self) -> None:
         """Resolve connections and manipulator targets to value references (once; KeyError names the culprit)."""
@@ -226,7 +227,7 @@ class Execution:
         start = time.perf_counter()
         interrupted = []  # Ctrl-C is taken at the next step boundary, never inside an FMU's Python code
         previous = None
-        frozen = gc.get_freeze_count() == 0  # (a caller's own freeze is left alone)
+        frozen = FREEZE_GC and gc.get_freeze_count() == 0  # (a caller's own freeze is left alone)
         if frozen:  # the cyclic collector scans only what the run allocates, not the whole heap again and
             gc.freeze()  # again as the results grow: 5 % of the loop, and its pauses, gone (README)
         if threading.current_thread() is threading.main_thread():
@@ -236,13 +237,19 @@ class Execution:
             for slave in self.slaves:
                 self.time_s = self.start_time_s
                 slave.instantiate(self.start_time_s, stop_time_s, (parameters or {}).get(slave.name, {}))
+            self._base = [list(values) for values in self._start_values]  # each run starts afresh
+            self._applied = [list(values) for values in self._start_values]
+            self._offset = [[0.0] * len(values) for values in self._start_values]
+            self._offsets_set.clear()
             self._senders = [slave.input_sender(vrs) for slave, vrs in zip(self.slaves, self._input_vrs)]
             self._steps, self._reads = [s.step for s in self.slaves], [s.read for s in self.slaves]
             self._step_h = [self.step_size_s * d for d in self.decimation]
             for si in range(len(self.slaves)):
                 self.refresh(si)
-            for observer in self.observers:
-                observer.simulation_initialized(self, self.start_time_s)
+            for hook in [getattr(m, "simulation_initialized", None) for m in self.manipulators] + \
+                    [o.simulation_initialized for o in self.observers]:
+                if hook is not None:  # manipulators may keep per-run state (a seed, a one-off change)
+                    hook(self, self.start_time_s)
             t0, h, offsets_set, offset = self.start_time_s, self.step_size_s, self._offsets_set, self._offset
             commencing = [m.step_commencing for m in self.manipulators]  # bound once: this loop is hot
             completed = [o.step_complete for o in self.observers]

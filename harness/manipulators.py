@@ -11,6 +11,8 @@ import numpy as np
 
 
 class Manipulator(Protocol):
+    """step_commencing at every step; an optional simulation_initialized(execution, t) at each run's start."""
+
     def step_commencing(self, execution, t: float) -> None: ...
 
 
@@ -33,8 +35,8 @@ class SensorNoise:
         self.targets = [target]
         self.rng = np.random.default_rng(seed)
 
-    def reset(self) -> None:
-        self.rng = np.random.default_rng(self.seed)
+    def simulation_initialized(self, execution, t: float) -> None:
+        self.rng = np.random.default_rng(self.seed)  # every run draws the same sequence
 
     def step_commencing(self, execution, t: float) -> None:
         execution.add_input(self.target, float(self.rng.normal(0.0, self.std)))
@@ -45,6 +47,9 @@ class ParameterChange:
 
     def __init__(self, target: str, time_s: float, value: float):
         self.target, self.time_s, self.value = target, time_s, value
+        self.done = False
+
+    def simulation_initialized(self, execution, t: float) -> None:
         self.done = False
 
     def step_commencing(self, execution, t: float) -> None:
@@ -59,10 +64,18 @@ class ReferenceGenerator:
     def __init__(self, instance: str, signal, count: int, prefix: str = "yd"):
         self.instance, self.signal, self.count = instance, signal, count
         self.targets: Sequence[str] = [f"{instance}.{prefix}[{i + 1}]" for i in range(count)]
+        self._applied_to = None  # the Execution a time-invariant signal was set in, this run
 
     def value(self, t: float) -> float:
         return self.signal.derivative(t, 0)
 
     def step_commencing(self, execution, t: float) -> None:
+        if self._applied_to is execution:  # a time-invariant reference, already set (inputs hold their values)
+            return
         derivative = self.signal.derivative
         execution.set_inputs(self.targets, [derivative(t, order) for order in range(self.count)])
+        if getattr(self.signal, "time_invariant", False):
+            self._applied_to = execution
+
+    def simulation_initialized(self, execution, t: float) -> None:
+        self._applied_to = None

@@ -1,7 +1,8 @@
 """Time signals for disturbances and references: value and derivatives at a time, pure functions of t.
 
 A step switches at t >= time_s (compared with a tolerance of 1e-9 s so that t = k h lands on the intended
-side), derivatives of steps are taken as zero, piecewise-linear tables hold their end values.
+side), derivatives of steps are taken as zero, piecewise-linear tables hold their end values. A signal
+whose `time_invariant` is true has the same value and derivatives at every t (manipulators apply it once).
 """
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ _TOL_S = 1e-9
 @dataclass(frozen=True)
 class Constant:
     value: float = 0.0
+    time_invariant = True
 
     def derivative(self, t: float, order: int) -> float:
         return self.value if order == 0 else 0.0

@@ -14,11 +14,11 @@ from harness.algorithms import GaussSeidel, Jacobi
 from harness.build import build_package, install_front
 from harness.execution import Connection, Execution
 from harness.inprocess import run_inprocess
-from harness.manipulators import InputSignal, ParameterChange, SensorNoise
+from harness.manipulators import InputSignal, ParameterChange, ReferenceGenerator, SensorNoise
 from harness.observers import Recorder
 from harness.runner import run_scenario
 from harness.scenario import load_scenario, parse_scenario
-from harness.signals import Step
+from harness.signals import Constant, Step
 
 H = 0.1
 
@@ -118,6 +118,36 @@ def test_sensor_noise_is_seeded():
         ex.add_observer(Recorder())
         return ex.run(2.0).frame["echo.out"].to_numpy()
     assert np.array_equal(noisy(3), noisy(3)) and not np.array_equal(noisy(3), noisy(4))
+
+
+def test_a_second_run_of_the_same_execution_repeats_the_first():
+    """Manipulators start each run afresh: the noise sequence, the one-off change, a constant reference."""
+    clock, echo = FakeSlave("clock", "clock"), FakeSlave("echo", "echo")
+    ex = Execution([clock, echo], [Connection("clock.y", "echo.u_in")], GaussSeidel(), H)
+    ex.add_manipulator(SensorNoise("echo.u_in", 0.1, 7))
+    ex.add_manipulator(ParameterChange("echo.gain", 0.3, 2.0))
+    ex.add_observer(Recorder())
+    first = ex.run(1.0).frame
+    echo.params = {}
+    second = ex.run(1.0).frame
+    assert first.equals(second) and echo.params == {"gain": 2.0}
+
+
+def test_a_time_invariant_reference_is_set_once_and_held():
+    clock, echo = FakeSlave("clock", "clock"), FakeSlave("echo", "echo")
+    echo.variables["ref[1]"] = SimpleNamespace(causality="input", start=0.0)
+    ex = Execution([clock, echo], [], GaussSeidel(), H)
+    reference = ReferenceGenerator("echo", Constant(0.7), 1, prefix="ref")
+    calls = []
+    reference.signal = SimpleNamespace(time_invariant=True,
+                                       derivative=lambda t, order: (calls.append(t), 0.7)[1])
+    ex.add_manipulator(reference)
+    ex.add_observer(Recorder())
+    frame = ex.run(0.5).frame
+    assert np.allclose(frame["echo.ref[1]"].iloc[1:], 0.7) and np.allclose(frame["echo.out"].iloc[1:], 0.7)
+    assert calls == [0.0]
+    ex.run(0.5)
+    assert calls == [0.0, 0.0]  # set again at the start of the next run
 
 
 def test_unknown_names_are_refused():
