@@ -3,7 +3,7 @@
     python -m benchmarks.bench_controller [--steps 20000] [--neurons 25]
 
 Prints median, p99, p99.9 and max in microseconds for: the law's `step` in process, our master's doStep
-(fmpy's ctypes function, called directly), fmpy's public FMU2Slave.doStep, and the ratios.
+(harness.calls: compiled, straight to the FMU's function), fmpy's public FMU2Slave.doStep, and the ratios.
 """
 from __future__ import annotations
 
@@ -57,7 +57,7 @@ def measure(steps: int, neurons_per_dim: int, fmu_dir) -> dict[str, dict]:
             public.append(time.perf_counter() - start)
     finally:
         slave.close()
-    return {"in process (law.step)": percentiles_us(in_process), "fmpy doStep, direct ctypes": percentiles_us(ours),
+    return {"in process (law.step)": percentiles_us(in_process), "our master's doStep (harness.calls)": percentiles_us(ours),
             "fmpy FMU2Slave.doStep": percentiles_us(public)}
 
 

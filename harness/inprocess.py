@@ -11,6 +11,7 @@ from fmu_src.parameters import default_values
 from plant_fmu.cart_pole_slave import PARAMETERS as PLANT_PARAMETERS, PHYSICAL
 from plant_fmu.dynamics import CartPoleParams, rk4_advance
 
+from .execution import frozen_heap
 from .scenario import Scenario
 
 _LOOP = {("plant.theta", "controller.x[1]"), ("plant.omega", "controller.x[2]"), ("controller.u", "plant.F")}
@@ -40,13 +41,14 @@ def run_inprocess(scenario: Scenario) -> pd.DataFrame:
     signal = scenario.reference.signal if scenario.reference else None
     yd_of = (lambda t: [signal.derivative(t, i) for i in range(n + 1)]) if signal else (lambda t: [0.0] * (n + 1))
     rows = [(t0, state[2], state[3], state[0], state[1], 0.0, yd_of(t0)[0])]
-    for k in range(steps):
-        t = t0 + k * h
-        tau = sum(d.signal.derivative(t, 0) for d in scenario.disturbances if d.target == "plant.tau_d")
-        f_d = sum(d.signal.derivative(t, 0) for d in scenario.disturbances if d.target == "plant.F_d")
-        u = controller.step([state[2], state[3]][:n], yd_of(t), h).u
-        state = rk4_advance(t, state, (u, tau, f_d), physics, h, plant["max_internal_step_s"])
-        t_next = t0 + (k + 1) * h
-        rows.append((t_next, state[2], state[3], state[0], state[1], u, yd_of(t_next)[0]))
+    with frozen_heap():  # as the master's runs: the comparison is of the loops, not of the collector
+        for k in range(steps):
+            t = t0 + k * h
+            tau = sum(d.signal.derivative(t, 0) for d in scenario.disturbances if d.target == "plant.tau_d")
+            f_d = sum(d.signal.derivative(t, 0) for d in scenario.disturbances if d.target == "plant.F_d")
+            u = controller.step([state[2], state[3]][:n], yd_of(t), h).u
+            state = rk4_advance(t, state, (u, tau, f_d), physics, h, plant["max_internal_step_s"])
+            t_next = t0 + (k + 1) * h
+            rows.append((t_next, state[2], state[3], state[0], state[1], u, yd_of(t_next)[0]))
     return pd.DataFrame(rows, columns=["time", "plant.theta", "plant.omega", "plant.x_cart", "plant.v_cart",
                                        "controller.u", "reference.y_d"])
