@@ -30,6 +30,6 @@ class RbfLayer:
         """Psi(x) for the leading `inputs` components of x (the rest is ignored); every psi_l in (0, 1]."""
         head = list(x[: self.inputs])
         z = self._affine @ np.array(head + [1.0])
-        z -= sum(v * v for v in head) * self._inv_width2
+        z -= sum([v * v for v in head]) * self._inv_width2
         np.minimum(z, 0.0, out=z)  # rounding must not push a psi above 1 (the projection relies on it)
         return np.exp(z, out=z)

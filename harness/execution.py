@@ -192,9 +192,10 @@ class Execution:
             self._base[si][j] = value
 
     def add_input(self, qualified: str, value: float) -> None:
-        si, j = self._slot[qualified]
-        self._offset[si][j] += value
-        self._offsets_set.append((si, j))
+        if value:  # adding zero changes nothing (and a disturbance is zero most of the time)
+            si, j = self._slot[qualified]
+            self._offset[si][j] += value
+            self._offsets_set.append((si, j))
 
     def set_parameter(self, qualified: str, value) -> None:
         si, variable = self._resolve(qualified)
