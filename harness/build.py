@@ -81,9 +81,10 @@ def is_current(fmu: Path, n: int | None = None) -> bool:
 
 
 def build_package(package: Path, slave_module: str, dest: Path, class_name: str, newargs: dict,
-                  import_name: str | None = None) -> Path:
+                  import_name: str | None = None, direct_slots: bool = True) -> Path:
     """Build one FMU from a package holding a HosmcSlave (`slave_module`, class `class_name`) and its core;
-    `import_name` is the package's importable name when it is not the folder's name (a test fixture).
+    `import_name` is the package's importable name when it is not the folder's name (a test fixture);
+    `direct_slots=False` leaves every call to pythonfmu (for comparisons).
 
     The slave and core carry names unique to their sources and build arguments.
 
@@ -118,7 +119,7 @@ def build_package(package: Path, slave_module: str, dest: Path, class_name: str,
     slave = getattr(importlib.import_module(f"{import_name or package.name}.{slave_module}"), class_name)(
         instance_name="metadata", **newargs)
     complete_model_description(fmu, slave.variable_meta)
-    install_front(fmu, class_name, direct_slots=True)
+    install_front(fmu, class_name, direct_slots=direct_slots)
     return fmu
 
 

@@ -8,10 +8,9 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from pythonfmu import FmuBuilder
 
 from harness.algorithms import GaussSeidel, Jacobi
-from harness.build import build_package, install_front
+from harness.build import build_package
 from harness.execution import Connection, Execution
 from harness.inprocess import run_inprocess
 from harness.manipulators import InputSignal, ParameterChange, ReferenceGenerator, SensorNoise
@@ -183,16 +182,11 @@ def test_jacobi_on_the_real_loop_delays_u_by_one_step(fmu_dir):
 
 @pytest.fixture(scope="module", params=["pythonfmu", "direct"])
 def failing_fmu(request, tmp_path_factory) -> Path:
-    """The same failing slave twice: plain pythonfmu behind the front, and a HosmcSlave whose calls take
-    the front's direct paths (slots and step), so that both report failures alike."""
-    out = tmp_path_factory.mktemp("failing")
-    fixtures = Path(__file__).parent / "fixtures"
-    if request.param == "direct":
-        return build_package(fixtures / "failing_slots", "failing_slots_slave", out / "FailingSlots.fmu",
-                             "FailingSlots", {}, import_name="tests.fixtures.failing_slots")
-    fmu = FmuBuilder.build_FMU(fixtures / "failing_slave.py", dest=out, needsExecutionTool=False)
-    install_front(Path(fmu), "Failing")
-    return Path(fmu)
+    """The same failing slave twice: every call through pythonfmu behind the front, and through the front's
+    direct paths (slots and step), so that both report failures alike."""
+    return build_package(Path(__file__).parent / "fixtures" / "failing", "failing_slave",
+                         tmp_path_factory.mktemp("failing") / "Failing.fmu", "Failing", {},
+                         import_name="tests.fixtures.failing", direct_slots=request.param == "direct")
 
 
 def failing_scenario(fmu: Path, mode: int, horizon: float = 1.0):

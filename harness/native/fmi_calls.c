@@ -44,13 +44,21 @@ typedef struct {
     PyObject *on_error;
 } Binding;
 
-static void Binding_dealloc(Binding *self) {
+static void free_arrays(Binding *self) {
     PyMem_Free(self->in_vrs);
     PyMem_Free(self->real_vrs);
     PyMem_Free(self->bool_vrs);
     PyMem_Free(self->in_values);
     PyMem_Free(self->real_values);
     PyMem_Free(self->bool_values);
+    self->in_vrs = self->real_vrs = self->bool_vrs = NULL;
+    self->in_values = self->real_values = NULL;
+    self->bool_values = NULL;
+    self->n_in = self->n_real = self->n_bool = 0;
+}
+
+static void Binding_dealloc(Binding *self) {
+    free_arrays(self);
     Py_XDECREF(self->on_error);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
@@ -95,17 +103,7 @@ static int Binding_init(Binding *self, PyObject *args, PyObject *kwargs) {
         PyErr_SetString(PyExc_TypeError, "on_error must be callable");
         return -1;
     }
-    if (self->in_vrs) { /* __init__ called twice: start again */
-        PyMem_Free(self->in_vrs);
-        PyMem_Free(self->real_vrs);
-        PyMem_Free(self->bool_vrs);
-        PyMem_Free(self->in_values);
-        PyMem_Free(self->real_values);
-        PyMem_Free(self->bool_values);
-        self->in_vrs = self->real_vrs = self->bool_vrs = NULL;
-        self->in_values = self->real_values = NULL;
-        self->bool_values = NULL;
-    }
+    free_arrays(self); /* __init__ may be called again: start afresh */
     if (value_references(inputs, &self->in_vrs, &self->n_in) < 0 ||
         value_references(reals, &self->real_vrs, &self->n_real) < 0 ||
         value_references(bools, &self->bool_vrs, &self->n_bool) < 0)
