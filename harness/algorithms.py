@@ -34,11 +34,14 @@ class GaussSeidel:
 class Jacobi:
     name = "jacobi"
 
+    def __init__(self):
+        self._every: list[tuple[int, int]] = []
+
     def start(self, execution) -> None:
-        pass
+        self._every = [(index, every) for index, every in enumerate(execution.decimation)]
 
     def step(self, execution, k: int, t: float) -> None:
-        due = [i for i in range(len(execution.slaves)) if k % execution.decimation[i] == 0]
+        due = [index for index, every in self._every if every == 1 or k % every == 0]
         for index in due:  # all inputs from the outputs at t_k, before anyone steps
             execution.transfer(index)
         for index in due:
