@@ -43,6 +43,8 @@ class Slave:
         self.messages: list[str] = []
         self._start_s = 0.0
         self._main = None  # the per-step calls, bound after each initialization
+        self._senders: dict[tuple, object] = {}  # set_real's, by value references
+        self._bind = None  # makes the per-step calls of the current instance
         self._fmu: FMU2Slave | None = None
         self._initialized = False
         self._callbacks = fmi2CallbackFunctions()
@@ -95,7 +97,8 @@ class Slave:
     def instantiate(self, start_time_s: float, stop_time_s: float | None, parameters: dict) -> None:
         """Instantiate (or, for an instance kept by `release`, reset), set the parameters by name and run
         the initialization."""
-        self._start_s, self._main = start_time_s, None
+        self._start_s = start_time_s
+        self._unbind()
         if self._fmu is not None:  # kept from an earlier run: fmi2Reset brings back the start values
             try:
                 self._call("fmi2Reset", self._fmu.reset)
@@ -136,7 +139,6 @@ class Slave:
         self._main = self._bind((), self._out_real_vrs, self._out_bool_vrs)
         self._main.time_s = self._start_s
         self.step, self.read = self._main.step, self._main.read  # what the Execution calls every step
-        self._senders: dict[tuple, object] = {}  # set_real's, by value references
 
     def _raise(self, function: str, status: int) -> None:
         """The SimulationError of a failed call, with the FMU's last messages as its detail."""
@@ -162,7 +164,25 @@ class Slave:
 
     def input_sender(self, vrs: Sequence[int]):
         """send(values): fmi2SetReal of these value references (valid until the next instantiate)."""
+        if self._bind is None:
+            self._raise_unbound("fmi2SetReal")
         return self._bind(vrs).send
+
+    def step(self, t: float, h: float) -> None:  # replaced by the bound call once initialised
+        self._raise_unbound("fmi2DoStep")
+
+    def read(self) -> list[float]:  # replaced by the bound call once initialised
+        self._raise_unbound("fmi2GetReal")
+
+    def _raise_unbound(self, function: str) -> None:
+        raise SimulationError(self.name, function, "error", self.time_s, "the instance is not initialised "
+                              "(or already closed)")
+
+    def _unbind(self) -> None:
+        """Forget the per-step calls (they hold the component's address, which is about to go)."""
+        for name in ("step", "read"):
+            self.__dict__.pop(name, None)
+        self._main, self._senders, self._bind = None, {}, None
 
     def do_step(self, t: float, h: float) -> None:
         self.step(t, h)
@@ -197,6 +217,7 @@ class Slave:
 
     def close(self) -> None:
         """Terminate (if initialised), free the instance and unload the library; never raises."""
+        self._unbind()
         fmu, self._fmu = self._fmu, None
         if fmu is not None:
             if self._initialized:

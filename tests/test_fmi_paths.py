@@ -107,3 +107,11 @@ def test_both_call_paths_refuse_wrong_input_counts_and_report_fmu_errors(control
             slave.step(0.25, 0.001)
         assert (err.value.function, err.value.status, err.value.time_s) == ("fmi2DoStep", "error", 0.25)
         assert "x[1]" in err.value.detail and "nan" in err.value.detail
+
+
+def test_a_closed_instance_says_so_instead_of_calling_freed_memory(plant_fmu):
+    with opened(plant_fmu, name="closed") as slave:
+        slave.do_step(0.0, 0.01)
+    for call in (lambda: slave.do_step(0.01, 0.01), slave.read_outputs, lambda: slave.set_real([0], [1.0])):
+        with pytest.raises(SimulationError, match="not initialised"):
+            call()
