@@ -8,7 +8,7 @@ returns False; nothing is raised across the FMI boundary (pythonfmu turns except
 
 from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Variability, Integer, Real
 
-from fmu_src.slave_base import HosmcSlave, fill, flag_slots, real_slots
+from fmu_src.slave_base import HosmcSlave, fill, flag_slots, packer, real_slots
 from fmu_src.laws import ControllerError, ControlOutput, make_controller
 from fmu_src.parameters import R_MAX, default_values, parameter_specs, validate
 
@@ -41,6 +41,7 @@ class ArbfnnHosmc(HosmcSlave):
         self._yd = real_slots(n + 1)
         self._out = _ZERO_OUTPUT
         self._published = real_slots(len(_OUTPUTS))  # the outputs as floats, what get_real reads
+        self._pack_outputs = packer(self._published)
         self._saturated = flag_slots(1)
         self._pending: dict[str, float] = {}
         self._failure: str | None = None
@@ -78,7 +79,7 @@ class ArbfnnHosmc(HosmcSlave):
     def _publish(self, out: ControlOutput) -> None:
         self._out = out
         s = out.s + (0.0,) * (R_MAX - len(out.s))
-        fill(self._published, (out.u, out.e, out.sigma, *s, out.drive, out.f_hat, out.g_hat, out.varsigma_hat))
+        self._pack_outputs(out.u, out.e, out.sigma, *s, out.drive, out.f_hat, out.g_hat, out.varsigma_hat)
         self._saturated[0] = int(out.saturated)
 
     # --- FMI callbacks ------------------------------------------------------------------------------

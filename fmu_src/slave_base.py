@@ -17,9 +17,10 @@ wait in the log queue, which the front then has pythonfmu deliver. Both objects 
 keeps the slave alive until fmi2FreeInstance or fmi2Reset, the class keeps the function.
 """
 import json
+import struct
 import traceback
 from array import array
-from typing import Iterable
+from typing import Callable, Iterable
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
@@ -47,6 +48,12 @@ def fill(store: array, values: Iterable[float]) -> None:
     if len(new) != len(store):
         raise ValueError(f"{len(new)} values for {len(store)} slots")
     store[:] = new
+
+
+def packer(store: array) -> Callable[..., None]:
+    """pack(*values): overwrite every slot of `store` in place in one C call (the hot-path twin of fill)."""
+    layout = struct.Struct(f"={len(store)}{store.typecode}")
+    return lambda *values: layout.pack_into(store, 0, *values)
 
 
 class HosmcSlave(Fmi2Slave):

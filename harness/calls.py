@@ -59,7 +59,7 @@ class CtypesBinding:
         if status:
             self._on_error("fmi2DoStep", status)
 
-    def read(self) -> list[float]:
+    def read(self) -> tuple[float, ...]:
         values = []
         vrs, size, array = self._reals
         if len(array):
@@ -73,7 +73,7 @@ class CtypesBinding:
             if status:
                 self._on_error("fmi2GetBoolean", status)
             values += [1.0 if b else 0.0 for b in flags]
-        return values
+        return tuple(values)
 
 
 def binding(dll, component: int, inputs: Sequence[int], real_outputs: Sequence[int],

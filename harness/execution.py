@@ -116,9 +116,9 @@ class Execution:
         self._start_values: list[list[float]] = [[] for _ in self.slaves]  # of the driven inputs
         self._base: list[list[float]] = [[] for _ in self.slaves]  # value of unconnected inputs
         self._offset: list[list[float]] = [[] for _ in self.slaves]
-        self._applied: list[list[float]] = [[] for _ in self.slaves]  # replaced, never changed in place
+        self._applied: list[tuple] = [() for _ in self.slaves]  # tuples: replaced, never changed
         self._slot: dict[str, tuple[int, int]] = {}
-        self._outputs: list[list[float]] = [[] for _ in self.slaves]  # replaced, never changed in place
+        self._outputs: list[tuple] = [() for _ in self.slaves]  # tuples: replaced, never changed
         self._offsets_set: list[tuple[int, int]] = []  # slots given an offset this step (reset at the next)
         self._senders: list = []  # per slave: send(values) for its driven inputs (bound at each run)
         self._steps: list = []  # per slave: its step(t, h) and read(), bound at each run
@@ -211,9 +211,9 @@ class Execution:
     def transfer(self, si: int) -> None:
         """Hand slave si its inputs: connected ones from the latest outputs, plus every offset."""
         outputs = self._outputs
-        self._applied[si] = values = [(outputs[source[0]][source[1]] if source is not None else base) + offset
-                                      for source, base, offset in zip(self._sources[si], self._base[si],
-                                                                      self._offset[si])]
+        self._applied[si] = values = tuple([(outputs[source[0]][source[1]] if source is not None else base) + offset
+                                            for source, base, offset in zip(self._sources[si], self._base[si],
+                                                                            self._offset[si])])
         self._senders[si](values)
 
     def advance(self, si: int, t: float) -> None:
@@ -241,8 +241,8 @@ class Execution:
         return [v for values in self._applied for v in values]
 
     def snapshot(self) -> tuple[tuple, tuple]:
-        """The latest outputs and applied inputs, per slave: lists that are replaced, never changed, so a
-        recorder may keep them as they are (cheaper than copying every value at every step)."""
+        """The latest outputs and applied inputs, per slave: tuples, so a recorder may keep them as they are
+        (cheaper than copying every value at every step; and the collector soon stops scanning them)."""
         return tuple(self._outputs), tuple(self._applied)
 
     # --- running -------------------------------------------------------------------------------------
@@ -278,7 +278,7 @@ class Execution:
             self.time_s = self.start_time_s
             slave.instantiate(self.start_time_s, stop_time_s, parameters.get(slave.name, {}))
         self._base = [list(values) for values in self._start_values]  # each run starts afresh
-        self._applied = [list(values) for values in self._start_values]
+        self._applied = [tuple(values) for values in self._start_values]
         self._offset = [[0.0] * len(values) for values in self._start_values]
         self._offsets_set.clear()
         self._senders = [slave.input_sender(vrs) for slave, vrs in zip(self.slaves, self._input_vrs)]

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import sys
 import time
+from itertools import chain
 from typing import Callable, Mapping
 
 import numpy as np
@@ -41,9 +42,10 @@ class Recorder:
         first = self.snapshots[0]
         for group in (0, 1):  # every slave's outputs, then every slave's inputs: the order of `columns`
             for index, values in enumerate(first[group]):
-                blocks.append(np.array([snap[group][index] for snap in self.snapshots], dtype=float)
-                              .reshape(count, len(values)))
-        blocks += [np.array([f(t) for t in self.times], dtype=float).reshape(count, 1) for f in self.signals.values()]
+                flat = chain.from_iterable([snap[group][index] for snap in self.snapshots])
+                blocks.append(np.fromiter(flat, dtype=float, count=count * len(values)).reshape(count, len(values)))
+        blocks += [np.fromiter(map(f, self.times), dtype=float, count=count).reshape(count, 1)
+                   for f in self.signals.values()]
         return pd.DataFrame(np.hstack(blocks), columns=self.columns)
 
 

@@ -171,7 +171,7 @@ class Slave:
     def step(self, t: float, h: float) -> None:  # replaced by the bound call once initialised
         self._raise_unbound("fmi2DoStep")
 
-    def read(self) -> list[float]:  # replaced by the bound call once initialised
+    def read(self) -> tuple[float, ...]:  # replaced by the bound call once initialised
         self._raise_unbound("fmi2GetReal")
 
     def _raise_unbound(self, function: str) -> None:
@@ -187,7 +187,7 @@ class Slave:
     def do_step(self, t: float, h: float) -> None:
         self.step(t, h)
 
-    def read_outputs(self) -> list[float]:
+    def read_outputs(self) -> tuple[float, ...]:
         """Every output, Real ones first then Boolean ones (as 0.0 / 1.0), in the order of `outputs`."""
         return self.read()
 

@@ -184,7 +184,8 @@ static PyObject *Binding_step(Binding *self, PyObject *const *args, Py_ssize_t n
     Py_RETURN_NONE;
 }
 
-/* Every Real output, then every Boolean one as 0.0 / 1.0, in one list. */
+/* Every Real output, then every Boolean one as 0.0 / 1.0, in one tuple (a tuple of floats is soon left
+ * alone by Python's cyclic collector, however many a recorder keeps; a list would be scanned again and again). */
 static PyObject *Binding_read(Binding *self, PyObject *unused) {
     fmi2Status status;
     if (self->n_real) {
@@ -195,31 +196,24 @@ static PyObject *Binding_read(Binding *self, PyObject *unused) {
         status = self->get_boolean(self->component, self->bool_vrs, (size_t)self->n_bool, self->bool_values);
         if (status) return failed(self, "fmi2GetBoolean", status);
     }
-    PyObject *list = PyList_New(self->n_real + self->n_bool);
-    if (!list) return NULL;
-    for (Py_ssize_t i = 0; i < self->n_real; i++) {
-        PyObject *value = PyFloat_FromDouble(self->real_values[i]);
+    PyObject *values = PyTuple_New(self->n_real + self->n_bool);
+    if (!values) return NULL;
+    for (Py_ssize_t i = 0; i < self->n_real + self->n_bool; i++) {
+        double v = i < self->n_real ? self->real_values[i] : (self->bool_values[i - self->n_real] ? 1.0 : 0.0);
+        PyObject *value = PyFloat_FromDouble(v);
         if (!value) {
-            Py_DECREF(list);
+            Py_DECREF(values);
             return NULL;
         }
-        PyList_SET_ITEM(list, i, value);
+        PyTuple_SET_ITEM(values, i, value);
     }
-    for (Py_ssize_t i = 0; i < self->n_bool; i++) {
-        PyObject *value = PyFloat_FromDouble(self->bool_values[i] ? 1.0 : 0.0);
-        if (!value) {
-            Py_DECREF(list);
-            return NULL;
-        }
-        PyList_SET_ITEM(list, self->n_real + i, value);
-    }
-    return list;
+    return values;
 }
 
 static PyMethodDef Binding_methods[] = {
     {"send", (PyCFunction)Binding_send, METH_O, "fmi2SetReal of the inputs, from a sequence of floats"},
     {"step", (PyCFunction)(void (*)(void))Binding_step, METH_FASTCALL, "fmi2DoStep(t, h)"},
-    {"read", (PyCFunction)Binding_read, METH_NOARGS, "The outputs: Reals, then Booleans as 0.0 / 1.0"},
+    {"read", (PyCFunction)Binding_read, METH_NOARGS, "The outputs (a tuple): Reals, then Booleans as 0.0 / 1.0"},
     {NULL, NULL, 0, NULL}};
 
 static PyMemberDef Binding_members[] = {
