@@ -26,7 +26,7 @@ def native_available() -> bool:
 
 
 class CtypesBinding:
-    """What harness._fmi_calls.Binding does, through ctypes (about 4 us a step slower on the benchmark)."""
+    """What harness._fmi_calls.Binding does, through ctypes (about 8 us a step slower on the benchmark loop)."""
 
     def __init__(self, functions: Sequence[int], component: int, inputs: Sequence[int],
                  real_outputs: Sequence[int], boolean_outputs: Sequence[int], release_gil: bool,

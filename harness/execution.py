@@ -28,9 +28,9 @@ FREEZE_GC = True  # freeze the heap during a run (frozen_heap); a switch for the
 @contextmanager
 def frozen_heap():
     """The heap as it is, frozen for the block (gc.freeze): the cyclic collector then scans only what the
-    block allocates, not the whole heap again and again as results grow. Measured: a quarter of a 10 s
-    run's wall time in a process with libcosim and pandas loaded (README, Performance), and fewer pauses.
-    A caller's own freeze is left alone."""
+    block allocates, not the whole heap again and again as results grow. Measured: a sixth of a 10 s run's
+    wall time in the benchmark's process, which has libcosim and pandas loaded (README, "Where the speed
+    comes from"), and fewer pauses for a real-time rig. A caller's own freeze is left alone."""
     frozen = FREEZE_GC and gc.get_freeze_count() == 0
     if frozen:
         gc.freeze()
