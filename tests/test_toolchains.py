@@ -28,6 +28,21 @@ def c_host(tmp_path_factory) -> Path:
     return exe
 
 
+def test_a_c_host_gets_fmi2error_and_the_message_for_a_nan_input(c_host, controller_fmu, tmp_path):
+    """The front's direct step in a non-Python host: the refused step's status and its logged message; then
+    the host exits without freeing the instance, which used to abort the process at exit."""
+    unpacked = tmp_path / "fmu"
+    zipfile.ZipFile(controller_fmu).extractall(unpacked)
+    md = read_model_description(str(controller_fmu))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    args = [str(c_host), str(unpacked / "binaries" / "linux64" / "ArbfnnHosmc.so"),
+            (unpacked / "resources").as_uri(), md.guid, "3", str(vr["u"]), f"{vr['x[1]']}=nan"]
+    for _ in range(5):  # the host exits at once, with the instance alive: no exit-time abort (it was intermittent)
+        done = subprocess.run(args, env={}, capture_output=True, text=True, timeout=60)
+        assert done.returncode == 4 and "returned 3" in done.stderr, done.stderr  # fmi2Error (3) from fmi2DoStep
+        assert "[3] c_host: c_host: at t = 0 s: x[1] = nan: input is not finite" in done.stderr
+
+
 @pytest.mark.parametrize("unload", [True, False])
 def test_controller_fmu_steps_in_a_c_host_with_an_empty_environment(c_host, controller_fmu, tmp_path, unload):
     unpacked = tmp_path / "fmu"

@@ -14,7 +14,9 @@
  *      symbol table at build time) and the binary is closed. Without this, pythonfmu's library (which
  *      dlclose cannot unload: it has unique symbols) releases its static std::shared_ptr<PyState> twice at
  *      process exit, once in the C++ static destructor and again in that ELF destructor: a double free that
- *      aborts the process intermittently ("free(): corrupted unsorted chunks"), in every kind of host;
+ *      aborts the process intermittently ("free(): corrupted unsorted chunks"), in every kind of host.
+ *      A host that exits with instances still alive (on an error, say) gets the same release from an exit
+ *      handler, registered after pythonfmu's static destructor and so run before it;
  *   4. after fmi2Fatal an instance is not called again (pythonfmu may have freed it): calls return fatal;
  *   5. direct slots: fmi2SetReal of inputs and fmi2GetReal/fmi2GetBoolean of outputs read and write the
  *      slave's C arrays themselves, without entering Python. Right after instantiation and reset, the front
@@ -331,6 +333,18 @@ static int direct(const Front *f, const fmi2ValueReference vr[], size_t n, const
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 const char *fmi2GetVersion(void) { return fmi2Version; }
 
+/* pythonfmu's finalizePythonInterpreter (item 3): afterwards its static holds nothing to release twice. */
+static void release_pythonfmu_state(void) {
+#if HOSMC_FINALIZE_DELTA != 0
+    void (*release_state)(void) = (void (*)(void))((char *)inner_Instantiate + (HOSMC_FINALIZE_DELTA));
+    release_state();
+#endif
+}
+
+static void release_at_exit(void) { /* the host exits with instances alive */
+    if (live_instances > 0 && inner_library) release_pythonfmu_state();
+}
+
 fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resources,
                               const fmi2CallbackFunctions *functions, fmi2Boolean visible, fmi2Boolean logging_on) {
     char error[4096];
@@ -356,6 +370,10 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
         return NULL;
     }
     live_instances++;
+    static int exit_handler_set = 0;
+    if (!exit_handler_set) { /* after pythonfmu's first instance: its static destructor is registered by now */
+        exit_handler_set = atexit(release_at_exit) == 0;
+    }
     bind_slots(f);
     return f;
 }
@@ -367,10 +385,7 @@ void fmi2FreeInstance(fmi2Component c) {
     unbind_slots(f);
     free(f);
     if (--live_instances == 0 && inner_library) { /* nothing of pythonfmu's state lives on to the exit */
-#if HOSMC_FINALIZE_DELTA != 0
-        void (*release_state)(void) = (void (*)(void))((char *)inner_Instantiate + (HOSMC_FINALIZE_DELTA));
-        release_state();
-#endif
+        release_pythonfmu_state();
         dlclose(inner_library);
         inner_library = NULL;
     }
