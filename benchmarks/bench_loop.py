@@ -45,8 +45,11 @@ def undone(run, env: dict[str, str] | None = None, freeze_gc: bool = True):
             run()
         finally:
             execution.FREEZE_GC = True
-            for k, v in saved.items():
-                os.environ.pop(k) if v is None else os.environ.__setitem__(k, v)
+            for key, value in saved.items():
+                if value is None:
+                    del os.environ[key]
+                else:
+                    os.environ[key] = value
     return variant
 
 
