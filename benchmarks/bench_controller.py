@@ -57,7 +57,8 @@ def measure(steps: int, neurons_per_dim: int, fmu_dir) -> dict[str, dict]:
             public.append(time.perf_counter() - start)
     finally:
         slave.close()
-    return {"in process (law.step)": percentiles_us(in_process), "our master's doStep (harness.calls)": percentiles_us(ours),
+    return {"in process (law.step)": percentiles_us(in_process),
+            "our master's doStep (harness.calls)": percentiles_us(ours),
             "fmpy FMU2Slave.doStep": percentiles_us(public)}
 
 

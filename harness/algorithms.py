@@ -38,7 +38,7 @@ class Jacobi:
         self._every: list[tuple[int, int]] = []
 
     def start(self, execution) -> None:
-        self._every = [(index, every) for index, every in enumerate(execution.decimation)]
+        self._every = list(enumerate(execution.decimation))
 
     def step(self, execution, k: int, t: float) -> None:
         due = [index for index, every in self._every if every == 1 or k % every == 0]

@@ -178,7 +178,8 @@ def compile_front(model_identifier: str, out: Path, finalize_delta: int = 0, dir
     cmd = [compiler, "-shared", "-fPIC", "-O2", "-o", str(out), str(FRONT_SOURCE), f"-I{py['include']}",
            f"-I{headers}", f'-DHOSMC_INNER="{model_identifier}_pythonfmu.so"',
            f'-DHOSMC_LIBPYTHON="{py["libpython"]}"', f'-DHOSMC_PYHOME="{py["home"]}"',
-           f'-DHOSMC_SITE="{py["site"]}"', f"-DHOSMC_FINALIZE_DELTA=({finalize_delta}L)", f"-DHOSMC_SLOT_TABLE={int(direct_slots)}", "-ldl"]
+           f'-DHOSMC_SITE="{py["site"]}"', f"-DHOSMC_FINALIZE_DELTA=({finalize_delta}L)",
+           f"-DHOSMC_SLOT_TABLE={int(direct_slots)}", "-ldl"]
     done = subprocess.run(cmd, capture_output=True, text=True)
     if done.returncode != 0:
         raise BuildError(f"compiling the FMI front failed:\n{done.stderr}")

@@ -124,7 +124,6 @@ class Execution:
         self._steps: list = []  # per slave: its step(t, h) and read(), bound at each run
         self._reads: list = []
         self._step_h: list[float] = []
-        self._orders: dict[tuple, list[int]] = {}
         self._wired = False
 
     # --- wiring ------------------------------------------------------------------------------------
@@ -185,12 +184,6 @@ class Execution:
         si, j = self._slot[qualified]
         self._base[si][j] = value
 
-    def set_inputs(self, qualified: Sequence[str], values: Sequence[float]) -> None:
-        slots = self._slot
-        for name, value in zip(qualified, values):
-            si, j = slots[name]
-            self._base[si][j] = value
-
     def add_input(self, qualified: str, value: float) -> None:
         if value:  # adding zero changes nothing (and a disturbance is zero most of the time)
             si, j = self._slot[qualified]
@@ -203,10 +196,7 @@ class Execution:
 
     # --- what algorithms call ------------------------------------------------------------------------
     def step_order(self, order: Sequence[str] | None) -> list[int]:
-        key = tuple(order or ())
-        if key not in self._orders:
-            self._orders[key] = [self.index[name] for name in order] if order else list(range(len(self.slaves)))
-        return self._orders[key]
+        return [self.index[name] for name in order] if order else list(range(len(self.slaves)))
 
     def transfer(self, si: int) -> None:
         """Hand slave si its inputs: connected ones from the latest outputs, plus every offset."""
@@ -231,14 +221,8 @@ class Execution:
     def output_columns(self) -> list[str]:
         return [f"{s.name}.{o}" for s in self.slaves for o in s.outputs]
 
-    def output_values(self) -> list[float]:
-        return [v for values in self._outputs for v in values]
-
     def input_columns(self) -> list[str]:
         return [f"{s.name}.{name}" for s, names in zip(self.slaves, self._inputs) for name in names]
-
-    def input_values(self) -> list[float]:
-        return [v for values in self._applied for v in values]
 
     def snapshot(self) -> tuple[tuple, tuple]:
         """The latest outputs and applied inputs, per slave: tuples, so a recorder may keep them as they are

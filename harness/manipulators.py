@@ -64,18 +64,17 @@ class ReferenceGenerator:
     def __init__(self, instance: str, signal, count: int, prefix: str = "yd"):
         self.instance, self.signal, self.count = instance, signal, count
         self.targets: Sequence[str] = [f"{instance}.{prefix}[{i + 1}]" for i in range(count)]
-        self._applied_to = None  # the Execution a time-invariant signal was set in, this run
+        self._done = False  # a time-invariant signal, set this run
 
     def value(self, t: float) -> float:
         return self.signal.derivative(t, 0)
 
     def step_commencing(self, execution, t: float) -> None:
-        if self._applied_to is execution:  # a time-invariant reference, already set (inputs hold their values)
+        if self._done:  # a time-invariant reference, already set (inputs hold their values)
             return
-        derivative = self.signal.derivative
-        execution.set_inputs(self.targets, [derivative(t, order) for order in range(self.count)])
-        if getattr(self.signal, "time_invariant", False):
-            self._applied_to = execution
+        for order, target in enumerate(self.targets):
+            execution.set_input(target, self.signal.derivative(t, order))
+        self._done = getattr(self.signal, "time_invariant", False)
 
     def simulation_initialized(self, execution, t: float) -> None:
-        self._applied_to = None
+        self._done = False

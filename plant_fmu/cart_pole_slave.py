@@ -8,7 +8,7 @@ import math
 
 from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Variability, Real
 
-from fmu_src.slave_base import HosmcSlave, fill, flag_slots, real_slots
+from fmu_src.slave_base import HosmcSlave, fill, flag_slots, packer, real_slots
 from plant_fmu.dynamics import CartPoleParams, rk4_advance
 
 # name, default, unit, min, min exclusive, description
@@ -63,6 +63,7 @@ class CartPole(HosmcSlave):
         self.variable_meta: dict[str, dict] = {}
         self._inputs = real_slots(len(INPUTS))
         self._state = real_slots(4)  # changed in place: the output slots read it
+        self._pack_state = packer(self._state)
         self._fallen = flag_slots(1)
         self._plant = CartPoleParams()
         self._failure: str | None = None
@@ -137,9 +138,8 @@ class CartPole(HosmcSlave):
                 if not math.isfinite(new[index]):
                     return self._fail(f"at t = {current_time:g} s: state {name} became {new[index]!r} "
                                       "(step refused, state kept from the last good step)")
-        state = self._state
-        state[0], state[1], state[2], state[3] = new  # in place: the FMI front reads these slots
-        self._fallen[0] = abs(new[2]) > self.params["fall_limit_rad"]
+        self._pack_state(*new)
+        self._update_fallen()
         return True
 
     def _get_fmu_state(self) -> dict:
