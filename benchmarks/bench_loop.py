@@ -22,15 +22,15 @@ from pathlib import Path
 
 from pythonfmu import FmuBuilder
 
-from harness.algorithms import GaussSeidel
-from harness import execution
-from harness.build import build_package, install_front
-from harness.execution import Connection, Execution
-from harness.inprocess import run_inprocess
-from harness.observers import Recorder
-from harness.runner import extracted, run_scenario
-from harness.scenario import load_scenario
-from harness.slave import Slave
+from hosmc.algorithms import GaussSeidel
+from hosmc import execution
+from hosmc.build import build_package, install_front
+from hosmc.execution import Connection, Execution
+from hosmc.inprocess import run_inprocess
+from hosmc.observers import Recorder
+from hosmc.runner import extracted, run_scenario
+from hosmc.scenario import load_scenario
+from hosmc.slave import Slave
 
 from .common import build_fmus, table
 
@@ -93,7 +93,7 @@ def main() -> None:
         "  ablation: all three undone": undone(full, {"HOSMC_NATIVE_CALLS": "0", "HOSMC_DIRECT_SLOTS": "0"}, False),
     })
     try:
-        from harness.cosim_engine import run_libcosim
+        from hosmc.cosim_engine import run_libcosim
 
         variants["libcosim (exported SSP), Jacobi"] = lambda: run_libcosim(jacobi, fmu_dir)
     except ImportError:  # pragma: no cover

@@ -15,13 +15,13 @@ from pathlib import Path
 
 import numpy as np
 
-from fmu_src import make_controller
-from fmu_src.parameters import default_values
-from harness.build import build_controller
-from harness.runner import run_scenario
-from harness.scenario import load_scenario
-from harness.slave import Slave
-from harness.sweep import Sweep, run_sweep
+from hosmc.fmu_src import make_controller
+from hosmc.fmu_src.parameters import default_values
+from hosmc.build import build_controller
+from hosmc.runner import run_scenario
+from hosmc.scenario import load_scenario
+from hosmc.slave import Slave
+from hosmc.sweep import Sweep, run_sweep
 
 from .common import build_fmus, table
 

@@ -1,16 +1,16 @@
-"""pythonfmu slave ArbfnnHosmc: a thin FMI 2.0 co-simulation wrapper around fmu_src.laws.
+"""pythonfmu slave ArbfnnHosmc: a thin FMI 2.0 co-simulation wrapper around hosmc.fmu_src.laws.
 
 The system order n is structural (it fixes the number of ports); `hosmc build --n N` sets it by rewriting
 the default of `__init__`'s n. Errors are logged with the FMI logger (naming the variable) and the call
-returns False; nothing is raised across the FMI boundary (pythonfmu turns exceptions into fmi2Fatal).
+returns False, which the hosmc binary reports as fmi2Error.
 """
 
 
-from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Variability, Integer, Real
+from pythonfmu import DefaultExperiment, Fmi2Causality
 
-from fmu_src.slave_base import HosmcSlave, fill, flag_slots, packer, real_slots
-from fmu_src.laws import ControllerError, ControlOutput, make_controller
-from fmu_src.parameters import R_MAX, default_values, parameter_specs, validate
+from ..fmu_common.slave import HosmcSlave, fill, flag_slots, packer, real_slots
+from .laws import ControllerError, ControlOutput, make_controller
+from .parameters import R_MAX, default_values, parameter_specs, validate
 
 _ZERO_OUTPUT = ControlOutput(0.0, 0.0, 0.0, (0.0,) * R_MAX, 0.0, 0.0, 0.0, 0.0, False)
 _OUTPUTS = [("u", "Control input, held over the step (saturated to u_max)"),
@@ -36,7 +36,6 @@ class ArbfnnHosmc(HosmcSlave):
         self.n = n
         self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.001)
         self.params = default_values(n)
-        self.variable_meta: dict[str, dict] = {}  # unit, min, max: copied into modelDescription.xml at build
         self._x = real_slots(n)
         self._yd = real_slots(n + 1)
         self._out = _ZERO_OUTPUT
@@ -58,22 +57,15 @@ class ArbfnnHosmc(HosmcSlave):
 
     # --- registration -------------------------------------------------------------------------------
     def _register_parameter(self, spec) -> None:
-        kind = Integer if spec.kind == "integer" else Real
-        variability = Fmi2Variability.tunable if spec.tunable else Fmi2Variability.fixed
-
-        def setter(value, name=spec.name):
+        def setter(value, name=spec.name):  # a tunable change while stepping applies at the next step
             if self.controller is None:
                 self.params[name] = value
             else:
                 self._pending[name] = value
 
-        self.register_variable(kind(spec.name, causality=Fmi2Causality.parameter, variability=variability,
-                                    description=spec.description,
-                                    getter=lambda name=spec.name: self._pending.get(name, self.params[name]),
-                                    setter=setter))
-        self.variable_meta[spec.name] = {"unit": spec.unit, "min": spec.min, "max": spec.max}
+        self.register_parameter(spec, lambda name=spec.name: self._pending.get(name, self.params[name]), setter)
 
-    def _register_input(self, name: str, store: list, index: int, description: str) -> None:
+    def _register_input(self, name: str, store, index: int, description: str) -> None:
         self.register_slot(name, store, index, Fmi2Causality.input, description)
 
     def _publish(self, out: ControlOutput) -> None:

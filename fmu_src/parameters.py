@@ -7,9 +7,9 @@ garbage.
 """
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-from typing import Mapping, Optional
+from typing import Mapping
+
+from ..fmu_common.parameters import ParameterProblem, ParamSpec, check_values
 
 R_MAX = 4  # highest sliding order the FMU exposes gains for (alpha_0..alpha_{R_MAX-2}, k_1..k_{R_MAX})
 
@@ -19,21 +19,6 @@ LAW_NAMES = {LAW_ARBFNN: "ARBFNN-CROSMC", LAW_DROSMC: "DROSMC", LAW_PID: "PID", 
 NOMINAL_CONSTANT, NOMINAL_CARTPOLE = 0, 1
 SURFACE_PAPER, SURFACE_ZETA = 0, 1
 LEAKAGE_NONE, LEAKAGE_SIGMA, LEAKAGE_E = 0, 1, 2
-
-
-@dataclass(frozen=True)
-class ParamSpec:
-    """One FMU parameter: what the slave registers and what the model description says of it."""
-
-    name: str
-    default: float
-    description: str
-    kind: str = "real"  # "real" or "integer"
-    unit: Optional[str] = None
-    min: Optional[float] = None
-    max: Optional[float] = None
-    min_exclusive: bool = False  # the value must be strictly above min
-    tunable: bool = True  # structural parameters (law, r, RBF layout, model choice) are fixed
 
 
 def parameter_specs(n: int) -> list[ParamSpec]:
@@ -119,41 +104,10 @@ def default_values(n: int) -> dict[str, float]:
     return {s.name: s.default for s in parameter_specs(n)}
 
 
-@dataclass(frozen=True)
-class ParameterProblem:
-    """Why one parameter value is refused."""
-
-    name: str
-    value: object
-    reason: str
-
-    def __str__(self) -> str:
-        return f"parameter {self.name} = {self.value!r} is invalid: {self.reason}"
-
-
 def validate(values: Mapping[str, float], n: int) -> list[ParameterProblem]:
     """Every problem with a set of parameter values (empty when they are usable)."""
-    problems: list[ParameterProblem] = []
     specs = {s.name: s for s in parameter_specs(n)}
-    for name in values:
-        if name not in specs:
-            problems.append(ParameterProblem(name, values[name], "unknown parameter"))
-    for name, spec in specs.items():
-        v = values.get(name, spec.default)
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            problems.append(ParameterProblem(name, v, "not a number"))
-            continue
-        if not math.isfinite(v):
-            problems.append(ParameterProblem(name, v, "not finite"))
-            continue
-        if spec.kind == "integer" and v != int(v):
-            problems.append(ParameterProblem(name, v, "not an integer"))
-            continue
-        if spec.min is not None and (v < spec.min or (spec.min_exclusive and v == spec.min)):
-            relation = ">" if spec.min_exclusive else ">="
-            problems.append(ParameterProblem(name, v, f"must be {relation} {spec.min:g}"))
-        if spec.max is not None and v > spec.max:
-            problems.append(ParameterProblem(name, v, f"must be <= {spec.max:g}"))
+    problems = check_values(specs.values(), values)
     if problems:
         return problems
     get = lambda name: values.get(name, specs[name].default)  # noqa: E731

@@ -1,9 +1,18 @@
-"""Build the two FMUs with pythonfmu and complete their model descriptions.
+"""Build FMUs: pythonfmu packages the slave, this project's binary replaces pythonfmu's, and the model
+description is completed.
 
-pythonfmu writes no units, ranges or InitialUnknowns, so `fmpy validate` fails on what it builds as is
-(fmi-notes.md). After the build the modelDescription.xml is rewritten from the slaves' own variable
-metadata: unit and min/max on every variable that has them, the UnitDefinitions they use, and a
-ModelStructure whose Outputs and InitialUnknowns declare no direct feedthrough (outputs change only in doStep).
+What an FMU's resources hold:
+    hosmc_<id>_<digest>/          one parent package named for the sources and build arguments
+        fmu_common/               the shared slave base and the adapter the binary drives
+        <package>/                the slave's own package (fmu_src, plant_fmu, or a user's)
+    <id>_<digest>.py              the entry module the binary imports: the slave class with its build
+                                  arguments (such as n) and the adapter's open_instance
+    hosmc_python.txt              the interpreter recorded at build (README "Where Python comes from")
+Relative imports inside the packages resolve within the parent, so two builds never share modules in one
+process (Python caches modules by name) and no import string is rewritten.
+
+pythonfmu writes no units, ranges or InitialUnknowns, so `fmpy validate` fails on what it builds as is:
+after the build the modelDescription.xml is completed from the slaves' own variable metadata.
 """
 from __future__ import annotations
 
@@ -11,7 +20,6 @@ import hashlib
 import importlib
 import os
 import shutil
-import site
 import subprocess
 import sys
 import sysconfig
@@ -24,7 +32,6 @@ from xml.dom.minidom import parseString
 import fmpy
 from pythonfmu import FmuBuilder
 
-ROOT = Path(__file__).resolve().parent.parent
 CONTROLLER_NAME, PLANT_NAME = "ArbfnnHosmc", "CartPole"
 
 # SI exponents of every unit the FMUs use (kg, m, s, rad)
@@ -34,23 +41,37 @@ UNITS = {
     "N": {"kg": 1, "m": 1, "s": -2}, "N.m": {"kg": 1, "m": 2, "s": -2},
     "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1}, "N.s/m": {"kg": 1, "s": -1},
 }
-_SOURCES = {CONTROLLER_NAME: (ROOT / "fmu_src", "arbfnn_hosmc_slave"),  # package, slave module
-            PLANT_NAME: (ROOT / "plant_fmu", "cart_pole_slave")}
-FRONT_SOURCE = Path(__file__).resolve().parent / "native" / "fmi2_front.c"
+# model identifier: (package import name, slave module, class)
+_SOURCES = {CONTROLLER_NAME: ("hosmc.fmu_src", "arbfnn_hosmc_slave", CONTROLLER_NAME),
+            PLANT_NAME: ("hosmc.plant_fmu", "cart_pole_slave", PLANT_NAME)}
+COMMON = "hosmc.fmu_common"
 _OPTIONS = dict(needsExecutionTool=False, canHandleVariableCommunicationStepSize=True,
                 canGetAndSetFMUstate=True, canSerializeFMUstate=True)
+
+
+class BuildError(RuntimeError):
+    """An FMU could not be built (no C compiler, no Python headers, a slave that does not load)."""
+
+
+def _folder(package: str) -> Path:
+    return Path(importlib.import_module(package).__file__).resolve().parent
+
+
+def binary_sources() -> list[Path]:
+    """The binary's C source and its protocol header."""
+    return sorted((_folder(COMMON) / "binary").glob("*.[ch]"))
 
 
 def build_controller(out_dir: Path, n: int = 2) -> Path:
     """DIR/ArbfnnHosmc.fmu for system order n (n fixes the number of x and yd ports)."""
     if n < 1:
         raise ValueError(f"--n must be at least 1, got {n}")
-    return build_package(*_SOURCES[CONTROLLER_NAME], out_dir / f"{CONTROLLER_NAME}.fmu", CONTROLLER_NAME, {"n": n})
+    return build_package(*_SOURCES[CONTROLLER_NAME], Path(out_dir) / f"{CONTROLLER_NAME}.fmu", {"n": n})
 
 
 def build_plant(out_dir: Path) -> Path:
     """DIR/CartPole.fmu."""
-    return build_package(*_SOURCES[PLANT_NAME], out_dir / f"{PLANT_NAME}.fmu", PLANT_NAME, {})
+    return build_package(*_SOURCES[PLANT_NAME], Path(out_dir) / f"{PLANT_NAME}.fmu", {})
 
 
 def build_all(out_dir: Path, n: int = 2) -> tuple[Path, Path]:
@@ -59,157 +80,138 @@ def build_all(out_dir: Path, n: int = 2) -> tuple[Path, Path]:
     return build_controller(out_dir, n), build_plant(out_dir)
 
 
-def _digest(package: Path, newargs: dict) -> tuple[list[Path], str]:
-    shared = ROOT / "fmu_src" / "slave_base.py"  # both slaves derive from it; each FMU ships a copy
-    sources = sorted(set(package.glob("*.py")) | {shared})
-    digest = hashlib.sha256(repr(sorted(newargs.items())).encode()
-                            + b"".join(f.name.encode() + f.read_bytes() for f in sources)
-                            + FRONT_SOURCE.read_bytes()).hexdigest()[:10]  # the front is built in too
-    return sources, digest
+def _digest(package: str, class_name: str, build_args: dict, binding: bool) -> tuple[list[Path], str]:
+    """The sources an FMU ships and a digest of everything that makes it (sources, binary, arguments)."""
+    sources = sorted(_folder(package).glob("*.py")) + sorted(_folder(COMMON).glob("*.py"))
+    digest = hashlib.sha256(repr((class_name, sorted(build_args.items()), binding, sys.version_info[:2])).encode()
+                            + b"".join(f.name.encode() + f.read_bytes() for f in sources + binary_sources()))
+    return sources, digest.hexdigest()[:10]
 
 
 def is_current(fmu: Path, n: int | None = None) -> bool:
-    """Whether a built-in FMU was built from the sources as they are now (its slave module names the digest)."""
-    is_controller = fmu.name == f"{CONTROLLER_NAME}.fmu"
-    package, slave = _SOURCES[CONTROLLER_NAME if is_controller else PLANT_NAME]
-    newargs = {"n": n or 2} if is_controller else {}
+    """Whether a built-in FMU was built from the sources as they are now (its entry module names the digest)."""
+    identifier = CONTROLLER_NAME if fmu.name == f"{CONTROLLER_NAME}.fmu" else PLANT_NAME
+    package, _, class_name = _SOURCES[identifier]
+    build_args = {"n": n or 2} if identifier == CONTROLLER_NAME else {}
     try:
         with zipfile.ZipFile(fmu) as archive:
-            return f"resources/{slave}_{_digest(package, newargs)[1]}.py" in archive.namelist()
+            return f"resources/{identifier}_{_digest(package, class_name, build_args, True)[1]}.py" \
+                in archive.namelist()
     except (OSError, zipfile.BadZipFile):
         return False
 
 
-def build_package(package: Path, slave_module: str, dest: Path, class_name: str, newargs: dict,
-                  import_name: str | None = None, direct_slots: bool = True) -> Path:
-    """Build one FMU from a package holding a HosmcSlave (`slave_module`, class `class_name`) and its core;
-    `import_name` is the package's importable name when it is not the folder's name (a test fixture);
-    `direct_slots=False` leaves every call to pythonfmu (for comparisons).
+_ENTRY = '''"""Entry module of the {identifier} FMU, written by the hosmc build: the slave class with its build
+arguments, and the adapter that the FMU's binary drives."""
+from {parent}.fmu_common.adapter import open_instance  # noqa: F401 (the binary calls it)
+from {parent}.{package}.{module} import {cls} as _Slave
 
-    The slave and core carry names unique to their sources and build arguments.
+BUILD_ARGUMENTS = {args!r}
 
-    pythonfmu imports the slave module by name, and Python caches modules by name: with plain names, a
-    process that loaded one build (say n = 3) would run its cached code for every later one (n = 2).
-    So the FMU ships `<package>_<digest>` and a slave module `<slave>_<digest>` importing it.
-    """
-    sources, digest = _digest(package, newargs)
-    core, module = f"{package.name}_{digest}", f"{slave_module}_{digest}"
+
+class {cls}(_Slave):
+    def __init__(self, **kwargs):
+        super().__init__(**{{**BUILD_ARGUMENTS, **kwargs}})
+'''
+
+
+def build_package(package: str, slave_module: str, class_name: str, dest: Path, build_args: dict | None = None,
+                  binding: bool = True) -> Path:
+    """Build dest (an .fmu) from the HosmcSlave or plain pythonfmu slave `class_name` in the module
+    `slave_module` of the importable package `package`; build_args are passed to the class (such as n).
+    binding=False builds the binary without the direct binding (every call through Python, for comparisons).
+
+    The FMU is written under a temporary name and renamed, so a failed build never leaves an FMU behind."""
+    build_args = dict(build_args or {})
+    dest = Path(dest)
+    sources, digest = _digest(package, class_name, build_args, binding)
+    identifier = class_name
+    parent, entry = f"hosmc_{identifier.lower()}_{digest}", f"{identifier}_{digest}"
+    own_package = package.rsplit(".", 1)[-1]
     saved_path = list(sys.path)
 
-    def forget_staged_modules() -> None:  # a loaded FMU of the same sources leaves them in sys.modules, and
-        for name in [m for m in sys.modules if m == module or m == core or m.startswith(core + ".")]:
-            del sys.modules[name]  # pythonfmu's rewrite of n would then read the cached module's source
+    def forget_staged_modules() -> None:  # the staged copies are gone with their folder
+        for name in [m for m in sys.modules if m == entry or m == parent or m.startswith(parent + ".")]:
+            del sys.modules[name]
 
-    forget_staged_modules()
+    dest.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="hosmc_build_") as tmp:
-        stage = Path(tmp)
-        (stage / core).mkdir()
+        stage = Path(tmp) / "stage"
+        (stage / parent / "fmu_common").mkdir(parents=True)
+        (stage / parent / own_package).mkdir()
+        (stage / parent / "__init__.py").write_text(f'"""The Python of the {identifier} FMU (hosmc build {digest})."""\n')
         for f in sources:
-            if f.stem != slave_module:
-                shutil.copy2(f, stage / core / f.name)
-        text = (package / f"{slave_module}.py").read_text()
-        text = text.replace("from fmu_src.slave_base ", f"from {core}.slave_base ")
-        (stage / f"{module}.py").write_text(text.replace(f"from {package.name}.", f"from {core}."))
+            into = "fmu_common" if f.parent == _folder(COMMON) else own_package
+            shutil.copy2(f, stage / parent / into / f.name)
+        (stage / f"{entry}.py").write_text(_ENTRY.format(identifier=identifier, parent=parent, package=own_package,
+                                                         module=slave_module, cls=class_name, args=build_args))
+        built = Path(tmp) / f"{identifier}.fmu"
+        forget_staged_modules()
         try:
-            fmu = Path(FmuBuilder.build_FMU(stage / f"{module}.py", dest=dest, project_files=[stage / core],
-                                            newargs=newargs or None, **_OPTIONS))
+            FmuBuilder.build_FMU(stage / f"{entry}.py", dest=built, project_files=[stage / parent], **_OPTIONS)
+        except Exception as err:
+            raise BuildError(f"pythonfmu could not package {package}.{slave_module}.{class_name}: {err}") from err
         finally:
             sys.path[:] = saved_path  # the builder leaves the script's folder on sys.path
-            forget_staged_modules()  # the staged copies are gone with the folder
-    slave = getattr(importlib.import_module(f"{import_name or package.name}.{slave_module}"), class_name)(
-        instance_name="metadata", **newargs)
-    complete_model_description(fmu, slave.variable_meta)
-    install_front(fmu, class_name, direct_slots=direct_slots)
-    return fmu
+            forget_staged_modules()
+        slave = getattr(importlib.import_module(f"{package}.{slave_module}"), class_name)(
+            instance_name="metadata", **build_args)
+        guid = complete_model_description(built, getattr(slave, "variable_meta", {}))
+        install_binary(built, identifier, entry, guid, binding)
+        partial = dest.with_name(f".{dest.name}.{os.getpid()}.partial")
+        shutil.copyfile(built, partial)
+        os.replace(partial, dest)
+    return dest
 
 
-class BuildError(RuntimeError):
-    """The FMI front could not be compiled (no C compiler, or no Python headers)."""
+def python_record() -> str:
+    """resources/hosmc_python.txt: the building interpreter, which a non-Python host starts by default."""
+    if any(ch in sys.executable for ch in "\r\n"):
+        raise BuildError(f"the Python executable path {sys.executable!r} contains a line break")
+    return ("# The Python interpreter that this FMU's binary starts in a host that is not Python.\n"
+            "# HOSMC_PYTHON (a Python executable) in the environment comes first; python3 on PATH comes last.\n"
+            f"executable={sys.executable}\nversion={sys.version_info[0]}.{sys.version_info[1]}\n")
 
 
-def python_installation() -> dict[str, str]:
-    """Where the building interpreter lives: what the front needs to start Python in a non-Python host."""
-    libdir = sysconfig.get_config_var("LIBDIR") or ""
-    soname = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY") or ""
-    sites = [p for p in [*site.getsitepackages(), sysconfig.get_paths()["purelib"]] if p]
-    info = {"libpython": os.path.join(libdir, soname), "home": sys.base_prefix,
-            "site": ":".join(dict.fromkeys(sites)), "include": sysconfig.get_paths()["include"]}
-    for key in ("libpython", "home", "site"):
-        if any(ch in info[key] for ch in "'\\\"\n"):
-            raise BuildError(f"the Python {key} path {info[key]!r} contains a quote or backslash")
-    return info
-
-
-def elf_symbols(binary: bytes, names: set[str]) -> dict[str, int]:
-    """Values of the named symbols in a 64-bit little-endian ELF file's .symtab (static symbol table)."""
-    import struct
-
-    if binary[:4] != b"\x7fELF" or binary[4] != 2 or binary[5] != 1:
-        return {}
-    shoff, = struct.unpack_from("<Q", binary, 0x28)
-    shentsize, shnum = struct.unpack_from("<HH", binary, 0x3A)
-    sections = [struct.unpack_from("<IIQQQQIIQQ", binary, shoff + i * shentsize) for i in range(shnum)]
-    found = {}
-    for sh_name, sh_type, _, _, offset, size, link, _, _, entsize in sections:
-        if sh_type != 2 or not entsize:  # SHT_SYMTAB
-            continue
-        strtab_offset = sections[link][4]
-        for i in range(size // entsize):
-            st_name, _, _, _, value, _ = struct.unpack_from("<IBBHQQ", binary, offset + i * entsize)
-            end = binary.index(b"\0", strtab_offset + st_name)
-            name = binary[strtab_offset + st_name:end].decode("ascii", "replace")
-            if name in names:
-                found[name] = value
-    return found
-
-
-def compile_front(model_identifier: str, out: Path, finalize_delta: int = 0, direct_slots: bool = False) -> Path:
-    """Compile harness/native/fmi2_front.c for one FMU (it forwards to <id>_pythonfmu.so beside it);
-    direct_slots only for a slave that serves the slot table (fmu_src.slave_base.HosmcSlave)."""
+def compile_binary(out: Path, identifier: str, entry: str, guid: str, binding: bool = True) -> Path:
+    """Compile fmu_common/binary/fmi2_binary.c for one FMU. It links no libpython (-Wl,--no-undefined
+    proves it): the Python C API is resolved at run time from the process."""
     compiler = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
     if compiler is None:
-        raise BuildError("no C compiler (gcc or cc) on PATH: the FMI front cannot be built")
-    py = python_installation()
-    if not os.path.exists(os.path.join(py["include"], "Python.h")):
-        raise BuildError(f"no Python.h under {py['include']}: install the Python development headers")
-    if not os.path.exists(py["libpython"]):
-        raise BuildError(f"no shared libpython at {py['libpython']} (a Python built with --enable-shared is needed)")
-    headers = Path(fmpy.__file__).parent / "c-code"
-    cmd = [compiler, "-shared", "-fPIC", "-O2", "-o", str(out), str(FRONT_SOURCE), f"-I{py['include']}",
-           f"-I{headers}", f'-DHOSMC_INNER="{model_identifier}_pythonfmu.so"',
-           f'-DHOSMC_LIBPYTHON="{py["libpython"]}"', f'-DHOSMC_PYHOME="{py["home"]}"',
-           f'-DHOSMC_SITE="{py["site"]}"', f"-DHOSMC_FINALIZE_DELTA=({finalize_delta}L)",
-           f"-DHOSMC_SLOT_TABLE={int(direct_slots)}", "-ldl"]
+        raise BuildError("no C compiler (gcc or cc) on PATH: the FMU's binary cannot be built")
+    include = sysconfig.get_paths()["include"]
+    if not os.path.exists(os.path.join(include, "Python.h")):
+        raise BuildError(f"no Python.h under {include}: install the Python development headers")
+    source = _folder(COMMON) / "binary" / "fmi2_binary.c"
+    cmd = [compiler, "-shared", "-fPIC", "-O2", "-Wall", "-o", str(out), str(source), f"-I{include}",
+           f"-I{Path(fmpy.__file__).parent / 'c-code'}", f"-I{source.parent}",
+           f'-DHOSMC_MODEL_IDENTIFIER="{identifier}"', f'-DHOSMC_GUID="{guid}"', f'-DHOSMC_SLAVE_MODULE="{entry}"',
+           f'-DHOSMC_SLAVE_CLASS="{identifier}"', *([] if binding else ["-DHOSMC_NO_BINDING=1"]),
+           "-Wl,--no-undefined", "-ldl", "-lpthread", "-lm"]
     done = subprocess.run(cmd, capture_output=True, text=True)
     if done.returncode != 0:
-        raise BuildError(f"compiling the FMI front failed:\n{done.stderr}")
+        raise BuildError(f"compiling the FMU's binary failed:\n{done.stderr}")
     return out
 
 
-def install_front(fmu: Path, model_identifier: str, direct_slots: bool = False) -> None:
-    """Put the front in as binaries/linux64/<id>.so; pythonfmu's binary moves to <id>_pythonfmu.so.
-
-    direct_slots: the slave is a HosmcSlave, whose inputs and outputs the front reads and writes itself.
-    """
+def install_binary(fmu: Path, identifier: str, entry: str, guid: str, binding: bool = True) -> None:
+    """binaries/linux64/<id>.so becomes this project's binary; pythonfmu's binaries for other platforms go
+    (they have the defects this binary exists to fix), and the interpreter record goes into resources."""
     if not sys.platform.startswith("linux"):
-        return  # the front is written for Linux; elsewhere the FMU keeps pythonfmu's binary alone
-    inner = f"binaries/linux64/{model_identifier}.so"
+        raise BuildError("the hosmc FMU binary is built on Linux only (README: what works where)")
     with zipfile.ZipFile(fmu) as archive:
-        entries = {info.filename: archive.read(info) for info in archive.infolist()}
-    symbols = elf_symbols(entries[inner], {"fmi2Instantiate", "finalizePythonInterpreter"})
-    delta = symbols["finalizePythonInterpreter"] - symbols["fmi2Instantiate"] if len(symbols) == 2 else 0
-    if not delta:
-        print(f"warning: {inner} has no finalizePythonInterpreter symbol: processes that load this FMU may "
-              "abort at exit (pythonfmu's defect)", file=sys.stderr)
-    with tempfile.TemporaryDirectory(prefix="hosmc_front_") as tmp:
-        front = compile_front(model_identifier, Path(tmp) / "front.so", delta, direct_slots).read_bytes()
-    entries[f"binaries/linux64/{model_identifier}_pythonfmu.so"] = entries.pop(inner)
-    entries[inner] = front
+        entries = {info.filename: archive.read(info) for info in archive.infolist()
+                   if not info.filename.startswith("binaries/")}
+    with tempfile.TemporaryDirectory(prefix="hosmc_binary_") as tmp:
+        entries[f"binaries/linux64/{identifier}.so"] = compile_binary(
+            Path(tmp) / "binary.so", identifier, entry, guid, binding).read_bytes()
+    entries["resources/hosmc_python.txt"] = python_record().encode()
     _write_zip(fmu, entries)
 
 
-def complete_model_description(fmu: Path, meta: dict[str, dict]) -> None:
-    """Rewrite modelDescription.xml inside `fmu` with units, ranges, UnitDefinitions and InitialUnknowns."""
+def complete_model_description(fmu: Path, meta: dict[str, dict]) -> str:
+    """Rewrite modelDescription.xml inside `fmu` with units, ranges, UnitDefinitions and InitialUnknowns;
+    returns the FMU's GUID."""
     with zipfile.ZipFile(fmu) as archive:
         entries = {info.filename: archive.read(info) for info in archive.infolist()}
     root = ET.fromstring(entries["modelDescription.xml"])
@@ -245,6 +247,7 @@ def complete_model_description(fmu: Path, meta: dict[str, dict]) -> None:
         element.tail = None
     entries["modelDescription.xml"] = parseString(ET.tostring(root, "UTF-8")).toprettyxml(encoding="UTF-8")
     _write_zip(fmu, entries)
+    return root.get("guid")
 
 
 def _write_zip(path: Path, entries: dict[str, bytes]) -> None:

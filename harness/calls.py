@@ -1,6 +1,6 @@
 """The per-step FMI calls of one instance: send(values), step(t, h), read(), and `time_s`.
 
-`binding(...)` gives the compiled harness._fmi_calls.Binding when it was built (`pip install` compiles
+`binding(...)` gives the compiled hosmc._fmi_calls.Binding when it was built (`pip install` compiles
 harness/native/fmi_calls.c) and HOSMC_NATIVE_CALLS is not 0, else CtypesBinding, which does the same
 through ctypes. Both keep the GIL during the value calls and, for a Python FMU, during doStep (it takes
 the GIL anyway); a compiled FMU's doStep lets other Python threads run. Any status but fmi2OK calls
@@ -26,7 +26,7 @@ def native_available() -> bool:
 
 
 class CtypesBinding:
-    """What harness._fmi_calls.Binding does, through ctypes (about 8 us a step slower on the benchmark loop)."""
+    """What hosmc._fmi_calls.Binding does, through ctypes (about 8 us a step slower on the benchmark loop)."""
 
     def __init__(self, functions: Sequence[int], component: int, inputs: Sequence[int],
                  real_outputs: Sequence[int], boolean_outputs: Sequence[int], release_gil: bool,

@@ -4,7 +4,7 @@ Time is integer: t_k = t_0 + k h. Each step: manipulators are asked (`step_comme
 transfers and steps, observers are told (`step_complete`). A failing FMU call or Ctrl-C ends the run;
 the rows recorded so far are kept in the RunResult, with the reason it stopped.
 
-A slave (harness.slave.Slave, or a stand-in for unit tests) offers `instantiate`, `input_sender(vrs)`,
+A slave (hosmc.slave.Slave, or a stand-in for unit tests) offers `instantiate`, `input_sender(vrs)`,
 `step(t, h)`, `read()` (its outputs, in the order of `outputs`), `set_value`, `release` and `close`;
 the per-step ones are bound once per run, so a step calls them without any lookup.
 """

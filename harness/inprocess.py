@@ -6,10 +6,10 @@ from __future__ import annotations
 
 import pandas as pd
 
-from fmu_src.laws import make_controller
-from fmu_src.parameters import default_values
-from plant_fmu.cart_pole_slave import PARAMETERS as PLANT_PARAMETERS, PHYSICAL
-from plant_fmu.dynamics import CartPoleParams, rk4_advance
+from hosmc.fmu_src.laws import make_controller
+from hosmc.fmu_src.parameters import default_values
+from hosmc.plant_fmu.parameters import PARAMETERS as PLANT_PARAMETERS, PHYSICAL
+from hosmc.plant_fmu.dynamics import CartPoleParams, rk4_advance
 
 from .execution import frozen_heap
 from .scenario import Scenario
@@ -31,7 +31,7 @@ def run_inprocess(scenario: Scenario) -> pd.DataFrame:
     values = default_values(n)
     values.update(names["controller"].parameters)
     controller = make_controller(n, values)
-    plant = {name: default for name, default, *_ in PLANT_PARAMETERS}
+    plant = {s.name: s.default for s in PLANT_PARAMETERS}
     plant.update(names["plant"].parameters)
     physics = CartPoleParams(**{k: plant[k] for k in PHYSICAL})
     state = (plant["x_0_m"], plant["v_0_m_s"], plant["theta_0_rad"], plant["omega_0_rad_s"])

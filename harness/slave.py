@@ -47,6 +47,7 @@ class Slave:
         self._bind = None  # makes the per-step calls of the current instance
         self._fmu: FMU2Slave | None = None
         self._initialized = False
+        self._failed = False  # the instance answered fmi2Error or worse: fmi2Terminate is not allowed then
         self._callbacks = fmi2CallbackFunctions()
         self._callbacks.logger = fmi2CallbackLoggerTYPE(self._on_log)
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
@@ -117,6 +118,7 @@ class Slave:
         self._initialize(start_time_s, stop_time_s, parameters)
 
     def _initialize(self, start_time_s: float, stop_time_s: float | None, parameters: dict) -> None:
+        self._failed = False
         self._call("fmi2SetupExperiment", self._fmu.setupExperiment, None, start_time_s, stop_time_s)
         self._call("fmi2EnterInitializationMode", self._fmu.enterInitializationMode)
         for name, value in parameters.items():
@@ -126,7 +128,7 @@ class Slave:
         self._bind_hot_path()
 
     def _bind_hot_path(self) -> None:
-        """The per-step calls (harness.calls): compiled, or ctypes, straight to the FMU's functions.
+        """The per-step calls (hosmc.calls): compiled, or ctypes, straight to the FMU's functions.
 
         fmpy's wrapper around each FMI call (logging hooks, argument conversion) costs more than the
         FMU's own work here; these keep its checks where they matter: any status but fmi2OK raises
@@ -143,6 +145,7 @@ class Slave:
     def _raise(self, function: str, status: int) -> None:
         """The SimulationError of a failed call, with the FMU's last messages as its detail."""
         label = _STATUS[status] if 0 <= status < 6 else str(status)
+        self._failed = self._failed or status >= 3
         detail = " | ".join(m for m in self.messages[-3:] if not m.startswith("[ok]"))
         raise SimulationError(self.name, function, label, self.time_s, detail) from None
 
@@ -208,7 +211,7 @@ class Slave:
 
     def release(self) -> None:
         """End the run but keep the instance for the next one (see `instantiate`); never raises."""
-        if self._fmu is not None and self._initialized:
+        if self._fmu is not None and self._initialized and not self._failed:  # after an error: reset only
             try:
                 self._fmu.terminate()
             except Exception:
@@ -220,7 +223,7 @@ class Slave:
         self._unbind()
         fmu, self._fmu = self._fmu, None
         if fmu is not None:
-            if self._initialized:
+            if self._initialized and not self._failed:
                 try:
                     fmu.terminate()
                 except Exception:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from harness.build import build_all
+from hosmc.build import build_all
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -37,7 +37,7 @@ class opened:
     """`with opened(fmu, params) as slave:` an initialised harness Slave, always closed afterwards."""
 
     def __init__(self, fmu: Path, parameters: dict | None = None, name: str = "dut", stop_time_s: float = 10.0):
-        from harness.slave import Slave
+        from hosmc.slave import Slave
 
         self.slave = Slave(name, fmu)
         self.parameters, self.stop = parameters or {}, stop_time_s

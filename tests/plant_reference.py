@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from plant_fmu.dynamics import CartPoleParams, dynamics
+from hosmc.plant_fmu.dynamics import CartPoleParams, dynamics
 
 SEGMENT_S = 0.5
 HORIZON_S = 10.0

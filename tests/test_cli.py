@@ -11,12 +11,12 @@ import time
 import pandas as pd
 import pytest
 
-from harness.reproduce import TABLE_COLUMNS
-from harness.scenario import BUILTIN_DIR as ROOT_SCENARIOS
+from hosmc.reproduce import TABLE_COLUMNS
+from hosmc.scenario import BUILTIN_DIR as ROOT_SCENARIOS
 
 
 def hosmc(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "harness", *map(str, args)], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "hosmc", *map(str, args)], capture_output=True, text=True,
                           timeout=timeout)
 
 
@@ -113,7 +113,7 @@ def test_real_time_mode_paces_and_reports_latency(tmp_path, fmu_dir):
 def test_ctrl_c_writes_the_partial_results(tmp_path, fmu_dir):
     scenario = tmp_path / "long.toml"
     scenario.write_text(open(ROOT_SCENARIOS / "T1_arbfnn.toml").read().replace("horizon_s = 10.0", "horizon_s = 500.0"))
-    proc = subprocess.Popen([sys.executable, "-m", "harness", "run", str(scenario), "--out", str(tmp_path / "o"),
+    proc = subprocess.Popen([sys.executable, "-m", "hosmc", "run", str(scenario), "--out", str(tmp_path / "o"),
                              "--fmu-dir", str(fmu_dir), "--progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     deadline = time.time() + 60

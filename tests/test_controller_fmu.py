@@ -14,10 +14,10 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-from fmu_src import make_controller
-from fmu_src.parameters import default_values
-from harness.build import build_controller
-from harness.errors import SimulationError
+from hosmc.fmu_src import make_controller
+from hosmc.fmu_src.parameters import default_values
+from hosmc.build import build_controller
+from hosmc.errors import SimulationError
 from tests.conftest import ROOT, opened, sine_reference
 
 H = 1e-3
@@ -114,14 +114,18 @@ def test_serialized_state_continues_identically_in_a_fresh_instance(controller_f
 def test_non_finite_input_gives_fmi_error_naming_the_variable(controller_fmu, variable, bad):
     with opened(controller_fmu) as slave:
         good = drive(slave, 10)
+        saved = slave.get_state()
         slave.set_real([slave.vr(variable)], [bad])
         with pytest.raises(SimulationError) as err:
             slave.do_step(10 * H, H)
         assert err.value.status == "error" and err.value.function == "fmi2DoStep"
         assert variable in err.value.detail and str(bad) in err.value.detail
-        after = slave.read_outputs()
+        after = slave.read_outputs()  # allowed in the Error state, for diagnosis
         assert after == good[-1] and all(math.isfinite(v) for v in after)  # last good output, never NaN
-        resumed = drive(slave, 5, start=10)  # the instance goes on from its last good state
+        with pytest.raises(SimulationError, match="not allowed in state Error"):
+            slave.do_step(10 * H, H)  # FMI 2.0: after an error the instance steps no more...
+        slave.set_state(saved)  # ...until a state saved before is restored (or it is reset)
+        resumed = drive(slave, 5, start=10)
     with opened(controller_fmu) as clean:
         drive(clean, 10)
         assert drive(clean, 5, start=10) == resumed
@@ -146,9 +150,9 @@ def test_tunable_gain_change_applies_and_an_invalid_one_is_refused(controller_fm
         drive(slave, 20)
         slave.set_value("k_2", 60.0)
         changed = drive(slave, 1, start=20)
-        slave.set_value("k_2", -1.0)
-        with pytest.raises(SimulationError) as err:
-            drive(slave, 1, start=21)
+        with pytest.raises(SimulationError) as err:  # refused by the fmi2SetReal itself, nothing changed
+            slave.set_value("k_2", -1.0)
+        assert err.value.function == "fmi2SetReal(k_2)" and "must be >= 0" in err.value.detail
         assert "k_2" in err.value.detail and "previous values kept" in err.value.detail
         kept = drive(slave, 1, start=22)
     values = default_values(2)
@@ -199,13 +203,13 @@ def test_builds_with_different_n_coexist_in_one_process(tmp_path, controller_fmu
 
 
 def test_builtin_fmus_are_rebuilt_when_their_sources_changed(tmp_path, controller_fmu):
-    from harness.build import is_current
-    from harness.runner import builtin_fmu_path
+    from hosmc.build import is_current
+    from hosmc.runner import builtin_fmu_path
 
     stale = tmp_path / "ArbfnnHosmc.fmu"
     with zipfile.ZipFile(controller_fmu) as src, zipfile.ZipFile(stale, "w") as dst:
-        for item in src.infolist():  # the same FMU, but its slave module named for other sources
-            name = item.filename.replace("arbfnn_hosmc_slave_", "arbfnn_hosmc_slave_old")
+        for item in src.infolist():  # the same FMU, but its entry module named for other sources
+            name = item.filename.replace("resources/ArbfnnHosmc_", "resources/ArbfnnHosmc_old")
             dst.writestr(name, src.read(item))
     assert is_current(controller_fmu) and not is_current(stale)
     assert builtin_fmu_path(tmp_path, "ArbfnnHosmc", None) == stale and is_current(stale)

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from fmu_src import ControllerError, make_controller
-from fmu_src.parameters import LAW_ARBFNN, LAW_DROSMC, LAW_PID, SURFACE_ZETA
+from hosmc.fmu_src import ControllerError, make_controller
+from hosmc.fmu_src.parameters import LAW_ARBFNN, LAW_DROSMC, LAW_PID, SURFACE_ZETA
 from tests.conftest import sine_reference
 
 H = 1e-3

@@ -9,15 +9,15 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from harness.algorithms import GaussSeidel, Jacobi
-from harness.build import build_package
-from harness.execution import Connection, Execution
-from harness.inprocess import run_inprocess
-from harness.manipulators import InputSignal, ParameterChange, ReferenceGenerator, SensorNoise
-from harness.observers import Recorder
-from harness.runner import run_scenario
-from harness.scenario import load_scenario, parse_scenario
-from harness.signals import Constant, Step
+from hosmc.algorithms import GaussSeidel, Jacobi
+from hosmc.build import build_package
+from hosmc.execution import Connection, Execution
+from hosmc.inprocess import run_inprocess
+from hosmc.manipulators import InputSignal, ParameterChange, ReferenceGenerator, SensorNoise
+from hosmc.observers import Recorder
+from hosmc.runner import run_scenario
+from hosmc.scenario import load_scenario, parse_scenario
+from hosmc.signals import Constant, Step
 
 H = 0.1
 
@@ -180,13 +180,12 @@ def test_jacobi_on_the_real_loop_delays_u_by_one_step(fmu_dir):
     assert np.array_equal(frame["plant.F"].to_numpy()[2:], frame["controller.u"].to_numpy()[1:-1])
 
 
-@pytest.fixture(scope="module", params=["pythonfmu", "direct"])
+@pytest.fixture(scope="module", params=["adapter", "direct"])
 def failing_fmu(request, tmp_path_factory) -> Path:
-    """The same failing slave twice: every call through pythonfmu behind the front, and through the front's
-    direct paths (slots and step), so that both report failures alike."""
-    return build_package(Path(__file__).parent / "fixtures" / "failing", "failing_slave",
-                         tmp_path_factory.mktemp("failing") / "Failing.fmu", "Failing", {},
-                         import_name="tests.fixtures.failing", direct_slots=request.param == "direct")
+    """The same failing slave twice: every call through the binary's Python adapter (the ablation build), and
+    through its direct binding (buffers and step), so that both report failures alike."""
+    return build_package("tests.fixtures.failing", "failing_slave", "Failing",
+                         tmp_path_factory.mktemp("failing") / "Failing.fmu", binding=request.param == "direct")
 
 
 def failing_scenario(fmu: Path, mode: int, horizon: float = 1.0):
@@ -199,7 +198,7 @@ def failing_scenario(fmu: Path, mode: int, horizon: float = 1.0):
     return parse_scenario(data, "failing.toml", fmu.parent)
 
 
-@pytest.mark.parametrize("mode,status", [(1, "error"), (2, "discard"), (3, "fatal")])
+@pytest.mark.parametrize("mode,status", [(1, "error"), (2, "discard"), (3, "error")])
 def test_a_failure_midway_keeps_the_results_and_says_where(fmu_dir, failing_fmu, mode, status):
     result = run_scenario(failing_scenario(failing_fmu, mode), fmu_dir)
     assert not result.completed

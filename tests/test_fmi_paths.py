@@ -10,10 +10,10 @@ from dataclasses import replace
 import pytest
 from fmpy.fmi2 import fmi2LastSuccessfulTime
 
-from harness import calls
-from harness.errors import SimulationError
-from harness.runner import run_scenario
-from harness.scenario import load_scenario
+from hosmc import calls
+from hosmc.errors import SimulationError
+from hosmc.runner import run_scenario
+from hosmc.scenario import load_scenario
 
 from .conftest import opened
 
@@ -41,7 +41,7 @@ def test_direct_slots_and_step_give_the_numbers_of_pythonfmus_own_calls(fmu_dir,
 
 @pytest.mark.parametrize("scenario", ["T1_arbfnn", "T4_pid"])
 def test_compiled_calls_give_the_numbers_of_ctypes(fmu_dir, monkeypatch, scenario):
-    assert calls.native_available(), "harness._fmi_calls was not built (pip install -e . compiles it)"
+    assert calls.native_available(), "hosmc._fmi_calls was not built (pip install -e . compiles it)"
     fast = run_scenario(short(scenario), fmu_dir).frame
     monkeypatch.setenv("HOSMC_NATIVE_CALLS", "0")
     assert not calls.native_available()

@@ -10,19 +10,19 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-from fmu_src.nominal import CartPoleModel
-from harness.errors import SimulationError
-from plant_fmu.dynamics import CartPoleParams, disturbance_torque_N_m, dynamics, energy, rk4_advance
+from hosmc.fmu_src.nominal import CartPoleModel
+from hosmc.errors import SimulationError
+from hosmc.plant_fmu.dynamics import CartPoleParams, disturbance_torque_N_m, dynamics, energy, rk4_advance
 from tests.conftest import ROOT, opened
 from tests.plant_reference import INITIAL, inputs_at, reference
 
 NOMINAL = CartPoleParams(cart_mass_kg=1.0, pole_mass_kg=0.1, half_length_m=0.5, pivot_damping_N_m_s=0.0)
 
 
-def run_plant(slave, steps_s, parameters_sampled=True):
+def run_plant(slave, steps_s, parameters_sampled=True, start_s=0.0):
     """Step the plant over the given communication steps with inputs_at(t); returns [theta] after each."""
     vrs = [slave.vr(n) for n in ("F", "tau_d", "F_d")]
-    t, thetas, times = 0.0, [], []
+    t, thetas, times = start_s, [], []
     for h in steps_s:
         slave.set_real(vrs, list(inputs_at(t)))
         slave.do_step(t, h)
@@ -110,12 +110,12 @@ def test_rollback_and_serialization(plant_fmu):
         run_plant(slave, [1e-3] * 100)
         state = slave.get_state()
         data = slave.serialize_state(state)
-        first = run_plant(slave, [1e-3] * 300)[1]
-        slave.set_state(state)
-        again = run_plant(slave, [1e-3] * 300)[1]
+        first = run_plant(slave, [1e-3] * 300, start_s=0.1)[1]
+        slave.set_state(state)  # back in time: from here the steps start at 0.1 s again
+        again = run_plant(slave, [1e-3] * 300, start_s=0.1)[1]
     with opened(plant_fmu, {"cart_mass_kg": 9.0}, name="fresh") as fresh:
         fresh.set_state(fresh.deserialize_state(data))
-        continued = run_plant(fresh, [1e-3] * 300)[1]
+        continued = run_plant(fresh, [1e-3] * 300, start_s=0.1)[1]
     assert np.array_equal(first, again) and np.array_equal(first, continued)
 
 

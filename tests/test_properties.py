@@ -8,9 +8,9 @@ import math
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from fmu_src.parameters import parameter_specs, validate
-from harness.errors import SimulationError
-from plant_fmu.cart_pole_slave import check_parameters, PARAMETERS as PLANT_PARAMETERS
+from hosmc.fmu_src.parameters import parameter_specs, validate
+from hosmc.errors import SimulationError
+from hosmc.plant_fmu.parameters import check_parameters, PARAMETERS as PLANT_PARAMETERS
 from tests.conftest import opened
 
 SETTINGS = settings(max_examples=25, deadline=None, derandomize=True,
@@ -50,15 +50,19 @@ def test_controller_never_emits_garbage(controller_fmu, params, steps):
         with opened(controller_fmu, params) as slave:
             assert not problems, f"accepted invalid parameters {problems}"
             vrs = [slave.vr(n) for n in CONTROLLER_INPUTS]
-            for k, (values, h) in enumerate(steps):
+            initial, t = slave.get_state(), 0.0
+            for values, h in steps:
                 slave.set_real(vrs, values)
                 try:
-                    slave.do_step(k * 0.01, h)
+                    slave.do_step(t, h)
+                    t += h
                 except SimulationError as err:
                     assert err.status == "error"
                     assert names_a_variable(err.detail, CONTROLLER_INPUTS + ["u =", "state"])
                     assert not all(math.isfinite(v) for v in values) or "u =" in err.detail or "state" in err.detail
-                assert finite_outputs(slave)  # an OK step or a refused one: never a NaN output
+                    assert finite_outputs(slave)  # a refused step: never a NaN output
+                    slave.set_state(initial)  # FMI 2.0's way on after an error
+                assert finite_outputs(slave)
     except SimulationError as err:
         assert problems, f"refused valid parameters: {err}"
         assert err.status == "error" and err.function == "fmi2ExitInitializationMode"
@@ -67,7 +71,7 @@ def test_controller_never_emits_garbage(controller_fmu, params, steps):
 
 @st.composite
 def plant_parameters(draw):
-    names = draw(st.lists(st.sampled_from([p[0] for p in PLANT_PARAMETERS]), max_size=3, unique=True))
+    names = draw(st.lists(st.sampled_from([p.name for p in PLANT_PARAMETERS]), max_size=3, unique=True))
     return {name: draw(st.one_of(st.floats(-2, 20), NASTY)) for name in names}
 
 
@@ -75,7 +79,7 @@ def plant_parameters(draw):
 @given(params=plant_parameters(),
        steps=st.lists(st.tuples(st.lists(VALUE, min_size=3, max_size=3), st.floats(1e-6, 0.05)), max_size=12))
 def test_plant_never_emits_garbage(plant_fmu, params, steps):
-    values = {name: default for name, default, *_ in PLANT_PARAMETERS}
+    values = {s.name: s.default for s in PLANT_PARAMETERS}
     values.update(params)
     problems = check_parameters(values)
     tiny_substep = 0 < values["max_internal_step_s"] < 1e-5
@@ -83,13 +87,17 @@ def test_plant_never_emits_garbage(plant_fmu, params, steps):
         with opened(plant_fmu, params) as slave:
             assert not problems
             vrs = [slave.vr(n) for n in ("F", "tau_d", "F_d")]
-            for k, (inputs, h) in enumerate(steps if not tiny_substep else steps[:2]):
+            initial, t = slave.get_state(), 0.0
+            for inputs, h in steps if not tiny_substep else steps[:2]:
                 slave.set_real(vrs, inputs)
                 try:
-                    slave.do_step(k * 0.01, h)
+                    slave.do_step(t, h)
+                    t += h
                 except SimulationError as err:
                     assert err.status == "error"
                     assert names_a_variable(err.detail, ["F", "tau_d", "F_d", "became", "communication step"])
+                    assert finite_outputs(slave)
+                    slave.set_state(initial)
                 assert finite_outputs(slave)
     except SimulationError as err:
         assert problems and err.status == "error"
@@ -106,19 +114,19 @@ def test_state_restore_reproduces_the_saved_trajectory(controller_fmu, params, i
     with opened(controller_fmu, params) as slave:
         vrs = [slave.vr(n) for n in CONTROLLER_INPUTS]
 
-        def run(values):
+        def run(values, start):
             rows = []
-            for k, v in enumerate(values):
+            for k, v in enumerate(values, start):
                 slave.set_real(vrs, v)
                 slave.do_step(k * h, h)
                 rows.append(slave.read_outputs())
             return rows
 
-        run(inputs[:split])
+        run(inputs[:split], 0)
         state = slave.get_state()
-        first = run(inputs[split:])
-        slave.set_state(state)
-        assert run(inputs[split:]) == first
+        first = run(inputs[split:], split)
+        slave.set_state(state)  # back to split * h
+        assert run(inputs[split:], split) == first
 
 
 def test_an_instance_that_failed_can_be_reset_and_reused(controller_fmu):

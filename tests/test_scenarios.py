@@ -4,10 +4,10 @@ import tomllib
 
 import pytest
 
-from harness.errors import ScenarioError
-from harness.runner import run_scenario
-from harness.scenario import builtin_scenarios, load_scenario, parse_scenario
-from harness.signals import Sine, Step
+from hosmc.errors import ScenarioError
+from hosmc.runner import run_scenario
+from hosmc.scenario import builtin_scenarios, load_scenario, parse_scenario
+from hosmc.signals import Sine, Step
 
 T1 = tomllib.loads(builtin_scenarios()[0].read_text())
 

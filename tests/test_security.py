@@ -6,10 +6,10 @@ import zipfile
 
 import pytest
 
-from harness.errors import ScenarioError
-from harness.scenario import parse_scenario
-from harness.slave import Slave
-from harness.unpack import UnsafeArchiveError, safe_extract
+from hosmc.errors import ScenarioError
+from hosmc.scenario import parse_scenario
+from hosmc.slave import Slave
+from hosmc.unpack import UnsafeArchiveError, safe_extract
 
 
 def crafted(path, name, data=b"x", symlink=False):

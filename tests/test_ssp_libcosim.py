@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 from fmpy.ssp.ssd import read_ssd
 
-from harness.cosim_engine import run_libcosim
-from harness.errors import ScenarioError
-from harness.runner import fmu_paths, run_scenario
-from harness.scenario import load_scenario
-from harness.ssp import write_ssp
+from hosmc.cosim_engine import run_libcosim
+from hosmc.errors import ScenarioError
+from hosmc.runner import fmu_paths, run_scenario
+from hosmc.scenario import load_scenario
+from hosmc.ssp import write_ssp
 
 
 def jacobi(name: str):
@@ -58,10 +58,10 @@ def test_cli_export_and_run_with_libcosim(fmu_dir, tmp_path):
     text = load_scenario("T1_arbfnn").path
     scenario.write_text(open(text).read().replace('algorithm = "gauss-seidel"', 'algorithm = "jacobi"')
                         .replace('order = ["controller", "plant"]\n', ""))
-    done = subprocess.run([sys.executable, "-m", "harness", "export-ssp", str(scenario), "--out",
+    done = subprocess.run([sys.executable, "-m", "hosmc", "export-ssp", str(scenario), "--out",
                            str(tmp_path / "x.ssp"), "--fmu-dir", str(fmu_dir)], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr and (tmp_path / "x.ssp").exists()
-    done = subprocess.run([sys.executable, "-m", "harness", "run", str(scenario), "--engine", "libcosim", "--out",
+    done = subprocess.run([sys.executable, "-m", "hosmc", "run", str(scenario), "--engine", "libcosim", "--out",
                            str(tmp_path / "o"), "--fmu-dir", str(fmu_dir)], capture_output=True, text=True,
                           timeout=300)
     assert done.returncode == 0, done.stderr

@@ -12,9 +12,9 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from harness.errors import ScenarioError
-from harness.runner import run_scenario
-from harness.sweep import apply, expand, load_sweep, run_one, run_sweep
+from hosmc.errors import ScenarioError
+from hosmc.runner import run_scenario
+from hosmc.sweep import apply, expand, load_sweep, run_one, run_sweep
 
 SMALL = Path(__file__).parent / "sweeps" / "small.toml"
 
@@ -50,7 +50,7 @@ def test_reused_instances_give_what_fresh_ones_give(fmu_dir, one_worker):
         settings = {k: row[k] for k in ("run", "sample", "seed", "scenario", "controller.k_2",
                                         "noise.controller.x[1]", "plant.pole_mass_kg")}
         fresh = run_scenario(apply(settings, SMALL.parent), fmu_dir)
-        from harness.metrics import compute_metrics
+        from hosmc.metrics import compute_metrics
 
         assert compute_metrics(fresh.frame)["IAE"] == row["IAE"]
 
@@ -133,7 +133,7 @@ def test_builtin_sweeps_load():
 
 
 def test_matched_smoothness_picks_the_lowest_error_within_the_budget():
-    from harness.compare import matched
+    from hosmc.compare import matched
 
     rows = [("ESO-STA", 0.10, 30.0, 5.0), ("ESO-STA", 0.20, 8.0, 10.0), ("ESO-STA", 0.15, 9.0, 20.0),
             ("QC-HOSM", 0.01, 1e5, 0.0)]

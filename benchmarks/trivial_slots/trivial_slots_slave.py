@@ -1,7 +1,7 @@
 """The trivial FMU again, as a HosmcSlave: the floor of the hosmc FMI front's direct paths."""
 from pythonfmu import Fmi2Causality
 
-from fmu_src.slave_base import HosmcSlave, real_slots
+from hosmc.fmu_common.slave import HosmcSlave, real_slots
 
 
 class TrivialSlots(HosmcSlave):
