@@ -1,6 +1,6 @@
-"""The fast paths of issue 8, each against the slow path it replaces: the FMI front's direct slots and
-direct step (against pythonfmu's own calls) and the harness's compiled calls (against ctypes). Same
-numbers, same errors; and the fast paths really are the ones taken."""
+"""The fast paths, each against the slow path it replaces: the binary's direct binding (buffers and step,
+against the ablation build whose every call goes through the Python adapter) and the harness's compiled calls
+(against ctypes). Same numbers, same errors; and the fast paths really are the ones taken."""
 from __future__ import annotations
 
 import gc
@@ -11,6 +11,7 @@ import pytest
 from fmpy.fmi2 import fmi2LastSuccessfulTime
 
 from hosmc import calls
+from hosmc.build import CONTROLLER_NAME, PLANT_NAME, build_package
 from hosmc.errors import SimulationError
 from hosmc.runner import run_scenario
 from hosmc.scenario import load_scenario
@@ -31,12 +32,34 @@ def python_slave(class_name: str, instance_name: str):
     return found[0]
 
 
+@pytest.fixture(scope="module")
+def ablation_fmus(tmp_path_factory) -> dict[str, str]:
+    """Both FMUs built without the direct binding (HOSMC_NO_BINDING): every call through the adapter."""
+    out = tmp_path_factory.mktemp("ablation")
+    return {CONTROLLER_NAME: str(build_package("hosmc.fmu_src", "arbfnn_hosmc_slave", CONTROLLER_NAME,
+                                               out / "ArbfnnHosmc.fmu", {"n": 2}, binding=False)),
+            PLANT_NAME: str(build_package("hosmc.plant_fmu", "cart_pole_slave", PLANT_NAME, out / "CartPole.fmu",
+                                          binding=False))}
+
+
+@pytest.mark.integration
 @pytest.mark.parametrize("scenario", ["T3_arbfnn", "T2_drsmc"])
-def test_direct_slots_and_step_give_the_numbers_of_pythonfmus_own_calls(fmu_dir, monkeypatch, scenario):
-    fast = run_scenario(short(scenario), fmu_dir).frame
-    monkeypatch.setenv("HOSMC_DIRECT_SLOTS", "0")  # read by the front at each instantiation and reset
-    slow = run_scenario(short(scenario), fmu_dir).frame
+def test_the_direct_binding_gives_the_numbers_of_the_adapters_calls(fmu_dir, ablation_fmus, scenario):
+    fast_scenario = short(scenario)
+    fast = run_scenario(fast_scenario, fmu_dir).frame
+    slow_scenario = replace(fast_scenario, fmus=tuple(replace(f, fmu=ablation_fmus[f.fmu]) for f in fast_scenario.fmus))
+    slow = run_scenario(slow_scenario, fmu_dir).frame
     assert len(fast) == 3001 and fast.equals(slow)
+
+
+def test_the_ablation_build_serves_no_binding(ablation_fmus, monkeypatch):
+    with opened(ablation_fmus[CONTROLLER_NAME], name="ablation") as slave:
+        python = python_slave("ArbfnnHosmc", "ablation")
+        seen = []
+        original = python.set_real
+        monkeypatch.setattr(python, "set_real", lambda *a: (seen.append(a), original(*a))[1])
+        slave.set_real([slave.vr("x[1]")], [0.2])
+        assert len(seen) == 1 and python._x[0] == 0.2
 
 
 @pytest.mark.parametrize("scenario", ["T1_arbfnn", "T4_pid"])

@@ -91,6 +91,7 @@ static pthread_mutex_t global_lock = PTHREAD_MUTEX_INITIALIZER; /* the registry;
 static pthread_mutex_t python_lock = PTHREAD_MUTEX_INITIALIZER; /* finding and starting the interpreter */
 static int python_ready = 0;      /* py is resolved and an interpreter runs */
 static int started_python = 0;    /* this library started it: it finalizes it at exit */
+static pthread_t python_thread;   /* the thread that started it: Python's main thread */
 static PyObject *slave_class, *open_instance; /* from the slave module, once per process */
 
 #define MESSAGE_SIZE 8192
@@ -344,8 +345,12 @@ static void recorded(const char *resources, const char *key, char *out, size_t s
     fclose(file);
 }
 
-static void cleanup_python(void) { /* at exit, or at the unload of the library that started Python */
+/* At exit: Py_FinalizeEx waits for Python's main thread, which is the thread that started the interpreter.
+ * Called from another thread (that one may have ended: libcosim starts FMUs in worker threads), it would wait
+ * for ever, so then the interpreter is left to the end of the process. */
+static void cleanup_python(void) {
     if (!started_python || !py.is_initialized || !py.is_initialized()) return;
+    if (!pthread_equal(pthread_self(), python_thread)) return;
     void (*finalize)(void) = (void (*)(void))dlsym(RTLD_DEFAULT, "Py_FinalizeEx");
     if (!finalize) return;
     py.ensure(); /* the thread state Py_FinalizeEx needs; it ends with the interpreter */
@@ -397,6 +402,7 @@ static int start_python(const Probe *found, char *error, size_t size) {
     if (sys) py.decref(sys);
     save_thread(); /* release the GIL: every call takes it with PyGILState_Ensure, from any thread */
     started_python = 1;
+    python_thread = pthread_self();
     /* This library stays loaded until the exit, where its handler finalizes the interpreter once. */
     Dl_info self;
     if (dladdr((void *)&start_python, &self) && self.dli_fname)
@@ -670,18 +676,19 @@ static int resource_folder(const char *uri, char *out, size_t size, char *why, s
     }
     if (*p != '/') { snprintf(why, why_size, "the resource URI %s has no absolute path", uri); return 0; }
     size_t j = 0;
+    int is_uri = p != uri;
     for (; *p && j + 1 < size; p++) {
-        if (*p == '%') {
+        if (is_uri && *p == '%') {
             int hi = hex_value(p[1]), lo = hi < 0 ? -1 : hex_value(p[2]);
             if (lo < 0) { snprintf(why, why_size, "the resource URI %s has a malformed %%-escape", uri); return 0; }
             char decoded = (char)(hi * 16 + lo);
             if (!decoded) { snprintf(why, why_size, "the resource URI %s encodes a NUL byte", uri); return 0; }
             out[j++] = decoded;
             p += 2;
-        } else if (*p == '?' || *p == '#') {
+        } else if (is_uri && (*p == '?' || *p == '#')) {
             break; /* a query or fragment is not part of the path */
         } else {
-            out[j++] = *p;
+            out[j++] = *p; /* a plain path is taken as it is */
         }
     }
     out[j] = '\0';
@@ -740,23 +747,19 @@ const char *fmi2GetVersion(void) { return fmi2Version; }
 
 fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String location,
                               const fmi2CallbackFunctions *functions, fmi2Boolean visible, fmi2Boolean logging_on) {
-    char error[16384], folder[4096];
+    char error[16384], text[16384 + 256], folder[4096];
     const char *label = name ? name : HOSMC_MODEL_IDENTIFIER;
-#define REFUSE(...) do { snprintf(error, sizeof error, __VA_ARGS__); \
-        deliver(functions, label, fmi2Error, "logStatusError", error, 1); return NULL; } while (0)
+#define REFUSE(...) do { snprintf(text, sizeof text, __VA_ARGS__); \
+        deliver(functions, label, fmi2Error, "logStatusError", text, 1); return NULL; } while (0)
     if (!name || !*name) REFUSE("fmi2Instantiate: instanceName must be a non-empty string");
     if (type != fmi2CoSimulation)
-        REFUSE("%s: fmi2Instantiate: this FMU supports co-simulation only (fmuType %d asked, Model Exchange is 0)",
-               label, (int)type);
+        REFUSE("%s: fmi2Instantiate: this FMU supports co-simulation only, and fmuType %d (%s) was asked", label,
+               (int)type, type == fmi2ModelExchange ? "Model Exchange" : "unknown");
     if (!guid || strcmp(guid, HOSMC_GUID) != 0)
         REFUSE("%s: fmi2Instantiate: GUID %s does not match this FMU's %s (FMI 2.0, 2.1.5: it must be identical)",
                label, guid ? guid : "(NULL)", HOSMC_GUID);
-    if (!resource_folder(location, folder, sizeof folder, error, sizeof error)) {
-        char text[16384 + 64];
-        snprintf(text, sizeof text, "%s: fmi2Instantiate: %s", label, error);
-        deliver(functions, label, fmi2Error, "logStatusError", text, 1);
-        return NULL;
-    }
+    if (!resource_folder(location, folder, sizeof folder, error, sizeof error))
+        REFUSE("%s: fmi2Instantiate: %s", label, error);
     pthread_mutex_lock(&python_lock);
     int ready = ensure_python(folder, error, sizeof error);
     pthread_mutex_unlock(&python_lock);
@@ -807,6 +810,7 @@ static void free_states(Instance *inst) {
 }
 
 void fmi2FreeInstance(fmi2Component c) {
+    if (!c) return; /* like free(NULL) */
     Instance *inst = lookup(c, "fmi2FreeInstance");
     if (!inst) return;
     pthread_mutex_lock(&global_lock);
