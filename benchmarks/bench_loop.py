@@ -5,11 +5,11 @@
 Variants are run in interleaved rounds (ABCD ABCD ...) so that a noisy machine slows all alike; the
 table gives the median over the rounds. Rows: the in-process loop (the limit: no FMI), our fmpy master
 (Gauss-Seidel, every output recorded; and recording only theta, omega, u), our master in Jacobi, the
-exported SSP in libcosim (Jacobi), and bare pairs of trivial FMUs in our master: plain pythonfmu (the
-floor that FMI and pythonfmu impose) and through the hosmc front's direct paths (our floor).
-The ablation rows undo one speed-up each, on the every-output run: the compiled per-step calls
-(HOSMC_NATIVE_CALLS=0: ctypes), the front's direct slots and step (HOSMC_DIRECT_SLOTS=0: every call
-through pythonfmu), the frozen heap (FREEZE_GC off), and all three.
+exported SSP in libcosim (Jacobi), and bare pairs of trivial FMUs in our master: a plain pythonfmu slave
+(every call through the binary's Python adapter) and a HosmcSlave (through the binary's direct binding: our
+floor). The ablation rows undo one speed-up each, on the every-output run: the compiled per-step calls
+(HOSMC_NATIVE_CALLS=0: ctypes), the binary's direct binding (both FMUs built with binding=False, the
+HOSMC_NO_BINDING build: every call through the adapter), the frozen heap (FREEZE_GC off), and all three.
 """
 from __future__ import annotations
 
@@ -20,11 +20,9 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from pythonfmu import FmuBuilder
-
 from hosmc.algorithms import GaussSeidel
 from hosmc import execution
-from hosmc.build import build_package, install_front
+from hosmc.build import CONTROLLER_NAME, PLANT_NAME, build_package
 from hosmc.execution import Connection, Execution
 from hosmc.inprocess import run_inprocess
 from hosmc.observers import Recorder
@@ -66,14 +64,16 @@ def main() -> None:
     parser.add_argument("--horizon", type=float, default=10.0)
     args = parser.parse_args()
     fmu_dir = build_fmus()
-    trivial = Path(FmuBuilder.build_FMU(Path(__file__).parent / "trivial_slave.py", dest=fmu_dir,
-                                        needsExecutionTool=False))
-    install_front(trivial, "Trivial")
-    trivial_slots = build_package(Path(__file__).parent / "trivial_slots", "trivial_slots_slave",
-                                  fmu_dir / "TrivialSlots.fmu", "TrivialSlots", {},
-                                  import_name="benchmarks.trivial_slots")
+    trivial = build_package("benchmarks.trivial", "trivial_slave", "Trivial", fmu_dir / "Trivial.fmu")
+    trivial_slots = build_package("benchmarks.trivial", "trivial_slots_slave", "TrivialSlots",
+                                  fmu_dir / "TrivialSlots.fmu")
+    unbound = {CONTROLLER_NAME: build_package("hosmc.fmu_src", "arbfnn_hosmc_slave", CONTROLLER_NAME,
+                                              fmu_dir / "unbound" / "ArbfnnHosmc.fmu", {"n": 2}, binding=False),
+               PLANT_NAME: build_package("hosmc.plant_fmu", "cart_pole_slave", PLANT_NAME,
+                                         fmu_dir / "unbound" / "CartPole.fmu", binding=False)}
     base = load_scenario("T1_arbfnn")
     scenario = replace(base, run=replace(base.run, horizon_s=args.horizon))
+    no_binding = replace(scenario, fmus=tuple(replace(f, fmu=str(unbound[f.fmu])) for f in scenario.fmus))
     lean = replace(scenario, run=replace(scenario.run, record=("plant.theta", "plant.omega", "controller.u")))
     jacobi = replace(scenario, run=replace(scenario.run, algorithm="jacobi"))
     h = scenario.run.step_size_s
@@ -83,14 +83,15 @@ def main() -> None:
         "fmpy master, Gauss-Seidel, theta/omega/u": lambda: run_scenario(lean, fmu_dir),
         "fmpy master, Jacobi, all outputs": lambda: run_scenario(jacobi, fmu_dir),
         "trivial pythonfmu pair, fmpy master": lambda: trivial_pair(trivial, args.horizon, h),
-        "trivial pair, hosmc front (direct paths)": lambda: trivial_pair(trivial_slots, args.horizon, h),
+        "trivial pair, HosmcSlave (direct binding)": lambda: trivial_pair(trivial_slots, args.horizon, h),
     }
     full = variants["fmpy master, Gauss-Seidel, all outputs"]
     variants.update({
         "  ablation: ctypes calls": undone(full, {"HOSMC_NATIVE_CALLS": "0"}),
-        "  ablation: no direct slots/step": undone(full, {"HOSMC_DIRECT_SLOTS": "0"}),
+        "  ablation: no direct binding": lambda: run_scenario(no_binding, fmu_dir),
         "  ablation: heap not frozen": undone(full, freeze_gc=False),
-        "  ablation: all three undone": undone(full, {"HOSMC_NATIVE_CALLS": "0", "HOSMC_DIRECT_SLOTS": "0"}, False),
+        "  ablation: all three undone": undone(lambda: run_scenario(no_binding, fmu_dir), {"HOSMC_NATIVE_CALLS": "0"},
+                                               False),
     })
     try:
         from hosmc.cosim_engine import run_libcosim

@@ -108,7 +108,14 @@ def build_execution(scenario: Scenario, paths: dict[str, Path], progress: bool =
         execution.add_manipulator(InputSignal(d.target, d.signal))
     for nz in scenario.noise:
         execution.add_manipulator(SensorNoise(nz.target, nz.std, nz.seed))
-    for c in scenario.parameter_changes:
+    for i, c in enumerate(scenario.parameter_changes):
+        inst, _, pname = c.target.partition(".")
+        var, key = by_name[inst].variables.get(pname), f"events.parameter_changes[{i}].target"
+        if var is None or var.causality not in ("parameter", "input"):
+            raise ScenarioError(scenario.path, key, f"{paths[inst].name} has no parameter {pname!r}")
+        if var.causality == "parameter" and var.variability != "tunable":
+            raise ScenarioError(scenario.path, key, f"{pname} of {inst} ({paths[inst].name}) is a {var.variability} "
+                                "parameter: FMI 2.0 lets only tunable parameters change during a run")
         execution.add_manipulator(ParameterChange(c.target, c.time_s, c.value))
     recorder = Recorder(signals)
     execution.add_observer(recorder)

@@ -53,7 +53,7 @@ class Slave:
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         # No fmpy.logging.addLoggerProxy: it keeps one callback for the whole process, so with two
-        # instances every message would reach the last one. Our FMI front formats messages itself.
+        # instances every message would reach the last one. Our FMU binary formats messages itself.
 
     def watch(self, names: set[str] | None) -> None:
         """Read only these outputs each step (None: all); call before `instantiate`."""

@@ -11,6 +11,7 @@ import pytest
 
 from hosmc.algorithms import GaussSeidel, Jacobi
 from hosmc.build import build_package
+from hosmc.errors import ScenarioError
 from hosmc.execution import Connection, Execution
 from hosmc.inprocess import run_inprocess
 from hosmc.manipulators import InputSignal, ParameterChange, ReferenceGenerator, SensorNoise
@@ -211,3 +212,16 @@ def test_a_failure_midway_keeps_the_results_and_says_where(fmu_dir, failing_fmu,
         assert "failing on purpose" in err.detail
     if mode == 3:
         assert "raised on purpose" in err.detail
+
+
+@pytest.mark.parametrize("target,message", [("plant.theta_0_rad", "theta_0_rad of plant (CartPole.fmu) is a fixed "
+                                                                 "parameter"),
+                                            ("plant.nosuch", "CartPole.fmu has no parameter 'nosuch'")])
+def test_a_parameter_change_on_a_parameter_that_cannot_change_is_refused_before_the_run(fmu_dir, target, message):
+    data = {"system": {"fmus": {"plant": {"fmu": "CartPole"}}, "connections": []},
+            "run": {"horizon_s": 0.1, "step_size_s": 0.001},
+            "events": {"parameter_changes": [{"target": target, "time_s": 0.05, "value": 0.2}]},
+            "metrics": {"output": "plant.theta", "control": "plant.F"}}
+    with pytest.raises(ScenarioError) as err:
+        run_scenario(parse_scenario(data, "changes.toml", fmu_dir), fmu_dir)
+    assert err.value.key == "events.parameter_changes[0].target" and message in str(err.value)

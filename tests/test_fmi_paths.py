@@ -82,7 +82,7 @@ def test_inputs_and_outputs_never_enter_python_but_parameters_do(controller_fmu,
         slave.set_real([slave.vr("x[1]"), slave.vr("yd[1]")], [0.2, 0.05])
         slave.do_step(0.0, 0.001)
         outputs = dict(zip(slave.outputs, slave.read_outputs()))
-        assert seen == []  # all three calls served by the front from the slots
+        assert seen == []  # all three calls served by the binary from the buffers
         assert outputs["e"] == pytest.approx(0.15) and python._x[0] == 0.2
         slave.set_value("k_2", 140.0)  # a parameter: through pythonfmu, whole
         slave.set_real([slave.vr("x[1]"), slave.vr("k_1")], [0.1, 90.0])  # mixed: through pythonfmu, whole
@@ -91,7 +91,7 @@ def test_inputs_and_outputs_never_enter_python_but_parameters_do(controller_fmu,
         assert seen[-1] == "get_real"
 
 
-def test_the_step_is_the_fronts_own_call_and_reports_the_last_successful_time(plant_fmu, monkeypatch):
+def test_the_step_is_the_binarys_own_call_and_reports_the_last_successful_time(plant_fmu, monkeypatch):
     with opened(plant_fmu, name="stepper") as slave:
         python = python_slave("CartPole", "stepper")
         callers = []

@@ -20,7 +20,7 @@ from tests.conftest import ROOT, opened
 @pytest.fixture(scope="module")
 def c_host(tmp_path_factory) -> Path:
     if shutil.which("gcc") is None:
-        pytest.fail("gcc is needed to build the C host (and the FMU's front)")
+        pytest.fail("gcc is needed to build the C host (and the FMU binary)")
     exe = tmp_path_factory.mktemp("c_host") / "c_host"
     headers = Path(fmpy.__file__).parent / "c-code"
     subprocess.run(["gcc", "-O1", "-o", str(exe), str(ROOT / "tests" / "native" / "c_host.c"), f"-I{headers}",
@@ -29,7 +29,7 @@ def c_host(tmp_path_factory) -> Path:
 
 
 def test_a_c_host_gets_fmi2error_and_the_message_for_a_nan_input(c_host, controller_fmu, tmp_path):
-    """The front's direct step in a non-Python host: the refused step's status and its logged message; then
+    """The binary's direct step in a non-Python host: the refused step's status and its logged message; then
     the host exits without freeing the instance, which used to abort the process at exit."""
     unpacked = tmp_path / "fmu"
     zipfile.ZipFile(controller_fmu).extractall(unpacked)

@@ -59,6 +59,7 @@ static struct {
     PyObject *(*import)(const char *);
     PyObject *(*getattr)(PyObject *, const char *);
     PyObject *(*call)(PyObject *, PyObject *);
+    PyObject *(*vectorcall)(PyObject *, PyObject *const *, size_t, PyObject *);
     PyObject *(*tuple_new)(Py_ssize_t);
     int (*tuple_set)(PyObject *, Py_ssize_t, PyObject *);
     Py_ssize_t (*tuple_size)(PyObject *);
@@ -217,7 +218,7 @@ static int resolve_python(char *error, size_t size) {
     RESOLVE(is_initialized, "Py_IsInitialized") RESOLVE(ensure, "PyGILState_Ensure")
     RESOLVE(release, "PyGILState_Release") RESOLVE(incref, "Py_IncRef") RESOLVE(decref, "Py_DecRef")
     RESOLVE(import, "PyImport_ImportModule") RESOLVE(getattr, "PyObject_GetAttrString")
-    RESOLVE(call, "PyObject_CallObject") RESOLVE(tuple_new, "PyTuple_New") RESOLVE(tuple_set, "PyTuple_SetItem")
+    RESOLVE(call, "PyObject_CallObject") RESOLVE(vectorcall, "PyObject_Vectorcall") RESOLVE(tuple_new, "PyTuple_New") RESOLVE(tuple_set, "PyTuple_SetItem")
     RESOLVE(tuple_size, "PyTuple_Size") RESOLVE(tuple_get, "PyTuple_GetItem")
     RESOLVE(long_from_unsigned, "PyLong_FromUnsignedLong") RESOLVE(long_from_long, "PyLong_FromLong")
     RESOLVE(long_as_long, "PyLong_AsLong") RESOLVE(float_from, "PyFloat_FromDouble")
@@ -1026,9 +1027,11 @@ SETTER(String, fmi2String, 3)
 /* ---- stepping ----------------------------------------------------------------------------------- */
 
 static fmi2Status direct_step(Instance *inst, fmi2Real t, fmi2Real h) {
-    PyObject *result = py.call(inst->step, tuple_of(2, py.float_from(t), py.float_from(h)));
+    PyObject *args[2] = {py.float_from(t), py.float_from(h)}; /* no tuple: the hot path */
+    PyObject *result = args[0] && args[1] ? py.vectorcall(inst->step, args, 2, NULL) : NULL;
     long code = result ? py.long_as_long(result) : HOSMC_STEP_RAISED;
     if (result) py.decref(result);
+    for (int i = 0; i < 2; i++) if (args[i]) py.decref(args[i]);
     if (py.occurred()) { /* the step lets no Exception out; a BaseException (SystemExit, say) ends here */
         char text[MESSAGE_SIZE];
         exception_text(text, sizeof text);

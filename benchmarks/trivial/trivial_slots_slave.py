@@ -1,11 +1,11 @@
-"""The trivial FMU again, as a HosmcSlave: the floor of the hosmc FMI front's direct paths."""
+"""The trivial FMU again, as a HosmcSlave: the floor of the hosmc binary's direct binding."""
 from pythonfmu import Fmi2Causality
 
 from hosmc.fmu_common.slave import HosmcSlave, real_slots
 
 
 class TrivialSlots(HosmcSlave):
-    description = "out = in, through the direct slots and step of the hosmc FMI front"
+    description = "out = in, through the direct binding of the hosmc binary"
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
