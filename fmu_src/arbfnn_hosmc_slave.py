@@ -7,11 +7,13 @@ returns False, which the hosmc binary reports as fmi2Error.
 
 
 from pythonfmu import DefaultExperiment, Fmi2Causality
+from pythonfmu.enums import Fmi2Status
 
 from ..fmu_common.slave import HosmcSlave, fill, flag_slots, packer, real_slots
 from .laws import ControllerError, ControlOutput, make_controller
 from .parameters import R_MAX, default_values, parameter_specs, validate
 
+LONG_STEP_S = 0.1  # a sampling period beyond which the law is warned about once (its stability needs k_r g h < 2)
 _ZERO_OUTPUT = ControlOutput(0.0, 0.0, 0.0, (0.0,) * R_MAX, 0.0, 0.0, 0.0, 0.0, False)
 _OUTPUTS = [("u", "Control input, held over the step (saturated to u_max)"),
             ("e", "Tracking error e = y - y_d at the step's start"),
@@ -44,6 +46,7 @@ class ArbfnnHosmc(HosmcSlave):
         self._saturated = flag_slots(1)
         self._pending: dict[str, float] = {}
         self._failure: str | None = None
+        self._warned_long_step = False
         self.controller = None
         for spec in parameter_specs(n):
             self._register_parameter(spec)
@@ -93,6 +96,12 @@ class ArbfnnHosmc(HosmcSlave):
             return self._fail(f"not initialised: {self._failure}")
         if self.controller is None:
             return self._fail("doStep called before exitInitializationMode")
+        if step_size > LONG_STEP_S and not self._warned_long_step:
+            self._warned_long_step = True
+            self.log(f"{self.instance_name}: at t = {current_time:g} s: a communication step of {step_size:g} s is far "
+                     f"beyond what a sampled sliding-mode law is made for (above {LONG_STEP_S:g} s; its sampled-data "
+                     "stability needs roughly k_r g h < 2, 1-2 ms for the paper's gains); the step is taken, and "
+                     "this is said once", Fmi2Status.warning)
         if self._pending:
             changes, self._pending = self._pending, {}
             try:

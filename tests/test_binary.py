@@ -110,6 +110,8 @@ def test_instantiate_refuses_with_a_message(host, controller, command, uri, mess
 @pytest.mark.parametrize("commands,expected,state", [
     (("inst", "step=0,0.001"), [3], "Instantiated"),
     (("inst", "exit"), [3], "Instantiated"),
+    (("inst", "getr=46", "terminate"), [3, 3], "Instantiated"),
+    (("inst", "setup", "enter", "terminate"), [0, 0, 3], "Initialization Mode"),
     (("inst", "setup", "enter", "enter"), [0, 0, 3], "Initialization Mode"),
     (("inst", "setup", "enter", "step=0,0.001"), [0, 0, 3], "Initialization Mode"),
     ((*INIT, "setup"), [0, 0, 0, 3], "Step Complete"),
@@ -123,6 +125,20 @@ def test_out_of_state_calls_answer_error_naming_call_and_state(host, controller,
     lines, err = run(host, controller, *commands, "free")
     assert statuses(lines)[:-1] == expected
     assert f"is not allowed in state {state}" in err
+
+
+def test_every_message_has_a_declared_category(host, controller, controller_fmu):
+    declared = {c.name for c in read_model_description(str(controller_fmu)).logCategories}
+    _, err = run(host, controller, *INIT, "step=0,0.001", "setr=41,nan", "step=0.001,0.001", "step=0.001,0.001",
+                 "free")
+    categories = re.findall(r"^\[\d\] host (\S+):", err, re.M)
+    assert len(categories) == 2 and set(categories) <= declared and "logStatusError" in categories
+
+
+def test_a_step_beyond_the_laws_validity_is_taken_with_one_warning(host, controller):
+    lines, err = run(host, controller, *INIT, "step=0,1e9", "step=1e9,1e9", "step=0,0", "free")
+    assert statuses(lines) == [0, 0, 0, 0, 0, 3, 0]
+    assert err.count("far beyond what a sampled sliding-mode law is made for") == 1 and "[1] host" in err
 
 
 def test_the_error_state_allows_reset_and_state_restore(host, controller):
@@ -206,10 +222,14 @@ def test_a_host_that_exits_with_a_live_instance_exits_cleanly(host, controller):
         assert statuses(lines) == [0, 0, 0, 0]
 
 
-def test_fmpy_simulate_in_a_tmpdir_named_with_a_space_and_umlaut(controller_fmu, plant_fmu, tmp_path):
-    tmpdir = tmp_path / "tmp ü dir"
+def test_fmpy_simulate_and_hosmc_run_in_a_tmpdir_named_with_a_space_and_umlaut(controller_fmu, plant_fmu,
+                                                                             fmu_dir, tmp_path):
+    tmpdir = tmp_path / "tmp ü#+ dir"
     tmpdir.mkdir()
     env = {**os.environ, "TMPDIR": str(tmpdir)}
+    done = subprocess.run([sys.executable, "-m", "hosmc", "run", "T1_pid", "--out", str(tmp_path / "run"),
+                           "--fmu-dir", str(fmu_dir)], env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0 and "IAE" in done.stdout, done.stderr
     for fmu, extra in [(plant_fmu, []), (controller_fmu, ["--input-file", str(ROOT / "fmu_src" / "example_input.csv")])]:
         done = subprocess.run([sys.executable, "-m", "fmpy.cli", "simulate", str(fmu), "--stop-time", "0.1", *extra,
                                "--output-file", str(tmp_path / f"{fmu.stem}.csv")], env=env, capture_output=True,
