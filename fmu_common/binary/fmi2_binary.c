@@ -1079,14 +1079,19 @@ fmi2Status fmi2CancelStep(fmi2Component c) {
     return fmi2Error;
 }
 
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Status *v) {
+/* A status this FMU does not define: an error naming the call (in a state where the call is allowed). */
+static fmi2Status undefined_status(fmi2Component c, const char *function, int kind, const char *why) {
     fmi2Status refused;
-    Instance *inst = enter(c, "fmi2GetStatus", MAY_STATUS, NULL, &refused);
+    Instance *inst = enter(c, function, MAY_STATUS, NULL, &refused);
     if (!inst) return refused;
-    say(inst, fmi2Error, "%s: fmi2GetStatus(%d): there is no asynchronous step (fmi2DoStepStatus needs "
-        "fmi2Pending)", inst->name, (int)k);
-    (void)v;
+    say(inst, fmi2Error, "%s: %s(%d): %s", inst->name, function, kind, why);
     return fmi2Error;
+}
+
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Status *v) {
+    (void)v;
+    return undefined_status(c, "fmi2GetStatus", (int)k, "there is no asynchronous step (fmi2DoStepStatus needs "
+                            "fmi2Pending)");
 }
 
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *v) {
@@ -1102,12 +1107,8 @@ fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *
 }
 
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind k, fmi2Integer *v) {
-    fmi2Status refused;
-    Instance *inst = enter(c, "fmi2GetIntegerStatus", MAY_STATUS, NULL, &refused);
-    if (!inst) return refused;
-    say(inst, fmi2Error, "%s: fmi2GetIntegerStatus(%d): no integer status is defined", inst->name, (int)k);
     (void)v;
-    return fmi2Error;
+    return undefined_status(c, "fmi2GetIntegerStatus", (int)k, "no integer status is defined");
 }
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v) {
@@ -1123,12 +1124,8 @@ fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, fmi2Boo
 }
 
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind k, fmi2String *v) {
-    fmi2Status refused;
-    Instance *inst = enter(c, "fmi2GetStringStatus", MAY_STATUS, NULL, &refused);
-    if (!inst) return refused;
-    say(inst, fmi2Error, "%s: fmi2GetStringStatus(%d): there is no pending status", inst->name, (int)k);
     (void)v;
-    return fmi2Error;
+    return undefined_status(c, "fmi2GetStringStatus", (int)k, "there is no pending status");
 }
 
 /* ---- FMU states --------------------------------------------------------------------------------- */
