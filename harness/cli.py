@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import sys
 from pathlib import Path
 
@@ -28,51 +30,91 @@ def _cmd_build(args) -> int:
     return 0
 
 
+def _check_run_options(args) -> None:
+    """Options that make no sense together are refused before anything runs."""
+    if args.real_time and args.engine == "libcosim":
+        raise ScenarioError("(command line)", "--real-time", "the libcosim engine does not pace its steps; "
+                                                             "use --engine fmpy for real time")
+    if not (math.isfinite(args.rt_factor) and args.rt_factor > 0):
+        raise ScenarioError("(command line)", "--rt-factor", f"must be a finite positive number, got {args.rt_factor}")
+
+
 def _cmd_run(args) -> int:
-    from .metrics import compute_metrics
-    from .runner import run_scenario
+    from .metrics import ResultFileError, metrics_from_csv
+    from .results import PARTIAL, CsvStream, commit, write_frame
+    from .runner import fmu_paths, run_scenario
     from .scenario import load_scenario
 
+    _check_run_options(args)
     scenario = load_scenario(args.scenario)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     fmu_dir = _fmu_dir(args, out / "fmus")
-    if args.engine == "libcosim":
-        from .cosim_engine import run_libcosim
-        from .execution import RunResult
+    paths = fmu_paths(scenario, fmu_dir)
+    print("loading FMUs (FMUs are code: load only those you trust): "
+          + ", ".join(f"{name} = {path}" for name, path in paths.items()), file=sys.stderr)
+    partial, sink, pacer = out / PARTIAL, None, None
+    try:
+        if args.engine == "libcosim":
+            from .cosim_engine import run_libcosim
+            from .execution import RunResult
 
-        result = RunResult(run_libcosim(scenario, fmu_dir))
-    else:
-        pacer = None
-        if args.real_time:
-            from .observers import RealTimePacer
+            result = RunResult(run_libcosim(scenario, fmu_dir))
+        else:
+            if args.real_time:
+                from .observers import RealTimePacer
 
-            pacer = RealTimePacer(args.rt_factor, busy_wait=not args.rt_sleep)
-        result = run_scenario(scenario, fmu_dir, progress=args.progress, pacer=pacer)
-    result.frame.to_csv(out / "result.csv", index=False)
-    m = scenario.metrics
-    metrics = compute_metrics(result.frame, m.output, m.control, settle_band=m.settle_band) \
-        if len(result.frame) > 1 else {}
-    summary = {"scenario": scenario.name, "completed": result.completed, "steps": result.steps,
-               "step_size_s": scenario.run.step_size_s, "horizon_s": scenario.run.horizon_s,
-               "wall_time_s": result.wall_time_s, "metrics": metrics}
-    if args.engine == "fmpy" and args.real_time:
-        summary["real_time"] = real_time_report(pacer, result)
-        rt = summary["real_time"]
-        print(f"real time x{args.rt_factor:g}: {rt['overruns']} deadline overruns in {result.steps} steps; "
-              f"controller doStep p50 {rt['do_step_us'].get('p50', 0):.1f} us, p99 "
-              f"{rt['do_step_us'].get('p99', 0):.1f} us, max {rt['do_step_us'].get('max', 0):.1f} us")
-    if not result.completed:
-        summary["error"] = str(result.failure) or type(result.failure).__name__
-        summary["stopped_at_s"] = result.stopped_at_s
-    (out / "metrics.json").write_text(json.dumps(summary, indent=2, allow_nan=True) + "\n")
-    for key, value in metrics.items():
+                pacer = RealTimePacer(args.rt_factor, busy_wait=not args.rt_sleep)
+            sink = CsvStream(partial)
+            result = run_scenario(scenario, fmu_dir, progress=args.progress, pacer=pacer, sink=sink)
+            sink.close()
+        summary = {"scenario": scenario.name, "completed": result.completed, "steps": result.steps,
+                   "step_size_s": scenario.run.step_size_s, "horizon_s": scenario.run.horizon_s,
+                   "wall_time_s": result.wall_time_s, "metrics": {}}
+        if not result.completed:
+            summary["error"] = str(result.failure) or type(result.failure).__name__
+            summary["stopped_at_s"] = result.stopped_at_s
+        if sink is None:
+            rows = len(result.frame)
+        else:
+            rows = sink.rows
+        m = scenario.metrics
+        try:
+            if sink is None:
+                from .metrics import compute_metrics
+
+                summary["metrics"] = compute_metrics(result.frame, m.output, m.control, settle_band=m.settle_band) \
+                    if rows > 1 else {}
+            elif rows > 1:
+                summary["metrics"] = metrics_from_csv(partial, m.output, m.control, settle_band=m.settle_band)[0]
+        except (ResultFileError, KeyError) as err:
+            summary.update(completed=False, error=f"the metrics could not be computed: {err}")
+        except KeyboardInterrupt:
+            summary.update(completed=False, error="interrupted (Ctrl-C) while computing the metrics")
+        if args.engine == "fmpy" and args.real_time:
+            summary["real_time"] = real_time_report(pacer, result)
+            rt = summary["real_time"]
+            print(f"real time x{args.rt_factor:g}: {rt['overruns']} deadline overruns in {result.steps} steps; "
+                  f"controller doStep p50 {rt['do_step_us'].get('p50', 0):.1f} us, p99 "
+                  f"{rt['do_step_us'].get('p99', 0):.1f} us, max {rt['do_step_us'].get('max', 0):.1f} us")
+        if sink is None:
+            write_frame(out, result.frame, summary)
+        else:
+            commit(out, partial, summary)
+    except OSError as err:
+        if sink is not None:
+            sink.abandon()
+        print(f"error: {out}: the results could not be written ({err.strerror or err}); the results of earlier "
+              "runs in this folder are kept", file=sys.stderr)
+        return 1
+    for key, value in summary["metrics"].items():
         print(f"{key:>16} = {value:.6g}")
-    print(f"wrote {out / 'result.csv'} ({len(result.frame)} rows) and {out / 'metrics.json'}")
-    if not result.completed:
-        print(f"error: the run stopped at t = {result.stopped_at_s:.6g} s: {summary['error']}; "
-              f"the {len(result.frame)} rows recorded until then are in result.csv", file=sys.stderr)
-        return 130 if isinstance(result.failure, KeyboardInterrupt) else 2
+    print(f"wrote {out / 'result.csv'} ({rows} rows) and {out / 'metrics.json'}")
+    if not summary["completed"]:
+        where = f"at t = {result.stopped_at_s:.6g} s" if result.stopped_at_s is not None else "after the run"
+        print(f"error: the run stopped {where}: {summary['error']}; the {rows} rows recorded until then are "
+              "in result.csv", file=sys.stderr)
+        return 130 if isinstance(result.failure, KeyboardInterrupt) or "Ctrl-C" in summary["error"] else 2
     return 0
 
 
@@ -106,15 +148,32 @@ def _cmd_export_ssp(args) -> int:
     return 0
 
 
+def _study_folder(args) -> Path:
+    """--out, or the study folder that --resume names."""
+    if args.resume and args.out and Path(args.out) != Path(args.resume):
+        raise ScenarioError("(command line)", "--resume", "names the study's folder: give it instead of --out")
+    if not (args.out or args.resume):
+        raise ScenarioError("(command line)", "--out", "is required (or --resume DIR to continue a study)")
+    if args.resume and not Path(args.resume).is_dir():
+        raise ScenarioError("(command line)", "--resume", f"{args.resume} is not the folder of a started study")
+    return Path(args.resume or args.out)
+
+
+def _write_csv_atomically(frame, path: Path) -> None:
+    partial = path.with_name(f".{path.name}.partial")
+    frame.to_csv(partial, index=False)
+    os.replace(partial, path)
+
+
 def _cmd_sweep(args) -> int:
     from .sweep import load_sweep, plot_sweep, run_sweep
 
     sweep = load_sweep(args.sweep)
-    out = Path(args.out)
+    out = _study_folder(args)
     out.mkdir(parents=True, exist_ok=True)
-    frame = run_sweep(sweep, _fmu_dir(args, out / "fmus"), workers=args.workers,
-                      scheduler=args.scheduler, progress=not args.no_progress)
-    frame.to_csv(out / "runs.csv", index=False)
+    frame = run_sweep(sweep, _fmu_dir(args, out / "fmus"), workers=args.workers, scheduler=args.scheduler,
+                      progress=not args.no_progress, journal=out / "runs.jsonl", resume=bool(args.resume))
+    _write_csv_atomically(frame, out / "runs.csv")
     plots = plot_sweep(frame, sweep, out)
     ok = frame[frame["status"] == "ok"]
     for label, group in frame.groupby("label", sort=False) if "label" in frame else []:
@@ -130,9 +189,9 @@ def _cmd_sweep(args) -> int:
 def _cmd_compare(args) -> int:
     from .compare import compare
 
-    out = Path(args.out)
-    frame = compare(out, _fmu_dir(args, out / "fmus"), workers=args.workers,
-                    search=not args.no_search)
+    out = _study_folder(args)
+    frame = compare(out, _fmu_dir(args, out / "fmus"), workers=args.workers, search=not args.no_search,
+                    resume=bool(args.resume))
     print(f"wrote {out / 'compare.csv'}, {out / 'tradeoff.png'}" + ("" if args.no_search else
                                                                  f", {out / 'matched.csv'}"))
     return 0 if (frame["status"] == "ok").all() else 2
@@ -146,14 +205,12 @@ def _cmd_reproduce(args) -> int:
 
 
 def _cmd_metrics(args) -> int:
-    import pandas as pd
+    from .metrics import metrics_from_csv
+    from .results import strict
 
-    from .metrics import compute_metrics
-
-    frame = pd.read_csv(args.result)
-    metrics = compute_metrics(frame, args.output, args.control, settle_band=args.settle_band)
+    metrics, _ = metrics_from_csv(Path(args.result), args.output, args.control, settle_band=args.settle_band)
     if args.json:
-        print(json.dumps(metrics, indent=2))
+        print(json.dumps(strict(metrics), indent=2, allow_nan=False))
     else:
         for key, value in metrics.items():
             print(f"{key:>16} = {value:.6g}")
@@ -206,7 +263,8 @@ def make_parser() -> argparse.ArgumentParser:
                        epilog="examples:\n  hosmc sweep montecarlo_uncertainty --out mc --workers 2\n"
                               "  hosmc sweep stability_map --out map --scheduler tcp://127.0.0.1:8786")
     p.add_argument("sweep", help="a sweep .toml file, or a built-in one (montecarlo_uncertainty, stability_map)")
-    p.add_argument("--out", required=True, help="folder for runs.csv and the PNG plots")
+    p.add_argument("--out", help="folder for runs.csv (and runs.jsonl, the journal of finished runs) and the plots")
+    p.add_argument("--resume", metavar="DIR", help="continue the study in DIR: run only the runs its journal lacks")
     p.add_argument("--workers", type=int, default=2, help="worker processes of the local Dask cluster (default 2)")
     p.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://HOST:8786")
     _add_fmu_dir(p)
@@ -215,7 +273,8 @@ def make_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("compare", help="every law on T1-T4, and a matched-smoothness gain search",
                        formatter_class=formatter, epilog="example:\n  hosmc compare --out compare --workers 2")
-    p.add_argument("--out", required=True, help="folder for compare.csv, tradeoff.png, matched.csv")
+    p.add_argument("--out", help="folder for compare.csv, tradeoff.png, matched.csv (and the journals)")
+    p.add_argument("--resume", metavar="DIR", help="continue the comparison in DIR: only the runs not journalled")
     p.add_argument("--workers", type=int, default=2, help="Dask worker processes (default 2)")
     _add_fmu_dir(p)
     p.add_argument("--no-search", action="store_true", help="skip the matched-smoothness gain search")
@@ -240,12 +299,17 @@ def make_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from .metrics import ResultFileError
+
     args = make_parser().parse_args(argv)
     try:
         return args.func(args)
-    except ScenarioError as err:
+    except (ScenarioError, ResultFileError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("interrupted (Ctrl-C); results committed before this point are kept", file=sys.stderr)
+        return 130
     except (KeyError, ValueError, FileNotFoundError) as err:
         print(f"error: {err.args[0] if err.args else err}", file=sys.stderr)
         return 2

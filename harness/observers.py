@@ -16,11 +16,14 @@ class Recorder:
     Row k holds the outputs at t_k and the inputs that were held over the step that ended at t_k (for the
     row at t_0: the values after initialization). `signals` add columns computed from the row's time (the
     reference, for instance). Each step keeps the Execution's snapshot as it is (a few references); the
-    table is assembled once, in `to_pandas`, so recording costs the loop almost nothing.
+    table is assembled once, in `to_pandas`, so recording costs the loop almost nothing. With a `sink`
+    (results.CsvStream), every `chunk_rows` rows are written out and forgotten: memory stays bounded.
     """
 
-    def __init__(self, signals: Mapping[str, Callable[[float], float]] | None = None):
+    def __init__(self, signals: Mapping[str, Callable[[float], float]] | None = None, sink=None,
+                 chunk_rows: int = 8192):
         self.signals = dict(signals or {})
+        self.sink, self.chunk_rows = sink, chunk_rows
         self.columns: list[str] = []
         self.times: list[float] = []
         self.snapshots: list[tuple[tuple, tuple]] = []
@@ -33,11 +36,17 @@ class Recorder:
     def step_complete(self, execution, t: float) -> None:
         self.times.append(t)
         self.snapshots.append(execution.snapshot())
+        if self.sink is not None and len(self.times) >= self.chunk_rows:
+            self.flush()
 
-    def to_pandas(self) -> pd.DataFrame:
+    def flush(self) -> None:
+        """Write the rows kept so far to the sink and forget them."""
+        if self.times:
+            self.sink.write(self.columns, self._block())
+            self.times, self.snapshots = [], []
+
+    def _block(self) -> np.ndarray:
         count = len(self.times)
-        if count == 0:
-            return pd.DataFrame(columns=self.columns)
         blocks = [np.array(self.times, dtype=float).reshape(count, 1)]
         first = self.snapshots[0]
         for group in (0, 1):  # every slave's outputs, then every slave's inputs: the order of `columns`
@@ -46,7 +55,13 @@ class Recorder:
                 blocks.append(np.fromiter(flat, dtype=float, count=count * len(values)).reshape(count, len(values)))
         blocks += [np.fromiter(map(f, self.times), dtype=float, count=count).reshape(count, 1)
                    for f in self.signals.values()]
-        return pd.DataFrame(np.hstack(blocks), columns=self.columns)
+        return np.hstack(blocks)
+
+    def to_pandas(self) -> pd.DataFrame:
+        """The rows not yet written to the sink (all of them without one)."""
+        if not self.times:
+            return pd.DataFrame(columns=self.columns)
+        return pd.DataFrame(self._block(), columns=self.columns)
 
 
 class RealTimePacer:

@@ -4,6 +4,7 @@ from __future__ import annotations
 import atexit
 import shutil
 import tempfile
+import zipfile
 from pathlib import Path
 
 from .algorithms import GaussSeidel, Jacobi
@@ -36,13 +37,28 @@ def builtin_fmu_path(fmu_dir: Path, name: str, n: int | None) -> Path:
     return path
 
 
+def _type_problem(declared: str, value) -> str | None:
+    """Why a scenario value does not fit an FMU variable's type exactly (no bool for a number, no 2.9 for an
+    Integer), or None."""
+    if declared == "Boolean":
+        return None if isinstance(value, bool) else f"must be true or false, got {value!r}"
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return f"must be a number, got {value!r}"
+    if declared == "Integer" and not isinstance(value, int):
+        return f"must be an integer, got {value!r}"
+    return None
+
+
 def fmu_paths(scenario: Scenario, fmu_dir: Path) -> dict[str, Path]:
     paths = {}
     for spec in scenario.fmus:
         path = builtin_fmu_path(fmu_dir, spec.fmu, spec.n) if spec.fmu in (CONTROLLER_NAME, PLANT_NAME) \
             else Path(spec.fmu)
+        key = f"system.fmus.{spec.name}.fmu"
         if not path.exists():
-            raise ScenarioError(scenario.path, f"system.fmus.{spec.name}.fmu", f"no such file {path}")
+            raise ScenarioError(scenario.path, key, f"no such file {path}")
+        if not path.is_file() or not zipfile.is_zipfile(path):
+            raise ScenarioError(scenario.path, key, f"{path} is not an FMU (not a zip archive, or a cut one)")
         paths[spec.name] = path
     return paths
 
@@ -60,15 +76,25 @@ def extracted(path: Path) -> Path:
 
 
 def build_execution(scenario: Scenario, paths: dict[str, Path], progress: bool = False,
-                    slave_cache: dict | None = None):
+                    slave_cache: dict | None = None, sink=None):
     """The Execution, the per-instance parameters and the Recorder that a scenario describes.
-    With `slave_cache`, instances are taken from it (and put in it) to be reused across runs."""
+    With `slave_cache`, instances are taken from it (and put in it) to be reused across runs; with `sink`
+    (results.CsvStream) the rows are streamed to it."""
+    def load(spec):
+        try:
+            return Slave(spec.name, paths[spec.name], extracted(paths[spec.name]))
+        except ScenarioError:
+            raise
+        except Exception as err:  # a broken archive or model description: named, not a traceback
+            raise ScenarioError(scenario.path, f"system.fmus.{spec.name}.fmu",
+                                f"{paths[spec.name]} cannot be loaded: {type(err).__name__}: {err}") from None
+
     def slave(spec):
         if slave_cache is None:
-            return Slave(spec.name, paths[spec.name], extracted(paths[spec.name]))
+            return load(spec)
         key = (spec.name, str(paths[spec.name]))
         if key not in slave_cache:
-            slave_cache[key] = Slave(spec.name, paths[spec.name], extracted(paths[spec.name]))
+            slave_cache[key] = load(spec)
         return slave_cache[key]
 
     slaves = [slave(spec) for spec in scenario.fmus]
@@ -86,11 +112,32 @@ def build_execution(scenario: Scenario, paths: dict[str, Path], progress: bool =
                 raise ScenarioError(scenario.path, f"system.connections[{i}].{key}",
                                     f"{inst} ({paths[inst].name}) has no variable {var!r}")
     for spec in scenario.fmus:
-        for pname in spec.parameters:
-            var = by_name[spec.name].variables.get(pname)
+        for pname, value in spec.parameters.items():
+            var, key = by_name[spec.name].variables.get(pname), f"system.fmus.{spec.name}.parameters.{pname}"
             if var is None or var.causality != "parameter":
-                raise ScenarioError(scenario.path, f"system.fmus.{spec.name}.parameters.{pname}",
-                                    f"{paths[spec.name].name} has no parameter {pname!r}")
+                raise ScenarioError(scenario.path, key, f"{paths[spec.name].name} has no parameter {pname!r}")
+            problem = _type_problem(var.type, value)
+            if problem:
+                raise ScenarioError(scenario.path, key, f"{problem} ({paths[spec.name].name} declares {pname} "
+                                                        f"{var.type})")
+    run = scenario.run
+    columns = [(f"run.record[{i}]", name) for i, name in enumerate(run.record or ())] + \
+        [("metrics.output", scenario.metrics.output), ("metrics.control", scenario.metrics.control)]
+    for key, qualified in columns:  # recorded columns are outputs, and inputs the master sets
+        inst, _, var = qualified.partition(".")
+        if inst == "reference" and var == "y_d" and key.startswith("metrics"):
+            continue
+        found = by_name[inst].variables.get(var) if inst in by_name else None
+        if found is None or found.causality not in ("output", "input"):
+            raise ScenarioError(scenario.path, key, f"{qualified!r} is not a column a run records: "
+                                f"{paths[inst].name if inst in by_name else inst} has no output or input {var!r}")
+    targets = [(f"events.disturbances[{i}].target", d.target) for i, d in enumerate(scenario.disturbances)] + \
+        [(f"events.noise[{i}].target", n.target) for i, n in enumerate(scenario.noise)]
+    for key, qualified in targets:
+        inst, _, var = qualified.partition(".")
+        found = by_name[inst].variables.get(var)
+        if found is None or found.causality != "input" or found.type != "Real":
+            raise ScenarioError(scenario.path, key, f"{paths[inst].name} has no Real input {var!r}")
     signals = {}
     if scenario.reference is not None:
         target = by_name[scenario.reference.target]
@@ -117,7 +164,7 @@ def build_execution(scenario: Scenario, paths: dict[str, Path], progress: bool =
             raise ScenarioError(scenario.path, key, f"{pname} of {inst} ({paths[inst].name}) is a {var.variability} "
                                 "parameter: FMI 2.0 lets only tunable parameters change during a run")
         execution.add_manipulator(ParameterChange(c.target, c.time_s, c.value))
-    recorder = Recorder(signals)
+    recorder = Recorder(signals, sink=sink)
     execution.add_observer(recorder)
     if progress:
         execution.add_observer(ProgressDisplay(run.horizon_s))
@@ -126,10 +173,12 @@ def build_execution(scenario: Scenario, paths: dict[str, Path], progress: bool =
 
 
 def run_scenario(scenario: Scenario, fmu_dir: Path, progress: bool = False, timing: bool = False,
-                 pacer=None, slave_cache: dict | None = None) -> RunResult:
+                 pacer=None, slave_cache: dict | None = None, sink=None) -> RunResult:
     """Run a scenario in the fmpy master; a failure midway is in the result, with the rows recorded so far.
-    `pacer` (a RealTimePacer) paces the steps to the wall clock; `timing` keeps every doStep's duration."""
-    execution, parameters, _ = build_execution(scenario, fmu_paths(scenario, fmu_dir), progress, slave_cache)
+    `pacer` (a RealTimePacer) paces the steps to the wall clock; `timing` keeps every doStep's duration;
+    with `sink` (results.CsvStream) every row goes to it and the result's frame is empty."""
+    execution, parameters, recorder = build_execution(scenario, fmu_paths(scenario, fmu_dir), progress, slave_cache,
+                                                      sink)
     execution.timing = timing or pacer is not None
     if pacer is not None:
         execution.add_observer(pacer)
@@ -137,5 +186,9 @@ def run_scenario(scenario: Scenario, fmu_dir: Path, progress: bool = False, timi
         execution.wire()
     except KeyError as err:
         raise ScenarioError(scenario.path, "system.connections / events", str(err.args[0])) from None
-    return execution.run(scenario.run.start_time_s + scenario.run.horizon_s, parameters,
-                         keep_instances=slave_cache is not None)
+    result = execution.run(scenario.run.start_time_s + scenario.run.horizon_s, parameters,
+                           keep_instances=slave_cache is not None)
+    if sink is not None:
+        recorder.flush()  # the rows not yet written, a failed run's included
+        result.frame = recorder.to_pandas()
+    return result

@@ -207,6 +207,9 @@ def _signal(sec: _Section, base: Path) -> Any:
     except (OSError, KeyError, ValueError) as err:
         raise ScenarioError(sec.file, sec.key("file"), f"cannot read {column!r} over {time_column!r} from "
                                                        f"{path}: {err}") from None
+    except TypeError:  # csv.DictReader gives None for the fields missing from a short row
+        short = next(i for i, r in enumerate(rows, start=2) if r.get(time_column) is None or r.get(column) is None)
+        raise ScenarioError(sec.file, sec.key("file"), f"{path}: row {short} has too few fields") from None
 
 
 _SIGNAL_KINDS = ("constant", "step", "pulse", "ramp", "sine", "table", "csv")
@@ -215,9 +218,11 @@ _SIGNAL_KINDS = ("constant", "step", "pulse", "ramp", "sine", "table", "csv")
 def read_toml(path: Path) -> dict:
     """A TOML file as data; an unreadable file or a syntax error is a ScenarioError naming the file."""
     try:
-        return tomllib.loads(Path(path).read_text())
+        return tomllib.loads(Path(path).read_text(encoding="utf-8"))
     except OSError as err:
         raise ScenarioError(str(path), "(file)", f"cannot be read: {err}") from None
+    except UnicodeDecodeError as err:
+        raise ScenarioError(str(path), "(file)", f"is not UTF-8 text (byte {err.start}): TOML files are UTF-8") from None
     except tomllib.TOMLDecodeError as err:
         raise ScenarioError(str(path), "(syntax)", str(err)) from None
 
@@ -251,14 +256,18 @@ def parse_scenario(data: dict, file: str, base: Path) -> Scenario:
     fmus = []
     for inst in list(fmus_sec.data):
         sec = fmus_sec.section(inst)
-        if "." in inst or not inst:
-            raise ScenarioError(file, sec.path, "an instance name must be non-empty and contain no '.'")
+        if not inst.isidentifier() or not inst.isascii():
+            raise ScenarioError(file, sec.path, "an instance name must be an identifier (ASCII letters, digits and "
+                                                "_, not starting with a digit): it names files and columns")
         fmu = sec.take("fmu", str)
         if fmu not in BUILTIN_FMUS:
             if not fmu.endswith(".fmu"):
                 raise ScenarioError(file, sec.key("fmu"), f"must be a built-in FMU ({', '.join(BUILTIN_FMUS)}) "
                                                           f"or a path ending in .fmu, got {fmu!r}")
-            fmu = str((base / fmu).resolve())
+            try:
+                fmu = str((base / fmu).resolve())
+            except (OSError, RuntimeError) as err:  # a symlink loop, say
+                raise ScenarioError(file, sec.key("fmu"), f"cannot be resolved: {err}") from None
         n = sec.take("n", int, None, check=lambda v: None if v >= 1 else "must be at least 1")
         if n is not None and fmu != "ArbfnnHosmc":
             raise ScenarioError(file, sec.key("n"), "only the built-in ArbfnnHosmc controller takes n")
@@ -294,7 +303,9 @@ def parse_scenario(data: dict, file: str, base: Path) -> Scenario:
     run = RunSpec()
     if run_sec is not None:
         order = tuple(run_sec.take("order", list, []))
-        for inst in order:
+        for i, inst in enumerate(order):
+            if not isinstance(inst, str):
+                raise ScenarioError(file, f"run.order[{i}]", f"must be an instance name, got {inst!r}")
             if inst not in names:
                 raise ScenarioError(file, "run.order", f"no instance {inst!r} in system.fmus")
         decimation = run_sec.take("decimation", dict, {})
@@ -323,6 +334,14 @@ def parse_scenario(data: dict, file: str, base: Path) -> Scenario:
         if abs(steps - round(steps)) > 1e-6:
             raise ScenarioError(file, "run.horizon_s", f"{run.horizon_s} s is not a whole number of steps of "
                                                        f"{run.step_size_s} s")
+        t0, h = run.start_time_s, run.step_size_s
+        if abs((t0 + h) - t0 - h) > 1e-6 * h or abs((t0 + run.horizon_s) - t0 - run.horizon_s) > 1e-6 * h:
+            raise ScenarioError(file, "run.start_time_s", f"at {t0!r} s a step of {h!r} s is below the resolution "
+                                                          "of the clock (double precision): choose a smaller start")
+        for inst, d in run.decimation.items():
+            if d * h > run.horizon_s:
+                raise ScenarioError(file, f"run.decimation.{inst}", f"{d} steps of {h!r} s is longer than the "
+                                                                    f"horizon of {run.horizon_s!r} s")
 
     events = top.section("events", None)
     reference, disturbances, noise, changes = None, [], [], []
@@ -341,7 +360,8 @@ def parse_scenario(data: dict, file: str, base: Path) -> Scenario:
         for i, raw in enumerate(events.take("noise", list, [])):
             sec = _Section(file, f"events.noise[{i}]", raw)
             noise.append(Noise(sec.take("target", str, check=known_instance),
-                               sec.take("std", float, check=_non_negative), sec.take("seed", int)))
+                               sec.take("std", float, check=_non_negative),
+                               sec.take("seed", int, check=lambda v: None if v >= 0 else "must not be negative")))
             sec.done()
         for i, raw in enumerate(events.take("parameter_changes", list, [])):
             sec = _Section(file, f"events.parameter_changes[{i}]", raw)

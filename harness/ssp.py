@@ -13,6 +13,7 @@ from pathlib import Path
 
 from fmpy import read_model_description
 
+from .errors import ScenarioError
 from .scenario import Scenario
 
 NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -70,6 +71,10 @@ def system_structure(scenario: Scenario, paths: dict[str, Path]) -> ET.Element:
 
 def write_ssp(scenario: Scenario, paths: dict[str, Path], out: Path) -> Path:
     """Write `out` (.ssp zip) or, when `out` has no .ssp suffix, an unpacked SSP folder."""
+    for spec in scenario.fmus:  # resources/<instance>.fmu must stay inside the package
+        if not (spec.name.isidentifier() and spec.name.isascii()):
+            raise ScenarioError(scenario.path, f"system.fmus.{spec.name}", "an instance name must be an identifier "
+                                                                           "(it names a file of the package)")
     root = system_structure(scenario, paths)
     ET.indent(root)
     ssd = ET.tostring(root, encoding="UTF-8", xml_declaration=True)

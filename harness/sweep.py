@@ -19,12 +19,19 @@ N m for the pendulum's tau_d);
 draws at every grid point (common random numbers), so laws compare on the same plants.
 
 Each worker process keeps its FMU instances and resets them between runs; a run that fails is recorded
-with its error and never stops the study; results do not depend on the number of workers.
+with its error and never stops the study; results do not depend on the number of workers. Every finished
+run is appended to a journal as it completes (one JSON line, synced), so a study that is killed keeps its
+finished runs and `--resume` runs only the missing ones. A run that kills its worker process (a native
+crash in an FMU, an out-of-memory kill) is tried once more on a fresh worker, then recorded as failed with
+the cause.
 """
 from __future__ import annotations
 
 import itertools
+import json
 import math
+import os
+import re
 import sys
 import time
 from dataclasses import dataclass, replace
@@ -37,6 +44,7 @@ from .errors import ScenarioError
 from .metrics import METRIC_NAMES, compute_metrics
 from .scenario import Noise, Scenario, load_scenario, read_toml, resolve_scenario_path
 from .signals import Step
+from .results import strict
 
 BUILTIN_SWEEPS = Path(__file__).resolve().parent / "sweeps"
 
@@ -176,45 +184,123 @@ def run_one(settings: dict, base_dir: str, fmu_dir: str) -> dict:
     return row
 
 
+RETRIES_AFTER_A_WORKER_DIED = 1  # then the run is recorded as failed (Dask: distributed.scheduler.allowed-failures)
+
+
+class Journal:
+    """The rows of finished runs, one strict-JSON line each, appended and synced as they complete."""
+
+    def __init__(self, path: Path, resume: bool):
+        self.path = Path(path)
+        self.done: dict[int, dict] = {}
+        if resume and self.path.exists():
+            for number, line in enumerate(self.path.read_text(encoding="utf-8").splitlines(), start=1):
+                try:
+                    row = json.loads(line)
+                except ValueError:  # the line a kill cut short: that run is simply run again
+                    continue
+                self.done[int(row["run"])] = {k: (math.nan if v is None else v) for k, v in row.items()}
+        else:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self.path.write_text("")
+
+    def check(self, runs: list[dict]) -> None:
+        """A resumed study must be the same study: every recorded run's settings as expanded now."""
+        for settings in runs:
+            row = self.done.get(settings["run"])
+            if row is not None and any(_differs(row.get(k), v) for k, v in settings.items()):
+                raise ScenarioError(str(self.path), f"run {settings['run']}", "was recorded with other settings: "
+                                    "the study changed since it was started; use a new --out")
+
+    def add(self, row: dict) -> None:
+        with open(self.path, "a", encoding="utf-8") as fh:
+            fh.write(json.dumps(strict(row), allow_nan=False) + "\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+        self.done[int(row["run"])] = row
+
+
+def _differs(recorded, value) -> bool:
+    if isinstance(value, float) and isinstance(recorded, (int, float)):
+        return not (recorded == value or (math.isnan(recorded) and math.isnan(value)))
+    return recorded != value
+
+
 def run_sweep(sweep: Sweep, fmu_dir: Path, workers: int = 2, scheduler: str | None = None,
-              progress: bool = True) -> pd.DataFrame:
+              progress: bool = True, journal: Path | None = None, resume: bool = False) -> pd.DataFrame:
     """Every run of the sweep on Dask (a local cluster of worker processes, or an existing scheduler)."""
-    return run_settings(expand(sweep), Path(sweep.path).resolve().parent, fmu_dir, workers, scheduler, progress)
+    return run_settings(expand(sweep), Path(sweep.path).resolve().parent, fmu_dir, workers, scheduler, progress,
+                        journal, resume)
+
+
+def _worker_death(settings: dict, err: BaseException, client) -> dict:
+    """The row of a run that killed every worker it ran on, with the signals the nannies saw."""
+    signals = set()
+    try:
+        for lines in client.get_worker_logs(nanny=True).values():
+            signals.update(int(m) for _, text in lines for m in re.findall(r"killed by signal (\d+)", text))
+    except Exception:  # best effort: the logs may be gone with the workers
+        pass
+    cause = f" (signal {', '.join(str(s) for s in sorted(signals))})" if signals else ""
+    return dict(settings, label=str(settings.get("scenario", "")), fell=False, status="failed", stopped_at_s=math.nan,
+                wall_time_s=math.nan, error=f"worker died{cause}: the run killed its worker process "
+                f"{RETRIES_AFTER_A_WORKER_DIED + 1} times (a native crash in an FMU, or an out-of-memory kill); "
+                f"{type(err).__name__}: {err}")
 
 
 def run_settings(runs: list[dict], base_dir: Path, fmu_dir: Path, workers: int = 2, scheduler: str | None = None,
-                 progress: bool = True) -> pd.DataFrame:
-    """Runs given by their settings (see `expand`) on Dask; one row each, in the order given."""
+                 progress: bool = True, journal: Path | None = None, resume: bool = False) -> pd.DataFrame:
+    """Runs given by their settings (see `expand`) on Dask; one row each, in the order given. With a
+    `journal`, each finished row is appended to it; with `resume`, the runs it holds are not run again."""
+    import dask
     from dask.distributed import Client, LocalCluster, as_completed
+    from distributed import KilledWorker
 
     from .runner import builtin_fmu_path
 
+    book = Journal(journal, resume) if journal is not None else None
+    if book is not None:
+        book.check(runs)
+    pending = [r for r in runs if book is None or r["run"] not in book.done]
+    rows = [book.done[r["run"]] for r in runs if book is not None and r["run"] in book.done]
+    if progress and book is not None and rows:
+        sys.stderr.write(f"resuming: {len(rows)} of {len(runs)} runs recorded in {book.path}, {len(pending)} to run\n")
     fmu_dir = Path(fmu_dir)
-    for name in ("ArbfnnHosmc", "CartPole"):  # built before the workers start, not by each of them
-        builtin_fmu_path(fmu_dir, name, None)
-    base_dir = str(base_dir)
-    cluster = None
-    if scheduler:
-        client = Client(scheduler)
-    else:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0")
-        client = Client(cluster)
-    try:
-        futures = [client.submit(run_one, settings, base_dir, str(fmu_dir), pure=False) for settings in runs]
-        rows, done, start = [], 0, time.perf_counter()
-        for future in as_completed(futures):
-            rows.append(future.result())
-            done += 1
-            if progress:
-                bar = "#" * (30 * done // len(runs))
-                sys.stderr.write(f"\r[{bar:<30}] {done}/{len(runs)} runs, {time.perf_counter() - start:6.1f} s")
-                sys.stderr.flush()
-        if progress:
-            sys.stderr.write("\n")
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+    if pending:
+        for name in ("ArbfnnHosmc", "CartPole"):  # built before the workers start, not by each of them
+            builtin_fmu_path(fmu_dir, name, None)
+        with dask.config.set({"distributed.scheduler.allowed-failures": RETRIES_AFTER_A_WORKER_DIED}):
+            cluster = None
+            if scheduler:
+                client = Client(scheduler)
+            else:
+                cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                       dashboard_address=":0")
+                client = Client(cluster)
+            try:
+                futures = {client.submit(run_one, settings, str(base_dir), str(fmu_dir), pure=False): settings
+                           for settings in pending}
+                done, start = 0, time.perf_counter()
+                for future in as_completed(futures):
+                    try:
+                        row = future.result()
+                    except KilledWorker as err:
+                        row = _worker_death(futures[future], err, client)
+                    rows.append(row)
+                    if book is not None:
+                        book.add(row)
+                    done += 1
+                    if progress:
+                        bar = "#" * (30 * done // len(pending))
+                        sys.stderr.write(f"\r[{bar:<30}] {done}/{len(pending)} runs, "
+                                         f"{time.perf_counter() - start:6.1f} s")
+                        sys.stderr.flush()
+                if progress:
+                    sys.stderr.write("\n")
+            finally:
+                client.close()
+                if cluster is not None:
+                    cluster.close()
     frame = pd.DataFrame(rows).sort_values("run").reset_index(drop=True)
     ordered = [c for c in frame if c not in METRIC_NAMES + ("status", "error", "stopped_at_s", "wall_time_s")]
     return frame[ordered + [c for c in METRIC_NAMES if c in frame] + ["status", "error", "stopped_at_s",
