@@ -4,7 +4,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 from pathlib import Path
 
@@ -42,7 +41,7 @@ def _check_run_options(args) -> None:
 def _cmd_run(args) -> int:
     from .metrics import ResultFileError, metrics_from_csv
     from .results import PARTIAL, CsvStream, commit, write_frame
-    from .runner import fmu_paths, run_scenario
+    from .runner import prepare_run, run_prepared
     from .scenario import load_scenario
 
     _check_run_options(args)
@@ -50,10 +49,14 @@ def _cmd_run(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     fmu_dir = _fmu_dir(args, out / "fmus")
-    paths = fmu_paths(scenario, fmu_dir)
-    print("loading FMUs (FMUs are code: load only those you trust): "
-          + ", ".join(f"{name} = {path}" for name, path in paths.items()), file=sys.stderr)
     partial, sink, pacer = out / PARTIAL, None, None
+    if args.real_time:
+        from .observers import RealTimePacer
+
+        pacer = RealTimePacer(args.rt_factor, busy_wait=not args.rt_sleep)
+    prepared = prepare_run(scenario, fmu_dir, progress=args.progress, pacer=pacer)  # every check, no FMU code run
+    print("running FMUs (an FMU is code: run only FMUs you trust): "
+          + ", ".join(f"{slave.name} = {slave.fmu_path}" for slave in prepared.execution.slaves), file=sys.stderr)
     try:
         if args.engine == "libcosim":
             from .cosim_engine import run_libcosim
@@ -61,12 +64,9 @@ def _cmd_run(args) -> int:
 
             result = RunResult(run_libcosim(scenario, fmu_dir))
         else:
-            if args.real_time:
-                from .observers import RealTimePacer
-
-                pacer = RealTimePacer(args.rt_factor, busy_wait=not args.rt_sleep)
             sink = CsvStream(partial)
-            result = run_scenario(scenario, fmu_dir, progress=args.progress, pacer=pacer, sink=sink)
+            prepared.stream_to(sink)
+            result = run_prepared(prepared)
             sink.close()
         summary = {"scenario": scenario.name, "completed": result.completed, "steps": result.steps,
                    "step_size_s": scenario.run.step_size_s, "horizon_s": scenario.run.horizon_s,
@@ -159,13 +159,8 @@ def _study_folder(args) -> Path:
     return Path(args.resume or args.out)
 
 
-def _write_csv_atomically(frame, path: Path) -> None:
-    partial = path.with_name(f".{path.name}.partial")
-    frame.to_csv(partial, index=False)
-    os.replace(partial, path)
-
-
 def _cmd_sweep(args) -> int:
+    from .results import write_csv_atomically
     from .sweep import load_sweep, plot_sweep, run_sweep
 
     sweep = load_sweep(args.sweep)
@@ -173,7 +168,7 @@ def _cmd_sweep(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     frame = run_sweep(sweep, _fmu_dir(args, out / "fmus"), workers=args.workers, scheduler=args.scheduler,
                       progress=not args.no_progress, journal=out / "runs.jsonl", resume=bool(args.resume))
-    _write_csv_atomically(frame, out / "runs.csv")
+    write_csv_atomically(frame, out / "runs.csv")
     plots = plot_sweep(frame, sweep, out)
     ok = frame[frame["status"] == "ok"]
     for label, group in frame.groupby("label", sort=False) if "label" in frame else []:
@@ -299,20 +294,21 @@ def make_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .metrics import ResultFileError
+    try:  # Ctrl-C at any point, imports included: one line and 130, never a traceback
+        from .metrics import ResultFileError
 
-    args = make_parser().parse_args(argv)
-    try:
-        return args.func(args)
-    except (ScenarioError, ResultFileError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+        args = make_parser().parse_args(argv)
+        try:
+            return args.func(args)
+        except (ScenarioError, ResultFileError) as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
+        except (KeyError, ValueError, FileNotFoundError) as err:
+            print(f"error: {err.args[0] if err.args else err}", file=sys.stderr)
+            return 2
     except KeyboardInterrupt:
         print("interrupted (Ctrl-C); results committed before this point are kept", file=sys.stderr)
         return 130
-    except (KeyError, ValueError, FileNotFoundError) as err:
-        print(f"error: {err.args[0] if err.args else err}", file=sys.stderr)
-        return 2
 
 
 if __name__ == "__main__":  # pragma: no cover

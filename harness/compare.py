@@ -21,6 +21,7 @@ import pandas as pd
 
 
 from .scenario import BUILTIN_DIR
+from .results import write_csv_atomically
 from .sweep import run_settings
 
 # the new laws' gains (this project's tuning on T1, kept for every table)
@@ -138,7 +139,7 @@ def compare(out_dir: Path, fmu_dir: Path, workers: int = 2, search: bool = True,
                                 journal=out_dir / "compare_runs.jsonl", resume=resume))
     columns = ["table", "law_name", "IAE", "ITAE", "ISE", "tv_u_per_s", "rms_du_dt", "max_abs_u", "overshoot",
                "settling_time_s", "fell", "status", "error"]
-    tables[columns].rename(columns={"law_name": "law"}).to_csv(out_dir / "compare.csv", index=False)
+    write_csv_atomically(tables[columns].rename(columns={"law_name": "law"}), out_dir / "compare.csv")
     plot_tradeoff(tables, out_dir / "tradeoff.png")
     for table, group in tables.groupby("table"):
         echo(f"Table {table}: " + "; ".join(f"{r.law_name} IAE {r.IAE:.4g} TV {r.tv_u_per_s:.3g}"
@@ -149,9 +150,9 @@ def compare(out_dir: Path, fmu_dir: Path, workers: int = 2, search: bool = True,
     budget = float(paper_arbfnn["tv_u_per_s"])
     results = _tidy(run_settings(search_runs(), BUILTIN_DIR, fmu_dir, workers, progress=False,
                                  journal=out_dir / "search_runs.jsonl", resume=resume))
-    results.to_csv(out_dir / "search_runs.csv", index=False)
+    write_csv_atomically(results, out_dir / "search_runs.csv")
     best = matched(results, budget)
-    best.to_csv(out_dir / "matched.csv", index=False)
+    write_csv_atomically(best, out_dir / "matched.csv")
     echo(f"\nMatched smoothness on T1: lowest IAE with TV(u)/s <= {budget:.4g} (the paper's ARBFNN gains), "
          f"{len(results)} runs")
     for r in best.itertuples():

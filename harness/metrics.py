@@ -177,7 +177,7 @@ def _chunks(path: Path, chunk_rows: int):
 
 def metrics_from_csv(path: Path, output: str = "plant.theta", control: str = "controller.u",
                      reference: str = "reference.y_d", settle_band: float = 0.02,
-                     chunk_rows: int = 65536) -> tuple[dict[str, float], int]:
+                     chunk_rows: int = 8192) -> tuple[dict[str, float], int]:
     """The metrics of a result file read in chunks (two passes; bounded memory), and its row count. Refuses
     an empty file, a cut row, a value that is not finite and a time column that does not increase."""
     file = str(path)
@@ -186,6 +186,8 @@ def metrics_from_csv(path: Path, output: str = "plant.theta", control: str = "co
         for column in ("time", output, control):
             if column not in chunk:
                 raise ResultFileError(file, f"column {column}", f"missing (columns: {', '.join(chunk.columns)})")
+        if not len(chunk):
+            continue
         values = chunk.to_numpy()
         bad = ~np.isfinite(values)
         if bad.any():

@@ -114,3 +114,11 @@ def write_frame(out: Path, frame: pd.DataFrame, summary: dict) -> None:
     finally:
         stream.close()
     commit(out, partial, summary)
+
+
+def write_csv_atomically(frame: pd.DataFrame, path: Path) -> None:
+    """A table written under a temporary name and renamed: a reader sees the old file or the new one."""
+    path = Path(path)
+    partial = path.with_name(f".{path.name}.partial")
+    frame.to_csv(partial, index=False)
+    os.replace(partial, path)

@@ -5,6 +5,7 @@ import atexit
 import shutil
 import tempfile
 import zipfile
+from dataclasses import dataclass
 from pathlib import Path
 
 from .algorithms import GaussSeidel, Jacobi
@@ -172,11 +173,25 @@ def build_execution(scenario: Scenario, paths: dict[str, Path], progress: bool =
     return execution, parameters, recorder
 
 
-def run_scenario(scenario: Scenario, fmu_dir: Path, progress: bool = False, timing: bool = False,
-                 pacer=None, slave_cache: dict | None = None, sink=None) -> RunResult:
-    """Run a scenario in the fmpy master; a failure midway is in the result, with the rows recorded so far.
-    `pacer` (a RealTimePacer) paces the steps to the wall clock; `timing` keeps every doStep's duration;
-    with `sink` (results.CsvStream) every row goes to it and the result's frame is empty."""
+@dataclass
+class PreparedRun:
+    """A run checked and wired, before its first FMU call."""
+
+    scenario: Scenario
+    execution: Execution
+    parameters: dict
+    recorder: Recorder
+    keep_instances: bool
+
+    def stream_to(self, sink) -> None:
+        """Stream the rows to `sink` (results.CsvStream) instead of keeping them."""
+        self.recorder.sink = sink
+
+
+def prepare_run(scenario: Scenario, fmu_dir: Path, progress: bool = False, timing: bool = False,
+                pacer=None, slave_cache: dict | None = None, sink=None) -> PreparedRun:
+    """Everything up to the first FMU call: the FMUs located (and built), their model descriptions read and
+    every reference of the scenario checked against them (ScenarioError naming the key). No FMU code has run."""
     execution, parameters, recorder = build_execution(scenario, fmu_paths(scenario, fmu_dir), progress, slave_cache,
                                                       sink)
     execution.timing = timing or pacer is not None
@@ -186,9 +201,23 @@ def run_scenario(scenario: Scenario, fmu_dir: Path, progress: bool = False, timi
         execution.wire()
     except KeyError as err:
         raise ScenarioError(scenario.path, "system.connections / events", str(err.args[0])) from None
-    result = execution.run(scenario.run.start_time_s + scenario.run.horizon_s, parameters,
-                           keep_instances=slave_cache is not None)
-    if sink is not None:
-        recorder.flush()  # the rows not yet written, a failed run's included
-        result.frame = recorder.to_pandas()
+    return PreparedRun(scenario, execution, parameters, recorder, slave_cache is not None)
+
+
+def run_prepared(prepared: PreparedRun) -> RunResult:
+    """Run what `prepare_run` made; a failure midway is in the result, with the rows recorded so far."""
+    run = prepared.scenario.run
+    result = prepared.execution.run(run.start_time_s + run.horizon_s, prepared.parameters,
+                                    keep_instances=prepared.keep_instances)
+    if prepared.recorder.sink is not None:
+        prepared.recorder.flush()  # the rows not yet written, a failed run's included
+        result.frame = prepared.recorder.to_pandas()
     return result
+
+
+def run_scenario(scenario: Scenario, fmu_dir: Path, progress: bool = False, timing: bool = False,
+                 pacer=None, slave_cache: dict | None = None, sink=None) -> RunResult:
+    """Run a scenario in the fmpy master; a failure midway is in the result, with the rows recorded so far.
+    `pacer` (a RealTimePacer) paces the steps to the wall clock; `timing` keeps every doStep's duration;
+    with `sink` (results.CsvStream) every row goes to it and the result's frame is empty."""
+    return run_prepared(prepare_run(scenario, fmu_dir, progress, timing, pacer, slave_cache, sink))

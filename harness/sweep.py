@@ -235,12 +235,16 @@ def run_sweep(sweep: Sweep, fmu_dir: Path, workers: int = 2, scheduler: str | No
 
 def _worker_death(settings: dict, err: BaseException, client) -> dict:
     """The row of a run that killed every worker it ran on, with the signals the nannies saw."""
-    signals = set()
-    try:
-        for lines in client.get_worker_logs(nanny=True).values():
-            signals.update(int(m) for _, text in lines for m in re.findall(r"killed by signal (\d+)", text))
-    except Exception:  # best effort: the logs may be gone with the workers
-        pass
+    signals: set[int] = set()
+    for _ in range(20):  # the nanny logs the death a moment after the scheduler learns of it
+        try:
+            for lines in client.get_worker_logs(nanny=True).values():
+                signals.update(int(m) for _, text in lines for m in re.findall(r"killed by signal (\d+)", text))
+        except Exception:  # best effort: the logs may be gone with the workers
+            break
+        if signals:
+            break
+        time.sleep(0.1)
     cause = f" (signal {', '.join(str(s) for s in sorted(signals))})" if signals else ""
     return dict(settings, label=str(settings.get("scenario", "")), fell=False, status="failed", stopped_at_s=math.nan,
                 wall_time_s=math.nan, error=f"worker died{cause}: the run killed its worker process "
@@ -269,7 +273,10 @@ def run_settings(runs: list[dict], base_dir: Path, fmu_dir: Path, workers: int =
     if pending:
         for name in ("ArbfnnHosmc", "CartPole"):  # built before the workers start, not by each of them
             builtin_fmu_path(fmu_dir, name, None)
-        with dask.config.set({"distributed.scheduler.allowed-failures": RETRIES_AFTER_A_WORKER_DIED}):
+        # one run per worker thread at a time (the default saturation 1.1 queues a second on each worker, which a
+        # crashing run would then take down with it), and a bounded retry of a run whose worker died
+        with dask.config.set({"distributed.scheduler.allowed-failures": RETRIES_AFTER_A_WORKER_DIED,
+                              "distributed.scheduler.worker-saturation": 1.0}):
             cluster = None
             if scheduler:
                 client = Client(scheduler)

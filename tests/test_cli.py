@@ -15,7 +15,10 @@ from hosmc.reproduce import TABLE_COLUMNS
 from hosmc.scenario import BUILTIN_DIR as ROOT_SCENARIOS
 
 
-def hosmc(*args, timeout=300):
+HANG_GUARD_S = 1800  # catches a hang, never measures speed: a loaded 2-core CI machine may be many times slower
+
+
+def hosmc(*args, timeout=HANG_GUARD_S):
     return subprocess.run([sys.executable, "-m", "hosmc", *map(str, args)], capture_output=True, text=True,
                           timeout=timeout)
 
@@ -84,7 +87,7 @@ column = "value"
 
 
 def test_reproduce_writes_the_tables_and_figures(tmp_path, fmu_dir):
-    done = hosmc("reproduce", "--out", tmp_path, "--fmu-dir", fmu_dir, timeout=600)
+    done = hosmc("reproduce", "--out", tmp_path, "--fmu-dir", fmu_dir)
     assert done.returncode == 0, done.stderr
     tables = pd.read_csv(tmp_path / "tables.csv")
     assert list(tables.columns[:len(TABLE_COLUMNS)]) == TABLE_COLUMNS and len(tables) == 12
@@ -141,7 +144,7 @@ def test_sweep_command(tmp_path, fmu_dir):
 
 
 def test_compare_runs_every_law_on_every_table(tmp_path, fmu_dir):
-    done = hosmc("compare", "--out", tmp_path, "--fmu-dir", fmu_dir, "--workers", "2", "--no-search", timeout=600)
+    done = hosmc("compare", "--out", tmp_path, "--fmu-dir", fmu_dir, "--workers", "2", "--no-search")
     assert done.returncode == 0, done.stderr
     table = pd.read_csv(tmp_path / "compare.csv")
     assert len(table) == 40 and {"PID", "DrSMC", "ARBFNN-CrSMC", "STA", "QC-HOSM", "ESO-STA", "ARBFNN-zeta",
