@@ -22,7 +22,7 @@ from pathlib import Path
 
 from hosmc.algorithms import GaussSeidel
 from hosmc import execution
-from hosmc.build import CONTROLLER_NAME, PLANT_NAME, build_package
+from hosmc.fmu_build import CONTROLLER_NAME, PLANT_NAME, build_package
 from hosmc.execution import Connection, Execution
 from hosmc.inprocess import run_inprocess
 from hosmc.observers import Recorder

@@ -17,7 +17,7 @@ import numpy as np
 
 from hosmc.fmu_src import make_controller
 from hosmc.fmu_src.parameters import default_values
-from hosmc.build import build_controller
+from hosmc.fmu_build import build_controller
 from hosmc.runner import run_scenario
 from hosmc.scenario import load_scenario
 from hosmc.slave import Slave

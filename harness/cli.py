@@ -22,7 +22,7 @@ def _add_fmu_dir(parser, default: str = "OUT/fmus") -> None:
 
 
 def _cmd_build(args) -> int:
-    from .build import build_all
+    from .fmu_build import build_all
 
     for path in build_all(Path(args.out), args.n):
         print(path)
@@ -39,7 +39,7 @@ def _check_run_options(args) -> None:
 
 
 def _cmd_run(args) -> int:
-    from .metrics import ResultFileError, metrics_from_csv
+    from .scoring import ResultFileError, metrics_from_csv
     from .results import PARTIAL, CsvStream, commit, write_frame
     from .runner import prepare_run, run_prepared
     from .scenario import load_scenario
@@ -81,7 +81,7 @@ def _cmd_run(args) -> int:
         m = scenario.metrics
         try:
             if sink is None:
-                from .metrics import compute_metrics
+                from .scoring import compute_metrics
 
                 summary["metrics"] = compute_metrics(result.frame, m.output, m.control, settle_band=m.settle_band) \
                     if rows > 1 else {}
@@ -200,7 +200,7 @@ def _cmd_reproduce(args) -> int:
 
 
 def _cmd_metrics(args) -> int:
-    from .metrics import metrics_from_csv
+    from .scoring import metrics_from_csv
     from .results import strict
 
     metrics, _ = metrics_from_csv(Path(args.result), args.output, args.control, settle_band=args.settle_band)
@@ -295,7 +295,7 @@ def make_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     try:  # Ctrl-C at any point, imports included: one line and 130, never a traceback
-        from .metrics import ResultFileError
+        from .scoring import ResultFileError
 
         args = make_parser().parse_args(argv)
         try:

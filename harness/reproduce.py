@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from .metrics import compute_metrics
+from .scoring import compute_metrics
 from .paper import PAPER_METRICS, PAPER_TABLES
 from .runner import run_scenario
 from .scenario import load_scenario

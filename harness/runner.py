@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .algorithms import GaussSeidel, Jacobi
-from .build import CONTROLLER_NAME, PLANT_NAME, build_controller, build_plant, is_current
+from .fmu_build import CONTROLLER_NAME, PLANT_NAME, build_controller, build_plant, is_current
 from .errors import ScenarioError
 from .execution import Connection, Execution, RunResult
 from .manipulators import InputSignal, ParameterChange, ReferenceGenerator, SensorNoise

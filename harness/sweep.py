@@ -41,7 +41,7 @@ import numpy as np
 import pandas as pd
 
 from .errors import ScenarioError
-from .metrics import METRIC_NAMES, compute_metrics
+from .scoring import METRIC_NAMES, compute_metrics
 from .scenario import Noise, Scenario, load_scenario, read_toml, resolve_scenario_path
 from .signals import Step
 from .results import strict

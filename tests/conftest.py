@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from hosmc.build import build_all
+from hosmc.fmu_build import build_all
 
 ROOT = Path(__file__).resolve().parent.parent
 

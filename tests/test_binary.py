@@ -287,7 +287,7 @@ def test_a_moved_build_venv_is_replaced_in_the_documented_order(host, tmp_path):
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", "--without-pip", str(venv)], check=True)
     out = tmp_path / "fmus"
-    subprocess.run([str(venv / "bin" / "python"), "-c", f"from hosmc.build import build_plant; build_plant({str(out)!r})"],
+    subprocess.run([str(venv / "bin" / "python"), "-c", f"from hosmc.fmu_build import build_plant; build_plant({str(out)!r})"],
                    check=True, capture_output=True, cwd=ROOT)
     plant = Unpacked(out / "CartPole.fmu", tmp_path / "plant")
     assert f"executable={venv}/bin/python" in (plant.folder / "resources" / "hosmc_python.txt").read_text()

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from hosmc.algorithms import GaussSeidel, Jacobi
-from hosmc.build import build_package
+from hosmc.fmu_build import build_package
 from hosmc.errors import ScenarioError
 from hosmc.execution import Connection, Execution
 from hosmc.inprocess import run_inprocess

@@ -11,7 +11,7 @@ import pytest
 from fmpy.fmi2 import fmi2LastSuccessfulTime
 
 from hosmc import calls
-from hosmc.build import CONTROLLER_NAME, PLANT_NAME, build_package
+from hosmc.fmu_build import CONTROLLER_NAME, PLANT_NAME, build_package
 from hosmc.errors import SimulationError
 from hosmc.runner import run_scenario
 from hosmc.scenario import load_scenario

@@ -16,9 +16,9 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from hosmc.build import build_package
+from hosmc.fmu_build import build_package
 from hosmc.cli import main
-from hosmc.metrics import metrics_from_csv
+from hosmc.scoring import metrics_from_csv
 from hosmc.scenario import BUILTIN_DIR
 from tests.conftest import ROOT
 

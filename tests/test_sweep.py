@@ -50,7 +50,7 @@ def test_reused_instances_give_what_fresh_ones_give(fmu_dir, one_worker):
         settings = {k: row[k] for k in ("run", "sample", "seed", "scenario", "controller.k_2",
                                         "noise.controller.x[1]", "plant.pole_mass_kg")}
         fresh = run_scenario(apply(settings, SMALL.parent), fmu_dir)
-        from hosmc.metrics import compute_metrics
+        from hosmc.scoring import compute_metrics
 
         assert compute_metrics(fresh.frame)["IAE"] == row["IAE"]
 

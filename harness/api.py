@@ -1,0 +1,82 @@
+"""The Python API: `import hosmc`, then `hosmc.simulate(...)`, `hosmc.metrics(...)`, `hosmc.build(...)`,
+`hosmc.load_scenario(...)`. It is the command line's own code path, so a frame from `simulate` equals the
+`result.csv` of `hosmc run` on the same scenario."""
+from __future__ import annotations
+
+import os
+from dataclasses import replace
+from pathlib import Path
+from typing import Iterable, Mapping
+
+import pandas as pd
+
+from .errors import ScenarioError
+from .scenario import Scenario, load_scenario
+
+
+def default_fmu_dir() -> Path:
+    """Where the API builds and keeps the built-in FMUs: $HOSMC_FMU_DIR, else the user's cache folder."""
+    if os.environ.get("HOSMC_FMU_DIR"):
+        return Path(os.environ["HOSMC_FMU_DIR"])
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "hosmc" / "fmus"
+
+
+def with_changes(scenario: Scenario, parameters: Mapping[str, float] | None = None, stop_time: float | None = None,
+                 step_size: float | None = None, record: Iterable[str] | None = None) -> Scenario:
+    """The scenario with parameters ("instance.parameter": value), stop time, step size or recorded columns
+    replaced; an unknown instance is a ScenarioError naming it."""
+    fmus = {f.name: f for f in scenario.fmus}
+    for qualified, value in (parameters or {}).items():
+        inst, _, name = qualified.partition(".")
+        if inst not in fmus or not name:
+            raise ScenarioError(scenario.path, qualified, f"names no parameter of an instance (have "
+                                                          f"{', '.join(fmus)}): use instance.parameter")
+        fmus[inst] = replace(fmus[inst], parameters={**fmus[inst].parameters, name: value})
+    run = scenario.run
+    if step_size is not None:
+        run = replace(run, step_size_s=float(step_size))
+    if stop_time is not None:
+        run = replace(run, horizon_s=float(stop_time) - run.start_time_s)
+    if record is not None:
+        run = replace(run, record=tuple(record))
+    steps = run.horizon_s / run.step_size_s
+    if not run.horizon_s > 0 or abs(steps - round(steps)) > 1e-6:
+        raise ScenarioError(scenario.path, "run.horizon_s", f"{run.horizon_s!r} s is not a positive whole number "
+                                                            f"of steps of {run.step_size_s!r} s")
+    return replace(scenario, fmus=tuple(fmus[f.name] for f in scenario.fmus), run=run)
+
+
+def simulate(scenario: str | Path | Scenario, parameters: Mapping[str, float] | None = None,
+             stop_time: float | None = None, step_size: float | None = None, record: Iterable[str] | None = None,
+             fmu_dir: str | Path | None = None) -> pd.DataFrame:
+    """Run a scenario (a built-in name such as "T1_arbfnn", a .toml path, or a Scenario) in the fmpy master
+    and return its rows. A run that stops early raises its SimulationError, with the rows recorded until
+    then as its `frame`."""
+    from .runner import run_scenario
+
+    base = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    result = run_scenario(with_changes(base, parameters, stop_time, step_size, record),
+                          Path(fmu_dir) if fmu_dir is not None else default_fmu_dir())
+    if not result.completed:
+        result.failure.frame = result.frame
+        raise result.failure
+    return result.frame
+
+
+def metrics(frame: pd.DataFrame, output: str = "plant.theta", control: str = "controller.u",
+            settle_band: float = 0.02) -> dict[str, float]:
+    """IAE, ITAE, ISE, chattering measures, overshoot and settling time of a frame (README "Results")."""
+    from .scoring import compute_metrics
+
+    return compute_metrics(frame, output, control, settle_band=settle_band)
+
+
+def build(out_dir: str | Path | None = None, n: int = 2) -> tuple[Path, Path]:
+    """The controller FMU for system order n and the plant FMU in out_dir (default: the API's FMU folder),
+    built there unless they are current. The layout is the runner's: n = 2 at the top, other n in nN/, so
+    one folder holds every order."""
+    from .fmu_build import CONTROLLER_NAME, PLANT_NAME
+    from .runner import builtin_fmu_path
+
+    folder = Path(out_dir) if out_dir is not None else default_fmu_dir()
+    return builtin_fmu_path(folder, CONTROLLER_NAME, n), builtin_fmu_path(folder, PLANT_NAME, None)
