@@ -29,6 +29,23 @@ def _cmd_build(args) -> int:
     return 0
 
 
+EXIT_FELL = 3  # the run completed, but the plant reported that it fell
+
+
+def _column_units(prepared) -> dict[str, str]:
+    """The unit of every result column, from the FMUs' model descriptions ("" where they declare none)."""
+    execution = prepared.execution
+    units = {"time": "s"}
+    for column in execution.output_columns() + execution.input_columns():
+        inst, _, name = column.partition(".")
+        slave = next(s for s in execution.slaves if s.name == inst)
+        units[column] = getattr(slave.variables.get(name), "unit", None) or ""
+    units.update({column: "" for column in prepared.recorder.signals})
+    if prepared.scenario.reference is not None:  # the reference is in the unit of the output it is for
+        units["reference.y_d"] = units.get(prepared.scenario.metrics.output, "")
+    return units
+
+
 def _check_run_options(args) -> None:
     """Options that make no sense together are refused before anything runs."""
     if args.real_time and args.engine == "libcosim":
@@ -39,14 +56,17 @@ def _check_run_options(args) -> None:
 
 
 def _cmd_run(args) -> int:
-    from .scoring import ResultFileError, metrics_from_csv
+    from .scoring import ResultFileError, first_raised_flag, metrics_from_csv
     from .results import PARTIAL, CsvStream, commit, write_frame
     from .runner import prepare_run, run_prepared
     from .scenario import load_scenario
 
+    from .api import with_changes
+
     _check_run_options(args)
-    scenario = load_scenario(args.scenario)
-    out = Path(args.out)
+    scenario = with_changes(load_scenario(args.scenario), _settings(args.set), args.stop_time, args.step_size,
+                            args.record.split(",") if args.record else None)
+    out = Path(args.out) if args.out else Path("hosmc_runs") / Path(scenario.path).stem
     out.mkdir(parents=True, exist_ok=True)
     fmu_dir = _fmu_dir(args, out / "fmus")
     partial, sink, pacer = out / PARTIAL, None, None
@@ -91,6 +111,11 @@ def _cmd_run(args) -> int:
             summary.update(completed=False, error=f"the metrics could not be computed: {err}")
         except KeyboardInterrupt:
             summary.update(completed=False, error="interrupted (Ctrl-C) while computing the metrics")
+        if sink is not None:
+            summary["units"] = _column_units(prepared)
+        fell = first_raised_flag(partial) if sink is not None and rows > 0 else None
+        if fell is not None:
+            summary["verdict"] = {"fell": True, "signal": fell[0], "at_s": fell[1]}
         if args.engine == "fmpy" and args.real_time:
             summary["real_time"] = real_time_report(pacer, result)
             rt = summary["real_time"]
@@ -115,7 +140,29 @@ def _cmd_run(args) -> int:
         print(f"error: the run stopped {where}: {summary['error']}; the {rows} rows recorded until then are "
               "in result.csv", file=sys.stderr)
         return 130 if isinstance(result.failure, KeyboardInterrupt) or "Ctrl-C" in summary["error"] else 2
+    if "verdict" in summary:
+        print(f"verdict: the plant fell: {summary['verdict']['signal']} became true at t = "
+              f"{summary['verdict']['at_s']:.6g} s (results written; exit status {EXIT_FELL})", file=sys.stderr)
+        return EXIT_FELL
     return 0
+
+
+def _settings(items: list[str] | None) -> dict:
+    """--set instance.parameter=value, the value read as TOML (2, 2.5, true)."""
+    import tomllib
+
+    settings = {}
+    for item in items or []:
+        name, sep, text = item.partition("=")
+        try:
+            value = tomllib.loads(f"v = {text}")["v"] if sep and name else None
+        except tomllib.TOMLDecodeError:
+            value = None
+        if value is None or isinstance(value, (dict, list)):
+            raise ScenarioError("(command line)", f"--set {item}", "must be instance.parameter=VALUE with a number "
+                                                                   "or true/false as VALUE")
+        settings[name.strip()] = value
+    return settings
 
 
 def real_time_report(pacer, result) -> dict:
@@ -212,6 +259,27 @@ def _cmd_metrics(args) -> int:
     return 0
 
 
+def _cmd_list(args) -> int:
+    """What is built in: scenarios, sweeps, FMUs, and the controller's laws by number and name."""
+    from .fmu_src.parameters import LAW_NAMES
+    from .scenario import BUILTIN_FMUS, builtin_scenarios, read_toml
+    from .sweep import BUILTIN_SWEEPS
+
+    print("scenarios (hosmc run NAME):")
+    for path in builtin_scenarios():
+        print(f"  {path.stem:<12} {read_toml(path).get('description', '')}")
+    print("sweeps (hosmc sweep NAME):")
+    for path in sorted(BUILTIN_SWEEPS.glob("*.toml")):
+        print(f"  {path.stem}")
+    print("FMUs (fmu = NAME in a scenario):")
+    for name in BUILTIN_FMUS:
+        print(f"  {name}")
+    print("laws (controller parameter law):")
+    for number, name in LAW_NAMES.items():
+        print(f"  {number} = {name}")
+    return 0
+
+
 def make_parser() -> argparse.ArgumentParser:
     formatter = argparse.RawDescriptionHelpFormatter
     parser = argparse.ArgumentParser(
@@ -221,6 +289,10 @@ def make_parser() -> argparse.ArgumentParser:
         epilog="example:\n  hosmc reproduce --out results")
     parser.add_argument("--version", action="version", version=f"hosmc {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("list", help="the built-in scenarios, sweeps, FMUs and laws", formatter_class=formatter,
+                       epilog="example:\n  hosmc list")
+    p.set_defaults(func=_cmd_list)
 
     p = sub.add_parser("build", help="build ArbfnnHosmc.fmu and CartPole.fmu", formatter_class=formatter,
                        epilog="example:\n  hosmc build --out fmus --n 2")
@@ -232,7 +304,12 @@ def make_parser() -> argparse.ArgumentParser:
                        epilog="examples:\n  hosmc run T1_arbfnn --out out/t1\n"
                               "  hosmc run my_scenario.toml --out out/mine --fmu-dir fmus")
     p.add_argument("scenario", help="a scenario .toml file, or a built-in one by name (T1_arbfnn ... T4_pid)")
-    p.add_argument("--out", required=True, help="folder for result.csv and metrics.json")
+    p.add_argument("--out", help="folder for result.csv and metrics.json (default hosmc_runs/SCENARIO)")
+    p.add_argument("--set", action="append", metavar="INST.PARAM=VALUE",
+                   help="set a parameter, e.g. --set controller.k_2=100 (repeatable)")
+    p.add_argument("--stop-time", type=float, help="simulated end time, s (default: the scenario's)")
+    p.add_argument("--step-size", type=float, help="communication step, s (default: the scenario's)")
+    p.add_argument("--record", help="record only these outputs besides the connected ones, e.g. plant.theta,controller.u")
     _add_fmu_dir(p)
     p.add_argument("--progress", action="store_true", help="show the simulated time while running")
     p.add_argument("--real-time", action="store_true",

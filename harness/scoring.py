@@ -212,3 +212,16 @@ def metrics_from_csv(path: Path, output: str = "plant.theta", control: str = "co
     for chunk in _chunks(path, chunk_rows):  # pass 2: the metrics
         acc.add(chunk["time"].to_numpy(), tracking_error(chunk, output, reference), chunk[control].to_numpy())
     return acc.result(), rows
+
+
+def first_raised_flag(path: Path, suffix: str = ".fallen", chunk_rows: int = 8192) -> tuple[str, float] | None:
+    """The first Boolean output column ending in `suffix` that becomes true, and when (None if none does)."""
+    columns = [c for c in pd.read_csv(path, nrows=0).columns if c.endswith(suffix)]
+    if not columns:
+        return None
+    for chunk in pd.read_csv(path, usecols=["time", *columns], chunksize=chunk_rows):
+        raised = chunk[columns].to_numpy() > 0.5
+        if raised.any():
+            row, col = np.argwhere(raised)[0]
+            return columns[col], float(chunk["time"].iloc[row])
+    return None

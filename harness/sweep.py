@@ -226,9 +226,41 @@ def _differs(recorded, value) -> bool:
     return recorded != value
 
 
+def check_keys(sweep: Sweep, fmu_dir: Path) -> None:
+    """Every varied key resolved against the FMUs of every scenario the sweep runs, before the first run: a
+    mistyped key is one ScenarioError naming it, not a study in which every run fails."""
+    from fmpy import read_model_description
+
+    from .runner import fmu_paths
+
+    base_dir = Path(sweep.path).resolve().parent
+    first: dict[str, dict] = {}
+    for settings in expand(sweep):
+        first.setdefault(settings["scenario"], settings)
+    for settings in first.values():
+        scenario = apply(settings, base_dir)
+        paths = fmu_paths(scenario, Path(fmu_dir))
+        variables = {name: {v.name: v for v in read_model_description(str(path)).modelVariables}
+                     for name, path in paths.items()}
+        for key in [*sweep.grid, *sweep.random]:
+            if key == "scenario" or key.startswith(("run.", "disturbance.")):
+                continue
+            noise = key.startswith("noise.")
+            inst, _, var = (key[len("noise."):] if noise else key).partition(".")
+            need = "input" if noise else "parameter"
+            found = variables.get(inst, {}).get(var)
+            if found is None or found.causality != need:
+                where = f"grid.{key}" if key in sweep.grid else f"random.{key}"
+                owner = f"{paths[inst].name} (instance {inst} of {Path(scenario.path).name})" if inst in paths else \
+                    f"{Path(scenario.path).name}, which has no instance {inst!r}"
+                raise ScenarioError(sweep.path, where, f"{owner} has no {need} {var!r}" if inst in paths else owner)
+
+
 def run_sweep(sweep: Sweep, fmu_dir: Path, workers: int = 2, scheduler: str | None = None,
               progress: bool = True, journal: Path | None = None, resume: bool = False) -> pd.DataFrame:
-    """Every run of the sweep on Dask (a local cluster of worker processes, or an existing scheduler)."""
+    """Every run of the sweep on Dask (a local cluster of worker processes, or an existing scheduler), its
+    keys checked first."""
+    check_keys(sweep, fmu_dir)
     return run_settings(expand(sweep), Path(sweep.path).resolve().parent, fmu_dir, workers, scheduler, progress,
                         journal, resume)
 

@@ -55,3 +55,47 @@ def test_build_keeps_every_order_in_one_folder(tmp_path):
     controller, plant = hosmc.build(tmp_path, n=3)
     assert controller == tmp_path / "n3" / "ArbfnnHosmc.fmu" and plant == tmp_path / "CartPole.fmu"
     assert controller.exists() and plant.exists()
+
+
+def hosmc_cli(*args):
+    return subprocess.run([sys.executable, "-m", "hosmc", *map(str, args)], capture_output=True, text=True,
+                          timeout=1800, cwd=ROOT)
+
+
+def test_run_options_equal_the_edited_scenario(fmu_dir, tmp_path):
+    done = hosmc_cli("run", "T1_pid", "--out", tmp_path / "cli", "--fmu-dir", fmu_dir, "--set", "controller.kp=80",
+                     "--set", "controller.ki=5", "--stop-time", "0.4", "--step-size", "0.002", "--record", "plant.theta")
+    assert done.returncode == 0, done.stderr
+    written = pd.read_csv(tmp_path / "cli" / "result.csv", float_precision="round_trip")
+    expected = hosmc.simulate("T1_pid", parameters={"controller.kp": 80, "controller.ki": 5}, stop_time=0.4,
+                              step_size=0.002, record=["plant.theta"], fmu_dir=fmu_dir)
+    assert len(written) == 201 and written.equals(expected)
+    units = __import__("json").loads((tmp_path / "cli" / "metrics.json").read_text())["units"]
+    assert units["plant.theta"] == "rad" and units["plant.F"] == "N" and set(units) == set(written.columns)
+
+
+def test_a_run_in_which_the_plant_falls_says_so_and_exits_3(fmu_dir, tmp_path):
+    done = hosmc_cli("run", "T1_pid", "--out", tmp_path, "--fmu-dir", fmu_dir, "--set", "controller.kp=0",
+                     "--set", "controller.kd=0", "--set", "controller.ki=0", "--stop-time", "3")
+    assert done.returncode == 3, done.stderr
+    verdict = [line for line in done.stderr.splitlines() if line.startswith("verdict:")]
+    assert len(verdict) == 1 and "plant.fallen became true at t = " in verdict[0]
+    summary = __import__("json").loads((tmp_path / "metrics.json").read_text())
+    assert summary["completed"] and summary["verdict"]["fell"] and 0 < summary["verdict"]["at_s"] < 3
+
+
+def test_list_names_the_built_ins_and_the_laws():
+    done = hosmc_cli("list")
+    assert done.returncode == 0 and "T1_arbfnn" in done.stdout and "montecarlo_uncertainty" in done.stdout
+    assert "6 = ESO-STA" in done.stdout and "CartPole" in done.stdout
+
+
+def test_a_mistyped_sweep_key_is_refused_before_any_run(fmu_dir, tmp_path, capsys):
+    from hosmc.cli import main
+
+    sweep = tmp_path / "typo.toml"
+    sweep.write_text('base = "T1_arbfnn"\n[grid]\n"controller.k_22" = [1.0, 2.0]\n')
+    assert main(["sweep", str(sweep), "--out", str(tmp_path / "out"), "--fmu-dir", str(fmu_dir)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: {sweep}: grid.controller.k_22: ") and "has no parameter 'k_22'" in err
+    assert not (tmp_path / "out" / "runs.jsonl").exists()
