@@ -11,14 +11,16 @@ from . import __version__
 from .errors import ScenarioError
 
 
-def _fmu_dir(args, default: Path | None) -> Path | None:
-    """--fmu-dir if given, else the command's default folder."""
-    return Path(args.fmu_dir) if args.fmu_dir else default
+def _fmu_dir(args) -> Path:
+    """--fmu-dir if given, else the one folder every command shares (built-in FMUs are built once, by content)."""
+    from .api import default_fmu_dir
+
+    return Path(args.fmu_dir) if args.fmu_dir else default_fmu_dir()
 
 
-def _add_fmu_dir(parser, default: str = "OUT/fmus") -> None:
-    parser.add_argument("--fmu-dir", help=f"where the built-in FMUs are (built there if missing or stale; "
-                                          f"default {default})")
+def _add_fmu_dir(parser) -> None:
+    parser.add_argument("--fmu-dir", help="where the built-in FMUs are (built there if missing or stale; default "
+                                          "$HOSMC_FMU_DIR, else ~/.cache/hosmc/fmus, shared by every command)")
 
 
 def _cmd_build(args) -> int:
@@ -68,7 +70,7 @@ def _cmd_run(args) -> int:
                             args.record.split(",") if args.record else None)
     out = Path(args.out) if args.out else Path("hosmc_runs") / Path(scenario.path).stem
     out.mkdir(parents=True, exist_ok=True)
-    fmu_dir = _fmu_dir(args, out / "fmus")
+    fmu_dir = _fmu_dir(args)
     partial, sink, pacer = out / PARTIAL, None, None
     if args.real_time:
         from .observers import RealTimePacer
@@ -190,7 +192,7 @@ def _cmd_export_ssp(args) -> int:
 
     scenario = load_scenario(args.scenario)
     out = Path(args.out)
-    fmu_dir = _fmu_dir(args, out.parent / "fmus")
+    fmu_dir = _fmu_dir(args)
     print(write_ssp(scenario, fmu_paths(scenario, fmu_dir), out))
     return 0
 
@@ -213,7 +215,7 @@ def _cmd_sweep(args) -> int:
     sweep = load_sweep(args.sweep)
     out = _study_folder(args)
     out.mkdir(parents=True, exist_ok=True)
-    frame = run_sweep(sweep, _fmu_dir(args, out / "fmus"), workers=args.workers, scheduler=args.scheduler,
+    frame = run_sweep(sweep, _fmu_dir(args), workers=args.workers, scheduler=args.scheduler,
                       progress=not args.no_progress, journal=out / "runs.jsonl", resume=bool(args.resume))
     write_csv_atomically(frame, out / "runs.csv")
     plots = plot_sweep(frame, sweep, out)
@@ -232,7 +234,7 @@ def _cmd_compare(args) -> int:
     from .compare import compare
 
     out = _study_folder(args)
-    frame = compare(out, _fmu_dir(args, out / "fmus"), workers=args.workers, search=not args.no_search,
+    frame = compare(out, _fmu_dir(args), workers=args.workers, search=not args.no_search,
                     resume=bool(args.resume))
     print(f"wrote {out / 'compare.csv'}, {out / 'tradeoff.png'}" + ("" if args.no_search else
                                                                  f", {out / 'matched.csv'}"))
@@ -242,7 +244,7 @@ def _cmd_compare(args) -> int:
 def _cmd_reproduce(args) -> int:
     from .reproduce import reproduce
 
-    frame = reproduce(Path(args.out), _fmu_dir(args, None), plots=not args.no_plots)
+    frame = reproduce(Path(args.out), _fmu_dir(args), plots=not args.no_plots)
     return 0 if bool(frame["completed"].all()) else 2
 
 
@@ -328,7 +330,7 @@ def make_parser() -> argparse.ArgumentParser:
                               "  hosmc export-ssp my.toml --out my_ssp_folder --fmu-dir fmus")
     p.add_argument("scenario", help="a scenario .toml file or a built-in name")
     p.add_argument("--out", required=True, help="FILE.ssp (zipped) or a folder (unpacked SSP)")
-    _add_fmu_dir(p, "beside OUT")
+    _add_fmu_dir(p)
     p.set_defaults(func=_cmd_export_ssp)
 
     p = sub.add_parser("sweep", help="parameter sweeps and Monte Carlo studies on Dask", formatter_class=formatter,

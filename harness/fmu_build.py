@@ -83,7 +83,7 @@ def build_all(out_dir: Path, n: int = 2) -> tuple[Path, Path]:
 def _digest(package: str, class_name: str, build_args: dict, binding: bool) -> tuple[list[Path], str]:
     """The sources an FMU ships and a digest of everything that makes it (sources, binary, arguments)."""
     sources = sorted(_folder(package).glob("*.py")) + sorted(_folder(COMMON).glob("*.py"))
-    digest = hashlib.sha256(repr((class_name, sorted(build_args.items()), binding, sys.version_info[:2])).encode()
+    digest = hashlib.sha256(repr((class_name, sorted(build_args.items()), binding, sys.executable, sys.version_info[:2])).encode()
                             + b"".join(f.name.encode() + f.read_bytes() for f in sources + binary_sources()))
     return sources, digest.hexdigest()[:10]
 

@@ -112,7 +112,11 @@ def reproduce(out_dir: Path, fmu_dir: Path | None = None, tables=(1, 2, 3, 4), p
               echo=print) -> pd.DataFrame:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    fmu_dir = Path(fmu_dir) if fmu_dir else out_dir / "fmus"
+    if fmu_dir is None:
+        from .api import default_fmu_dir
+
+        fmu_dir = default_fmu_dir()
+    fmu_dir = Path(fmu_dir)
     all_rows = []
     for table in tables:
         rows, frames = run_table(table, fmu_dir)

@@ -11,6 +11,14 @@ from hosmc.fmu_build import build_all
 ROOT = Path(__file__).resolve().parent.parent
 
 
+def pytest_configure(config):
+    """Commands run without --fmu-dir build into a folder of this test session, not the user's cache."""
+    import os
+    import tempfile
+
+    os.environ.setdefault("HOSMC_FMU_DIR", tempfile.mkdtemp(prefix="hosmc_test_fmus_"))
+
+
 @pytest.fixture(scope="session")
 def fmu_dir(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("fmus")

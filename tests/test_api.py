@@ -99,3 +99,18 @@ def test_a_mistyped_sweep_key_is_refused_before_any_run(fmu_dir, tmp_path, capsy
     err = capsys.readouterr().err
     assert err.startswith(f"error: {sweep}: grid.controller.k_22: ") and "has no parameter 'k_22'" in err
     assert not (tmp_path / "out" / "runs.jsonl").exists()
+
+
+def test_a_build_is_shared_by_every_out_folder(tmp_path):
+    import os
+
+    env = {**os.environ, "HOSMC_FMU_DIR": str(tmp_path / "cache")}
+    for out in ("one", "two"):
+        done = subprocess.run([sys.executable, "-m", "hosmc", "run", "T1_pid", "--out", str(tmp_path / out),
+                               "--stop-time", "0.1"], capture_output=True, text=True, timeout=1800, cwd=ROOT, env=env)
+        assert done.returncode == 0, done.stderr
+        if out == "one":
+            built = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "cache").glob("*.fmu")}
+    assert set(built) == {"ArbfnnHosmc.fmu", "CartPole.fmu"}
+    assert {p.name: p.stat().st_mtime_ns for p in (tmp_path / "cache").glob("*.fmu")} == built  # not rebuilt
+    assert not list(tmp_path.glob("one/fmus")) and not list((tmp_path / "cache").glob(".*partial*"))
