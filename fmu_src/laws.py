@@ -186,7 +186,7 @@ class ArbfnnController(Controller):
     """ARBFNN-CROSMC: u = [N - f_hat - k_{r-1} s^(r-2) - k_r s^(r-1) - R - varsigma_hat] / g_hat.
 
     f_hat = W_f' Psi(x), g_hat = g_0 + W_g' Psi(x) with g_0 the nominal g_n(0); W_g is projected so that
-    g_min <= g_hat <= g_max for every x. Adaptation (control-laws.md, from V of eq. 32 with e = y - y_d):
+    g_min <= g_hat <= g_max for every x. Adaptation (docs/control-laws.md, from V of eq. 32 with e = y - y_d):
     dW_f/dt = drive Psi / gamma_f, dW_g/dt = drive Psi u / gamma_g, d varsigma_hat/dt = drive / gamma_delta.
     """
 

@@ -11,7 +11,7 @@ class RbfLayer:
     """psi_l(x) = exp(-||x - c_l||^2 / sigma^2) over the first `inputs` state components.
 
     The paper gives no layout; broad Gaussians (width at least the operating range) worked for the pendulum
-    and the layout barely mattered (control-laws.md item 6), hence a plain grid with one shared width.
+    and the layout barely mattered (docs/control-laws.md item 6), hence a plain grid with one shared width.
     """
 
     def __init__(self, lo: Sequence[float], hi: Sequence[float], per_dim: int, width: float):

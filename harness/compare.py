@@ -33,7 +33,7 @@ NEW_LAWS = {
                 "controller.k_1": 5.0, "controller.sta_beta": 20.0, "controller.eso_bandwidth": 100.0},
 }
 PAPER_LAWS = {"PID": "pid", "DrSMC": "drsmc", "ARBFNN-CrSMC": "arbfnn"}
-# improvements of the ARBFNN law that control-laws.md suggests, as named variants on the paper's gains
+# improvements of the ARBFNN law that docs/control-laws.md suggests, as named variants on the paper's gains
 VARIANTS = {
     "ARBFNN-zeta": {"controller.surface_variant": 1, "controller.zeta_pole": 5.0},  # relative degree one
     "ARBFNN-fast-delta": {"controller.gamma_delta": 0.05},  # 20x faster lumped-uncertainty estimate

@@ -1,5 +1,5 @@
 """The paper's Tables 1-4 (ITAE, IAE, ISE) as printed. They are not time integrals in seconds
-(plant-and-scenarios.md), so only their orderings and ratios are compared with ours."""
+(docs/plant-and-scenarios.md), so only their orderings and ratios are compared with ours."""
 
 PAPER_TABLES = {
     1: {"PID": (309.3860, 100.429, 5.5939), "D2SMC": (120.8765, 55.4535, 3.6689),

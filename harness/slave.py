@@ -3,7 +3,7 @@
 Value references are looked up by name from the model description; every failed call becomes a
 SimulationError naming the instance, the FMI function, the status and the simulation time, with the
 FMU's own last log messages; `close` always terminates and frees the instance and unloads its library
-(which also keeps pythonfmu's exit-time defect away: fmi-notes.md).
+(which also keeps pythonfmu's exit-time defect away: docs/fmi-notes.md).
 """
 from __future__ import annotations
 

@@ -13,7 +13,7 @@ from typing import Sequence
 
 @dataclass(frozen=True)
 class CartPoleParams:
-    """Physical parameters; the defaults are the 'true plant' of plant-and-scenarios.md (severe uncertainty)."""
+    """Physical parameters; the defaults are the 'true plant' of docs/plant-and-scenarios.md (severe uncertainty)."""
 
     cart_mass_kg: float = 1.3
     pole_mass_kg: float = 0.25

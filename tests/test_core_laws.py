@@ -85,7 +85,7 @@ def test_arbfnn_paper_law_drives_the_top_sliding_variable_to_zero(n, r):
 
 
 def test_paper_law_at_r4_leaves_s_drifting():
-    """k_1 = k_2 = 0 leaves a double zero eigenvalue in the s chain (control-laws.md): s drifts although
+    """k_1 = k_2 = 0 leaves a double zero eigenvalue in the s chain (docs/control-laws.md): s drifts although
     s''' -> 0. This is the paper's law as written, kept as a documented limitation."""
     outs = closed_loop(make_controller(1, settings(1, 4)), 1, 15.0)
     assert abs(outs[-1].s[0]) > 3 * abs(outs[0].e)  # and still growing: s = 1.1 at 15 s, 1.8 at 20 s
