@@ -24,11 +24,27 @@ def _add_fmu_dir(parser) -> None:
 
 
 def _cmd_build(args) -> int:
-    from .fmu_build import build_all
+    from .fmu_build import build_controller, build_plant
+    from .progress import bar
 
-    for path in build_all(Path(args.out), args.n):
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    with bar(2, "build", args.progress, unit="FMU") as shown:
+        paths = []
+        for make in (lambda: build_controller(out, args.n), lambda: build_plant(out)):
+            paths.append(make())
+            shown.update()
+    for path in paths:
         print(path)
     return 0
+
+
+def _add_progress(parser) -> None:
+    """The one progress flag of every long command (default: shown when stderr is a terminal)."""
+    from .progress import default_enabled
+
+    parser.add_argument("--progress", action=argparse.BooleanOptionalAction, default=default_enabled(),
+                        help="show progress with an ETA on stderr (default: when stderr is a terminal)")
 
 
 EXIT_FELL = 3  # the run completed, but the plant reported that it fell
@@ -84,7 +100,8 @@ def _cmd_run(args) -> int:
             from .cosim_engine import run_libcosim
             from .execution import RunResult
 
-            result = RunResult(run_libcosim(scenario, fmu_dir))
+            frame = run_libcosim(scenario, fmu_dir)
+            result = RunResult(frame, steps=len(frame) - 1)
         else:
             sink = CsvStream(partial)
             prepared.stream_to(sink)
@@ -216,7 +233,7 @@ def _cmd_sweep(args) -> int:
     out = _study_folder(args)
     out.mkdir(parents=True, exist_ok=True)
     frame = run_sweep(sweep, _fmu_dir(args), workers=args.workers, scheduler=args.scheduler,
-                      progress=not args.no_progress, journal=out / "runs.jsonl", resume=bool(args.resume))
+                      progress=args.progress, journal=out / "runs.jsonl", resume=bool(args.resume))
     write_csv_atomically(frame, out / "runs.csv")
     plots = plot_sweep(frame, sweep, out)
     ok = frame[frame["status"] == "ok"]
@@ -235,7 +252,7 @@ def _cmd_compare(args) -> int:
 
     out = _study_folder(args)
     frame = compare(out, _fmu_dir(args), workers=args.workers, search=not args.no_search,
-                    resume=bool(args.resume))
+                    resume=bool(args.resume), progress=args.progress)
     print(f"wrote {out / 'compare.csv'}, {out / 'tradeoff.png'}" + ("" if args.no_search else
                                                                  f", {out / 'matched.csv'}"))
     return 0 if (frame["status"] == "ok").all() else 2
@@ -244,7 +261,7 @@ def _cmd_compare(args) -> int:
 def _cmd_reproduce(args) -> int:
     from .reproduce import reproduce
 
-    frame = reproduce(Path(args.out), _fmu_dir(args), plots=not args.no_plots)
+    frame = reproduce(Path(args.out), _fmu_dir(args), plots=not args.no_plots, progress=args.progress)
     return 0 if bool(frame["completed"].all()) else 2
 
 
@@ -300,6 +317,7 @@ def make_parser() -> argparse.ArgumentParser:
                        epilog="example:\n  hosmc build --out fmus --n 2")
     p.add_argument("--out", required=True, help="folder to write the FMUs to")
     p.add_argument("--n", type=int, default=2, help="system order of the controller FMU (default 2)")
+    _add_progress(p)
     p.set_defaults(func=_cmd_build)
 
     p = sub.add_parser("run", help="run one scenario file in the fmpy master", formatter_class=formatter,
@@ -313,7 +331,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--step-size", type=float, help="communication step, s (default: the scenario's)")
     p.add_argument("--record", help="record only these outputs besides the connected ones, e.g. plant.theta,controller.u")
     _add_fmu_dir(p)
-    p.add_argument("--progress", action="store_true", help="show the simulated time while running")
+    _add_progress(p)
     p.add_argument("--real-time", action="store_true",
                    help="pace every step to the wall clock; report overruns and doStep latency percentiles")
     p.add_argument("--rt-factor", type=float, default=1.0, help="with --real-time: simulated s per wall s")
@@ -342,7 +360,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=2, help="worker processes of the local Dask cluster (default 2)")
     p.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://HOST:8786")
     _add_fmu_dir(p)
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_progress(p)
     p.set_defaults(func=_cmd_sweep)
 
     p = sub.add_parser("compare", help="every law on T1-T4, and a matched-smoothness gain search",
@@ -352,6 +370,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=2, help="Dask worker processes (default 2)")
     _add_fmu_dir(p)
     p.add_argument("--no-search", action="store_true", help="skip the matched-smoothness gain search")
+    _add_progress(p)
     p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser("reproduce", help="the paper's Tables 1-4 for PID, DrSMC and ARBFNN-CrSMC",
@@ -359,6 +378,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="folder for tables.csv and the PNG figures")
     _add_fmu_dir(p)
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    _add_progress(p)
     p.set_defaults(func=_cmd_reproduce)
 
     p = sub.add_parser("metrics", help="the metrics of a saved result.csv", formatter_class=formatter,

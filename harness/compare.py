@@ -130,13 +130,13 @@ def plot_tradeoff(frame: pd.DataFrame, path: Path) -> None:
 
 
 def compare(out_dir: Path, fmu_dir: Path, workers: int = 2, search: bool = True, echo=print,
-            resume: bool = False) -> pd.DataFrame:
+            resume: bool = False, progress: bool = False) -> pd.DataFrame:
     """Every law on T1-T4, then the matched search; each finished run is journalled in out_dir (compare_runs.jsonl,
     search_runs.jsonl), and `resume` runs only the ones missing there."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    tables = _tidy(run_settings(table_runs(), BUILTIN_DIR, fmu_dir, workers, progress=False,
-                                journal=out_dir / "compare_runs.jsonl", resume=resume))
+    tables = _tidy(run_settings(table_runs(), BUILTIN_DIR, fmu_dir, workers, progress=progress,
+                                journal=out_dir / "compare_runs.jsonl", resume=resume, description="compare: laws"))
     columns = ["table", "law_name", "IAE", "ITAE", "ISE", "tv_u_per_s", "rms_du_dt", "max_abs_u", "overshoot",
                "settling_time_s", "fell", "status", "error"]
     write_csv_atomically(tables[columns].rename(columns={"law_name": "law"}), out_dir / "compare.csv")
@@ -148,8 +148,9 @@ def compare(out_dir: Path, fmu_dir: Path, workers: int = 2, search: bool = True,
         return tables
     paper_arbfnn = tables[(tables["table"] == 1) & (tables["law_name"] == "ARBFNN-CrSMC")].iloc[0]
     budget = float(paper_arbfnn["tv_u_per_s"])
-    results = _tidy(run_settings(search_runs(), BUILTIN_DIR, fmu_dir, workers, progress=False,
-                                 journal=out_dir / "search_runs.jsonl", resume=resume))
+    results = _tidy(run_settings(search_runs(), BUILTIN_DIR, fmu_dir, workers, progress=progress,
+                                 journal=out_dir / "search_runs.jsonl", resume=resume,
+                                 description="compare: matched search"))
     write_csv_atomically(results, out_dir / "search_runs.csv")
     best = matched(results, budget)
     write_csv_atomically(best, out_dir / "matched.csv")

@@ -20,12 +20,14 @@ NANOSECONDS = 1_000_000_000
 def run_libcosim(scenario: Scenario, fmu_dir: Path, record: tuple[str, ...] = ()) -> pd.DataFrame:
     """time, the `record` columns (default: the metrics' output and control) and reference.y_d."""
     try:
+        from libcosimpy.CosimEnums import CosimVariableType
         from libcosimpy.CosimExecution import CosimExecution
         from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
         from libcosimpy.CosimManipulator import CosimManipulator
         from libcosimpy.CosimObserver import CosimObserver
     except ImportError as err:  # an optional engine: say how to get it
-        raise ScenarioError(scenario.path, "--engine", f"libcosim needs `pip install libcosimpy` ({err})") from None
+        raise ScenarioError(scenario.path, "--engine", f"libcosim is an optional engine: pip install 'hosmc[cosim]' "
+                                                       f"({err})") from None
     if scenario.run.algorithm != "jacobi":
         raise ScenarioError(scenario.path, "run.algorithm", "libcosim's fixed-step algorithm is Jacobi: set "
                                                             "run.algorithm = \"jacobi\" to compare like with like")
@@ -53,8 +55,10 @@ def run_libcosim(scenario: Scenario, fmu_dir: Path, record: tuple[str, ...] = ()
 
         override = CosimManipulator.create_override()
         observer = CosimObserver.create_last_value()
+        initial = CosimObserver.create_time_series()  # it keeps the sample of step 0: the values after init
         execution.add_manipulator(override)
         execution.add_observer(observer)
+        execution.add_observer(initial)
         driven = []  # (slave index, value reference, function of t)
         if scenario.reference is not None:
             signal = scenario.reference.signal
@@ -66,10 +70,11 @@ def run_libcosim(scenario: Scenario, fmu_dir: Path, record: tuple[str, ...] = ()
         for d in scenario.disturbances:
             driven.append((*locate(d.target), lambda t, s=d.signal: s.derivative(t, 0)))
         watched = [locate(c) for c in record]
+        for i, vr in watched:
+            initial.start_time_series(i, vr, CosimVariableType.REAL)
         steps = round(scenario.run.horizon_s / h)
         t0 = scenario.run.start_time_s
         reference = scenario.reference.signal if scenario.reference else None
-        # libcosim gives no sample before its first step: row 0 (t_0) has no values, as its observer saw none
         rows = [[t0, *[float("nan")] * len(record), reference.derivative(t0, 0) if reference else 0.0]]
         for k in range(steps):
             t = t0 + k * h
@@ -79,5 +84,10 @@ def run_libcosim(scenario: Scenario, fmu_dir: Path, record: tuple[str, ...] = ()
             t_next = t0 + (k + 1) * h
             rows.append([t_next, *[observer.last_real_values(i, [vr])[0] for i, vr in watched],
                          reference.derivative(t_next, 0) if reference else 0.0])
+            if k == 0:  # row 0: the values at t_0, after initialization, as libcosim's observer sampled them
+                for column, (i, vr) in enumerate(watched, start=1):
+                    _, step_numbers, values = initial.time_series_real_samples(i, vr, 0, 2)  # 1 gives none
+                    if 0 in list(step_numbers):
+                        rows[0][column] = values[list(step_numbers).index(0)]
         del execution  # libcosim removes its unpacked FMUs when the execution is destroyed
     return pd.DataFrame(rows, columns=["time", *record, REFERENCE_COLUMN])

@@ -98,7 +98,7 @@ class RealTimePacer:
 
 
 class ProgressDisplay:
-    """Prints the simulated time and the real-time factor to stderr about once a second."""
+    """Prints the simulated time, the real-time factor and the ETA to stderr about once a second."""
 
     def __init__(self, horizon_s: float, stream=sys.stderr, every_s: float = 1.0):
         self.horizon_s, self.stream, self.every_s = horizon_s, stream, every_s
@@ -114,7 +114,9 @@ class ProgressDisplay:
             elapsed = now - self._start
             done = (t - execution.start_time_s) / max(self.horizon_s, 1e-300)
             rate = (t - execution.start_time_s) / elapsed if elapsed > 0 else float("inf")
-            self.stream.write(f"\r{execution.name}: t = {t:8.3f} s  {100 * done:5.1f} %  {rate:7.1f}x real time")
+            eta = (execution.stop_time_s - t) / rate if rate > 0 else float("inf")
+            self.stream.write(f"\r{execution.name}: t = {t:8.3f} s  {100 * done:5.1f} %  {rate:7.1f}x real time  "
+                              f"ETA {eta:5.0f} s")
             if t >= execution.stop_time_s - 1e-12:
                 self.stream.write("\n")
             self.stream.flush()

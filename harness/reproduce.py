@@ -10,6 +10,7 @@ import pandas as pd
 from .scoring import compute_metrics
 from .paper import PAPER_METRICS, PAPER_TABLES
 from .runner import run_scenario
+from .progress import bar
 from .scenario import load_scenario
 
 CONTROLLERS = ("pid", "drsmc", "arbfnn")  # built-in scenario suffixes, in the paper's row order
@@ -18,12 +19,14 @@ TABLE_COLUMNS = ["table", "algorithm", "ITAE", "IAE", "ISE", "tv_u_per_s", "rms_
                  "settling_time_s", "step_s", "horizon_s", "completed"]
 
 
-def run_table(table: int, fmu_dir: Path) -> tuple[list[dict], dict]:
+def run_table(table: int, fmu_dir: Path, progress=None) -> tuple[list[dict], dict]:
     """The three runs of one table: their metric rows and their result frames by label."""
     rows, frames = [], {}
     for controller in CONTROLLERS:
         scenario = load_scenario(f"T{table}_{controller}")
         result = run_scenario(scenario, fmu_dir)
+        if progress is not None:
+            progress.update()
         m = scenario.metrics
         metrics = compute_metrics(result.frame, m.output, m.control, settle_band=m.settle_band) \
             if len(result.frame) > 1 else {k: math.nan for k in TABLE_COLUMNS[2:10]}
@@ -109,7 +112,7 @@ def plot_table(table: int, frames: dict, path: Path) -> None:
 
 
 def reproduce(out_dir: Path, fmu_dir: Path | None = None, tables=(1, 2, 3, 4), plots: bool = True,
-              echo=print) -> pd.DataFrame:
+              echo=print, progress: bool = False) -> pd.DataFrame:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     if fmu_dir is None:
@@ -118,8 +121,9 @@ def reproduce(out_dir: Path, fmu_dir: Path | None = None, tables=(1, 2, 3, 4), p
         fmu_dir = default_fmu_dir()
     fmu_dir = Path(fmu_dir)
     all_rows = []
+    runs = bar(len(tables) * len(CONTROLLERS), "reproduce", progress)
     for table in tables:
-        rows, frames = run_table(table, fmu_dir)
+        rows, frames = run_table(table, fmu_dir, runs)
         all_rows += rows
         echo(format_table(table, rows))
         if all(r["completed"] for r in rows):

@@ -14,6 +14,7 @@ from .errors import ScenarioError
 from .execution import Connection, Execution, RunResult
 from .manipulators import InputSignal, ParameterChange, ReferenceGenerator, SensorNoise
 from .observers import ProgressDisplay, Recorder
+from .progress import say
 from .scenario import Scenario
 from .slave import Slave
 from .unpack import safe_extract
@@ -30,10 +31,12 @@ def builtin_fmu_path(fmu_dir: Path, name: str, n: int | None) -> Path:
         n = n or 2
         path = fmu_dir / f"{CONTROLLER_NAME}.fmu" if n == 2 else fmu_dir / f"n{n}" / f"{CONTROLLER_NAME}.fmu"
         if not is_current(path, n):
+            say(f"building {path} (n = {n}; once, until its sources change)")
             build_controller(path.parent, n)
         return path
     path = fmu_dir / f"{PLANT_NAME}.fmu"
     if not is_current(path):
+        say(f"building {path} (once, until its sources change)")
         build_plant(fmu_dir)
     return path
 

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import logging
 import math
 import os
 import re
@@ -44,6 +45,7 @@ from .errors import ScenarioError
 from .scoring import METRIC_NAMES, compute_metrics
 from .scenario import Noise, Scenario, load_scenario, read_toml, resolve_scenario_path
 from .signals import Step
+from .progress import bar
 from .results import strict
 
 BUILTIN_SWEEPS = Path(__file__).resolve().parent / "sweeps"
@@ -285,7 +287,8 @@ def _worker_death(settings: dict, err: BaseException, client) -> dict:
 
 
 def run_settings(runs: list[dict], base_dir: Path, fmu_dir: Path, workers: int = 2, scheduler: str | None = None,
-                 progress: bool = True, journal: Path | None = None, resume: bool = False) -> pd.DataFrame:
+                 progress: bool = True, journal: Path | None = None, resume: bool = False,
+                 description: str = "sweep") -> pd.DataFrame:
     """Runs given by their settings (see `expand`) on Dask; one row each, in the order given. With a
     `journal`, each finished row is appended to it; with `resume`, the runs it holds are not run again."""
     import dask
@@ -299,7 +302,7 @@ def run_settings(runs: list[dict], base_dir: Path, fmu_dir: Path, workers: int =
         book.check(runs)
     pending = [r for r in runs if book is None or r["run"] not in book.done]
     rows = [book.done[r["run"]] for r in runs if book is not None and r["run"] in book.done]
-    if progress and book is not None and rows:
+    if book is not None and rows:  # said even without a bar: it explains why fewer runs follow
         sys.stderr.write(f"resuming: {len(rows)} of {len(runs)} runs recorded in {book.path}, {len(pending)} to run\n")
     fmu_dir = Path(fmu_dir)
     if pending:
@@ -314,28 +317,21 @@ def run_settings(runs: list[dict], base_dir: Path, fmu_dir: Path, workers: int =
                 client = Client(scheduler)
             else:
                 cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                       dashboard_address=":0")
+                                       dashboard_address=":0", silence_logs=logging.ERROR)
                 client = Client(cluster)
             try:
                 futures = {client.submit(run_one, settings, str(base_dir), str(fmu_dir), pure=False): settings
                            for settings in pending}
-                done, start = 0, time.perf_counter()
-                for future in as_completed(futures):
-                    try:
-                        row = future.result()
-                    except KilledWorker as err:
-                        row = _worker_death(futures[future], err, client)
-                    rows.append(row)
-                    if book is not None:
-                        book.add(row)
-                    done += 1
-                    if progress:
-                        bar = "#" * (30 * done // len(pending))
-                        sys.stderr.write(f"\r[{bar:<30}] {done}/{len(pending)} runs, "
-                                         f"{time.perf_counter() - start:6.1f} s")
-                        sys.stderr.flush()
-                if progress:
-                    sys.stderr.write("\n")
+                with bar(len(pending), description, progress) as shown:
+                    for future in as_completed(futures):
+                        try:
+                            row = future.result()
+                        except KilledWorker as err:
+                            row = _worker_death(futures[future], err, client)
+                        rows.append(row)
+                        if book is not None:
+                            book.add(row)
+                        shown.update()
             finally:
                 client.close()
                 if cluster is not None:

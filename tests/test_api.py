@@ -114,3 +114,17 @@ def test_a_build_is_shared_by_every_out_folder(tmp_path):
     assert set(built) == {"ArbfnnHosmc.fmu", "CartPole.fmu"}
     assert {p.name: p.stat().st_mtime_ns for p in (tmp_path / "cache").glob("*.fmu")} == built  # not rebuilt
     assert not list(tmp_path.glob("one/fmus")) and not list((tmp_path / "cache").glob(".*partial*"))
+
+
+def test_long_commands_show_progress_with_an_eta_and_no_dask_noise(fmu_dir, tmp_path):
+    small = ROOT / "tests" / "sweeps" / "small.toml"
+    done = hosmc_cli("sweep", small, "--out", tmp_path / "sweep", "--fmu-dir", fmu_dir, "--workers", "2",
+                     "--progress")
+    assert done.returncode == 0, done.stderr
+    assert "sweep: 100%" in done.stderr and "8/8" in done.stderr and "<" in done.stderr  # tqdm: elapsed<ETA
+    assert "distributed." not in done.stderr and "Traceback" not in done.stderr
+    run = hosmc_cli("run", "T1_pid", "--out", tmp_path / "run", "--fmu-dir", fmu_dir, "--progress")
+    assert run.returncode == 0 and "ETA" in run.stderr and "real time" in run.stderr
+    quiet = hosmc_cli("run", "T1_pid", "--out", tmp_path / "quiet", "--fmu-dir", fmu_dir, "--stop-time", "0.1",
+                      "--no-progress")
+    assert quiet.returncode == 0 and "ETA" not in quiet.stderr

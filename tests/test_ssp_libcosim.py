@@ -12,6 +12,7 @@ from fmpy.ssp.ssd import read_ssd
 
 from hosmc.cosim_engine import run_libcosim
 from hosmc.errors import ScenarioError
+from tests.conftest import ROOT
 from hosmc.runner import fmu_paths, run_scenario
 from hosmc.scenario import load_scenario
 from hosmc.ssp import write_ssp
@@ -66,3 +67,24 @@ def test_cli_export_and_run_with_libcosim(fmu_dir, tmp_path):
                           timeout=300)
     assert done.returncode == 0, done.stderr
     assert "IAE" in done.stdout and (tmp_path / "o" / "result.csv").exists()
+
+
+def test_the_libcosim_engine_reports_the_metrics_of_our_master(fmu_dir, tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    text = (ROOT / "harness" / "scenarios" / "T1_pid.toml").read_text()
+    scenario = tmp_path / "jacobi.toml"
+    scenario.write_text(text.replace('algorithm = "gauss-seidel"', 'algorithm = "jacobi"').replace(
+        "horizon_s = 10.0", "horizon_s = 2.0"))
+    summaries = {}
+    for engine in ("fmpy", "libcosim"):
+        done = subprocess.run([sys.executable, "-m", "hosmc", "run", str(scenario), "--engine", engine, "--out",
+                               str(tmp_path / engine), "--fmu-dir", str(fmu_dir)], capture_output=True, text=True,
+                              timeout=1800)
+        assert done.returncode == 0, done.stderr
+        summaries[engine] = json.loads((tmp_path / engine / "metrics.json").read_text())
+    assert summaries["libcosim"]["steps"] == summaries["fmpy"]["steps"] == 2000
+    for name in ("IAE", "ITAE", "ISE", "tv_u_per_s", "max_abs_u"):
+        assert summaries["libcosim"]["metrics"][name] == pytest.approx(summaries["fmpy"]["metrics"][name], rel=1e-6)
