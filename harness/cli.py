@@ -154,6 +154,10 @@ def _cmd_run(args) -> int:
     for key, value in summary["metrics"].items():
         print(f"{key:>16} = {value:.6g}")
     print(f"wrote {out / 'result.csv'} ({rows} rows) and {out / 'metrics.json'}")
+    if args.plot and rows > 1:
+        from .plots import response_figure
+
+        print(f"wrote {response_figure(out / 'result.csv', scenario, summary.get('units', {}), out / 'response.png')}")
     if not summary["completed"]:
         where = f"at t = {result.stopped_at_s:.6g} s" if result.stopped_at_s is not None else "after the run"
         print(f"error: the run stopped {where}: {summary['error']}; the {rows} rows recorded until then are "
@@ -330,6 +334,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--stop-time", type=float, help="simulated end time, s (default: the scenario's)")
     p.add_argument("--step-size", type=float, help="communication step, s (default: the scenario's)")
     p.add_argument("--record", help="record only these outputs besides the connected ones, e.g. plant.theta,controller.u")
+    p.add_argument("--plot", action="store_true", help="also write response.png: y and y_d, u, disturbances marked")
     _add_fmu_dir(p)
     _add_progress(p)
     p.add_argument("--real-time", action="store_true",

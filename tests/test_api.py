@@ -128,3 +128,10 @@ def test_long_commands_show_progress_with_an_eta_and_no_dask_noise(fmu_dir, tmp_
     quiet = hosmc_cli("run", "T1_pid", "--out", tmp_path / "quiet", "--fmu-dir", fmu_dir, "--stop-time", "0.1",
                       "--no-progress")
     assert quiet.returncode == 0 and "ETA" not in quiet.stderr
+
+
+def test_run_plot_writes_the_response_figure(fmu_dir, tmp_path):
+    done = hosmc_cli("run", "T1_drsmc", "--out", tmp_path, "--fmu-dir", fmu_dir, "--stop-time", "3", "--plot")
+    assert done.returncode == 0, done.stderr
+    png = (tmp_path / "response.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
