@@ -103,6 +103,9 @@ def matched(search: pd.DataFrame, budget: float) -> pd.DataFrame:
     return pd.DataFrame(rows).sort_values("best_IAE", na_position="last")
 
 
+PAPER_LAW = "ARBFNN-CrSMC"
+
+
 def plot_tradeoff(frame: pd.DataFrame, path: Path) -> None:
     import matplotlib
 
@@ -117,6 +120,9 @@ def plot_tradeoff(frame: pd.DataFrame, path: Path) -> None:
             line = ax.scatter(row["tv_u_per_s"], row["IAE"], marker=markers[row["table"]], color=colour,
                               label=law if colour is None else None, s=45)
             colour = line.get_facecolor()[0]
+    paper = frame[frame["law_name"] == PAPER_LAW]
+    ax.scatter(paper["tv_u_per_s"], paper["IAE"], s=160, facecolors="none", edgecolors="black", linewidths=1.2,
+               label=f"the paper's law ({PAPER_LAW})", zorder=3)
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("chattering: total variation of u per second")

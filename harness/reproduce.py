@@ -73,6 +73,14 @@ def format_table(table: int, rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+FIGURE_TASKS = {1: "setpoint_r2", 2: "tracking_r2", 3: "setpoint_r3", 4: "tracking_r3"}
+
+
+def figure_name(table: int) -> str:
+    """What a table's figure shows, in its name: table1_setpoint_r2.png ... table4_tracking_r3.png."""
+    return f"table{table}_{FIGURE_TASKS[table]}.png"
+
+
 def plot_table(table: int, frames: dict, path: Path) -> None:
     import matplotlib
 
@@ -102,7 +110,7 @@ def plot_table(table: int, frames: dict, path: Path) -> None:
     ax_y.set_ylabel("theta (rad)")
     ax_u.set_ylabel("u = F (N)")
     ax_u.set_xlabel("time (s)")
-    ax_y.set_title(f"Table {table} scenario: pendulum angle and control")
+    ax_y.set_title(f"Table {table} scenario ({FIGURE_TASKS[table].replace('_', ', ')}): pendulum angle and control")
     ax_y.legend(loc="upper right", fontsize=8)
     ax_y.grid(alpha=0.3)
     ax_u.grid(alpha=0.3)
@@ -134,10 +142,10 @@ def reproduce(out_dir: Path, fmu_dir: Path | None = None, tables=(1, 2, 3, 4), p
                 if not r["completed"]:
                     echo(f"  {r['algorithm']} stopped early: {r['error']}")
         if plots:
-            plot_table(table, frames, out_dir / f"table{table}.png")
+            plot_table(table, frames, out_dir / figure_name(table))
         echo("")
     frame = pd.DataFrame(all_rows)
     frame[[c for c in TABLE_COLUMNS if c in frame] + [c for c in frame if c not in TABLE_COLUMNS]].to_csv(
         out_dir / "tables.csv", index=False)
-    echo(f"wrote {out_dir / 'tables.csv'}" + (f" and table1..{tables[-1]}.png" if plots else ""))
+    echo(f"wrote {out_dir / 'tables.csv'}" + ("".join(f", {figure_name(t)}" for t in tables) if plots else ""))
     return frame

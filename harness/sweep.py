@@ -342,6 +342,27 @@ def run_settings(runs: list[dict], base_dir: Path, fmu_dir: Path, workers: int =
                                                                         "wall_time_s"]]
 
 
+def _base_point(sweep: Sweep, *keys: str) -> tuple[float, ...] | None:
+    """The base scenario's own values of these varied keys (run.step_size_s, instance.parameter), if it has them."""
+    if not sweep.base:
+        return None
+    try:
+        scenario = apply({"scenario": sweep.base}, Path(sweep.path).resolve().parent)
+    except ScenarioError:
+        return None
+    values = []
+    for key in keys:
+        if key == "run.step_size_s":
+            values.append(scenario.run.step_size_s)
+            continue
+        inst, _, name = key.partition(".")
+        value = next((f.parameters.get(name) for f in scenario.fmus if f.name == inst), None)
+        if not isinstance(value, (int, float)):
+            return None
+        values.append(float(value))
+    return tuple(values)
+
+
 def plot_sweep(frame: pd.DataFrame, sweep: Sweep, out_dir: Path) -> list[Path]:
     """Metric distributions per controller, and a stability map when the grid has two numeric axes."""
     import matplotlib
@@ -362,7 +383,9 @@ def plot_sweep(frame: pd.DataFrame, sweep: Sweep, out_dir: Path) -> list[Path]:
             ax.set_title(metric)
             ax.grid(alpha=0.3)
         failed = {label: int(((frame["label"] == label) & (frame["status"] != "ok")).sum()) for label in labels}
-        fig.suptitle(f"{len(frame)} runs; failed: " + ", ".join(f"{k} {v}" for k, v in failed.items()))
+        fell = {label: int(frame.loc[frame["label"] == label, "fell"].astype(bool).sum()) for label in labels}
+        fig.suptitle(f"{len(frame)} runs; failed: " + ", ".join(f"{k} {v}" for k, v in failed.items())
+                     + "; plant fell: " + ", ".join(f"{k} {v}" for k, v in fell.items()), fontsize=9)
         fig.tight_layout()
         written.append(out_dir / "distributions.png")
         fig.savefig(written[-1], dpi=100)
@@ -384,6 +407,11 @@ def plot_sweep(frame: pd.DataFrame, sweep: Sweep, out_dir: Path) -> list[Path]:
             image = ax.imshow(np.log10(value), origin="lower", aspect="auto", cmap="viridis")
             for i, j in zip(*np.nonzero(failed)):
                 ax.text(j, i, "x", ha="center", va="center", color="red", fontsize=12)
+            point = _base_point(sweep, x_key, y_key)
+            if point is not None:  # the base scenario's own (the paper's) values, placed on the index axes
+                ax.plot(np.interp(point[0], xs, range(len(xs))), np.interp(point[1], ys, range(len(ys))), marker="*",
+                        markersize=16, color="white", markeredgecolor="black", label="the scenario's own gains")
+                ax.legend(fontsize=8, loc="upper left")
             ax.set_xticks(range(len(xs)), [f"{x:g}" for x in xs])
             ax.set_yticks(range(len(ys)), [f"{y:g}" for y in ys])
             ax.set_xlabel(x_key)

@@ -11,7 +11,7 @@ import time
 import pandas as pd
 import pytest
 
-from hosmc.reproduce import TABLE_COLUMNS
+from hosmc.reproduce import TABLE_COLUMNS, figure_name
 from hosmc.scenario import BUILTIN_DIR as ROOT_SCENARIOS
 
 
@@ -93,7 +93,7 @@ def test_reproduce_writes_the_tables_and_figures(tmp_path, fmu_dir):
     assert list(tables.columns[:len(TABLE_COLUMNS)]) == TABLE_COLUMNS and len(tables) == 12
     assert tables["completed"].all()
     for table in (1, 2, 3, 4):
-        assert (tmp_path / f"table{table}.png").stat().st_size > 10_000
+        assert (tmp_path / figure_name(table)).stat().st_size > 10_000
         rows = tables[tables["table"] == table].set_index("algorithm")
         drsmc, arbfnn = rows.index[1], rows.index[2]
         assert rows.loc[drsmc, "tv_u_per_s"] >= 100 * rows.loc[arbfnn, "tv_u_per_s"]  # chattering removed

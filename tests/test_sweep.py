@@ -142,3 +142,10 @@ def test_matched_smoothness_picks_the_lowest_error_within_the_budget():
     best = matched(frame, budget=9.5).set_index("law")
     assert best.loc["ESO-STA", "best_IAE"] == 0.15 and "k_1=20" in best.loc["ESO-STA", "gains"]
     assert math.isnan(best.loc["QC-HOSM", "best_IAE"]) and best.loc["QC-HOSM", "within_budget"] == 0
+
+
+def test_the_stability_map_marks_the_base_scenarios_own_point():
+    from hosmc.sweep import _base_point, load_sweep
+
+    sweep = load_sweep("stability_map")
+    assert _base_point(sweep, "run.step_size_s", "controller.k_2") == (0.001, 150.0)  # the paper's T1 gains
