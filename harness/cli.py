@@ -214,7 +214,13 @@ def _cmd_export_ssp(args) -> int:
     scenario = load_scenario(args.scenario)
     out = Path(args.out)
     fmu_dir = _fmu_dir(args)
-    print(write_ssp(scenario, fmu_paths(scenario, fmu_dir), out))
+    from .ssp import unexported
+
+    left = unexported(scenario)
+    if left:
+        print(f"note: the SSP cannot carry {', '.join(left)} of {scenario.path}: an SSP tool runs the system without "
+              "them", file=sys.stderr)
+    print(write_ssp(scenario, fmu_paths(scenario, fmu_dir), out, fmu_dir))
     return 0
 
 
@@ -380,7 +386,7 @@ def make_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("reproduce", help="the paper's Tables 1-4 for PID, DrSMC and ARBFNN-CrSMC",
                        formatter_class=formatter, epilog="example:\n  hosmc reproduce --out results")
-    p.add_argument("--out", required=True, help="folder for tables.csv and the PNG figures")
+    p.add_argument("--out", default="results", help="folder for tables.csv and the PNG figures (default results)")
     _add_fmu_dir(p)
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     _add_progress(p)

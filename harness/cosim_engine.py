@@ -1,9 +1,10 @@
 """Run a scenario in libcosim (the Open Simulation Platform's engine, via libcosimpy): a second,
-independent master for the same SSP. Its fixed-step algorithm transfers values after every step (as our
-Jacobi); the scenario's reference and disturbances go in through libcosim's override manipulator, set
-before each step to their value at t_k, exactly as our master's manipulators do."""
+independent master for the same SSP. It runs the self-contained package as any SSP tool would, from the
+folder alone: the step size from the package's OSP annotation, the reference and disturbances as the
+package's signal components. Its fixed-step algorithm transfers values after every step, as our Jacobi."""
 from __future__ import annotations
 
+import math
 import tempfile
 from pathlib import Path
 
@@ -12,7 +13,7 @@ import pandas as pd
 from .errors import ScenarioError
 from .runner import REFERENCE_COLUMN, fmu_paths
 from .scenario import Scenario
-from .ssp import write_ssp
+from .ssp import signal_components, write_ssp
 
 NANOSECONDS = 1_000_000_000
 
@@ -23,7 +24,6 @@ def run_libcosim(scenario: Scenario, fmu_dir: Path, record: tuple[str, ...] = ()
         from libcosimpy.CosimEnums import CosimVariableType
         from libcosimpy.CosimExecution import CosimExecution
         from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
-        from libcosimpy.CosimManipulator import CosimManipulator
         from libcosimpy.CosimObserver import CosimObserver
     except ImportError as err:  # an optional engine: say how to get it
         raise ScenarioError(scenario.path, "--engine", f"libcosim is an optional engine: pip install 'hosmc[cosim]' "
@@ -35,7 +35,7 @@ def run_libcosim(scenario: Scenario, fmu_dir: Path, record: tuple[str, ...] = ()
         raise ScenarioError(scenario.path, "events", "the libcosim engine supports references and disturbances "
                                                      "only (no noise, parameter changes or decimation)")
     if any(d.target in {t for _, t in scenario.connections} for d in scenario.disturbances):
-        raise ScenarioError(scenario.path, "events.disturbances", "libcosim overrides an input: a disturbance "
+        raise ScenarioError(scenario.path, "events.disturbances", "a disturbance component drives its input: one "
                                                                   "on a connected input is not supported")
     log_output_level(CosimLogLevel.WARNING)
     record = record or (scenario.metrics.output, scenario.metrics.control)
@@ -44,50 +44,39 @@ def run_libcosim(scenario: Scenario, fmu_dir: Path, record: tuple[str, ...] = ()
     if abs(h_ns / NANOSECONDS - h) > 1e-15:
         raise ScenarioError(scenario.path, "run.step_size_s", "libcosim counts whole nanoseconds")
     with tempfile.TemporaryDirectory(prefix="hosmc_ssp_") as tmp:
-        ssp = write_ssp(scenario, fmu_paths(scenario, fmu_dir), Path(tmp) / "system")
-        execution = CosimExecution.from_ssp_file(str(ssp), step_size=h_ns)
-        index = {name: execution.slave_index_from_instance_name(name) for name in (f.name for f in scenario.fmus)}
+        # the self-contained package (the reference and disturbances inside, the step size in its annotation),
+        # run as any SSP tool would: from the folder alone
+        ssp = write_ssp(scenario, fmu_paths(scenario, fmu_dir), Path(tmp) / "system", fmu_dir)
+        execution = CosimExecution.from_ssp_file(str(ssp))
+        names = [f.name for f in scenario.fmus] + [name for name, _, _ in signal_components(scenario, fmu_paths(
+            scenario, fmu_dir))]
+        index = {name: execution.slave_index_from_instance_name(name) for name in names}
         refs = {name: {v.name.decode(): v.reference for v in execution.slave_variables(i)} for name, i in index.items()}
 
         def locate(qualified: str) -> tuple[int, int]:
             inst, _, var = qualified.partition(".")
             return index[inst], refs[inst][var]
 
-        override = CosimManipulator.create_override()
         observer = CosimObserver.create_last_value()
         initial = CosimObserver.create_time_series()  # it keeps the sample of step 0: the values after init
-        execution.add_manipulator(override)
         execution.add_observer(observer)
         execution.add_observer(initial)
-        driven = []  # (slave index, value reference, function of t)
-        if scenario.reference is not None:
-            signal = scenario.reference.signal
-            order = 0
-            while f"yd[{order + 1}]" in refs[scenario.reference.target]:
-                driven.append((*locate(f"{scenario.reference.target}.yd[{order + 1}]"),
-                               lambda t, o=order: signal.derivative(t, o)))
-                order += 1
-        for d in scenario.disturbances:
-            driven.append((*locate(d.target), lambda t, s=d.signal: s.derivative(t, 0)))
-        watched = [locate(c) for c in record]
+        reference = next((f"{name}.y[1]" for name, _, targets in signal_components(scenario, fmu_paths(
+            scenario, fmu_dir)) if scenario.reference is not None and targets[0].startswith(
+                f"{scenario.reference.target}.yd[")), None)
+        watched = [locate(c) for c in (*record, *([reference] if reference else []))]
         for i, vr in watched:
             initial.start_time_series(i, vr, CosimVariableType.REAL)
         steps = round(scenario.run.horizon_s / h)
         t0 = scenario.run.start_time_s
-        reference = scenario.reference.signal if scenario.reference else None
-        rows = [[t0, *[float("nan")] * len(record), reference.derivative(t0, 0) if reference else 0.0]]
+        rows = [[t0, *[0.0] * (len(record) + 1)]]
         for k in range(steps):
-            t = t0 + k * h
-            for i, vr, f in driven:
-                override.slave_real_values(i, [vr], [f(t)])
             execution.step()
-            t_next = t0 + (k + 1) * h
-            rows.append([t_next, *[observer.last_real_values(i, [vr])[0] for i, vr in watched],
-                         reference.derivative(t_next, 0) if reference else 0.0])
+            values = [observer.last_real_values(i, [vr])[0] for i, vr in watched]
+            rows.append([t0 + (k + 1) * h, *values, *([] if reference else [0.0])])
             if k == 0:  # row 0: the values at t_0, after initialization, as libcosim's observer sampled them
                 for column, (i, vr) in enumerate(watched, start=1):
-                    _, step_numbers, values = initial.time_series_real_samples(i, vr, 0, 2)  # 1 gives none
-                    if 0 in list(step_numbers):
-                        rows[0][column] = values[list(step_numbers).index(0)]
+                    _, step_numbers, samples = initial.time_series_real_samples(i, vr, 0, 2)  # 1 gives none
+                    rows[0][column] = samples[list(step_numbers).index(0)] if 0 in list(step_numbers) else math.nan
         del execution  # libcosim removes its unpacked FMUs when the execution is destroyed
     return pd.DataFrame(rows, columns=["time", *record, REFERENCE_COLUMN])

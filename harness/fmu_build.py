@@ -88,17 +88,31 @@ def _digest(package: str, class_name: str, build_args: dict, binding: bool) -> t
     return sources, digest.hexdigest()[:10]
 
 
-def is_current(fmu: Path, n: int | None = None) -> bool:
-    """Whether a built-in FMU was built from the sources as they are now (its entry module names the digest)."""
-    identifier = CONTROLLER_NAME if fmu.name == f"{CONTROLLER_NAME}.fmu" else PLANT_NAME
-    package, _, class_name = _SOURCES[identifier]
-    build_args = {"n": n or 2} if identifier == CONTROLLER_NAME else {}
+def is_built(fmu: Path, package: str, class_name: str, build_args: dict) -> bool:
+    """Whether `fmu` was built from the sources as they are now, with these arguments (its entry module names
+    the digest)."""
     try:
         with zipfile.ZipFile(fmu) as archive:
-            return f"resources/{identifier}_{_digest(package, class_name, build_args, True)[1]}.py" \
+            return f"resources/{class_name}_{_digest(package, class_name, build_args, True)[1]}.py" \
                 in archive.namelist()
     except (OSError, zipfile.BadZipFile):
         return False
+
+
+def is_current(fmu: Path, n: int | None = None) -> bool:
+    """Whether a built-in FMU was built from the sources as they are now."""
+    identifier = CONTROLLER_NAME if fmu.name == f"{CONTROLLER_NAME}.fmu" else PLANT_NAME
+    package, _, class_name = _SOURCES[identifier]
+    return is_built(fmu, package, class_name, {"n": n or 2} if identifier == CONTROLLER_NAME else {})
+
+
+def signal_fmu(fmu_dir: Path, outputs: int) -> Path:
+    """The signal-source FMU with `outputs` outputs (the signal and its derivatives) in fmu_dir/signals/,
+    built there unless current."""
+    dest = Path(fmu_dir) / "signals" / f"SignalSource_{outputs}.fmu"
+    if not is_built(dest, "hosmc.signal_fmu", "SignalSource", {"outputs": outputs}):
+        build_package("hosmc.signal_fmu", "signal_slave", "SignalSource", dest, {"outputs": outputs})
+    return dest
 
 
 _ENTRY = '''"""Entry module of the {identifier} FMU, written by the hosmc build: the slave class with its build

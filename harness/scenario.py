@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import ScenarioError
-from .signals import Constant, Pulse, Ramp, Sine, Step, Table
+from .fmu_common.signals import Constant, Pulse, Ramp, Sine, Step, Table
 
 BUILTIN_FMUS = ("ArbfnnHosmc", "CartPole")
 BUILTIN_DIR = Path(__file__).resolve().parent / "scenarios"

@@ -44,7 +44,7 @@ import pandas as pd
 from .errors import ScenarioError
 from .scoring import METRIC_NAMES, compute_metrics
 from .scenario import Noise, Scenario, load_scenario, read_toml, resolve_scenario_path
-from .signals import Step
+from .fmu_common.signals import Step
 from .progress import bar
 from .results import strict
 

@@ -135,3 +135,13 @@ def test_run_plot_writes_the_response_figure(fmu_dir, tmp_path):
     assert done.returncode == 0, done.stderr
     png = (tmp_path / "response.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
+
+
+def test_a_failed_build_leaves_no_fmu_behind(tmp_path, monkeypatch):
+    from hosmc.fmu_build import BuildError, build_plant
+
+    monkeypatch.setenv("CC", "false")  # a compiler that fails: the binary cannot be built
+    monkeypatch.setenv("PATH", "/nonexistent")
+    with pytest.raises(BuildError, match="C compiler|compiling"):
+        build_plant(tmp_path)
+    assert list(tmp_path.iterdir()) == []

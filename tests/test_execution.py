@@ -18,7 +18,7 @@ from hosmc.manipulators import InputSignal, ParameterChange, ReferenceGenerator,
 from hosmc.observers import Recorder
 from hosmc.runner import run_scenario
 from hosmc.scenario import load_scenario, parse_scenario
-from hosmc.signals import Constant, Step
+from hosmc.fmu_common.signals import Constant, Step
 
 H = 0.1
 

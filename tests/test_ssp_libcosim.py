@@ -88,3 +88,34 @@ def test_the_libcosim_engine_reports_the_metrics_of_our_master(fmu_dir, tmp_path
     assert summaries["libcosim"]["steps"] == summaries["fmpy"]["steps"] == 2000
     for name in ("IAE", "ITAE", "ISE", "tv_u_per_s", "max_abs_u"):
         assert summaries["libcosim"]["metrics"][name] == pytest.approx(summaries["fmpy"]["metrics"][name], rel=1e-6)
+
+
+def test_the_exported_ssp_alone_reproduces_hosmc_run_in_libcosim(fmu_dir, tmp_path):
+    """Self-contained: libcosim's from_ssp_file(folder) with no further argument (the step size is in the
+    package, the reference and the disturbance are components of it) gives our master's Jacobi run."""
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+
+    from hosmc.runner import run_scenario
+
+    base = load_scenario("T2_arbfnn")  # a sine reference and a step disturbance
+    scenario = replace(base, run=replace(base.run, algorithm="jacobi", horizon_s=6.0))
+    folder = write_ssp(scenario, fmu_paths(scenario, fmu_dir), tmp_path / "t2", fmu_dir)
+    ssd = (folder / "SystemStructure.ssd").read_text()
+    assert 'baseStepSize="0.001"' in ssd and 'unit="rad"' in ssd and 'startElement="reference"' in ssd
+    assert {p.name for p in (folder / "resources").iterdir()} == {"controller.fmu", "plant.fmu", "reference.fmu",
+                                                                   "disturbance1.fmu"}
+    log_output_level(CosimLogLevel.WARNING)
+    execution = CosimExecution.from_ssp_file(str(folder))
+    plant = execution.slave_index_from_instance_name("plant")
+    theta = {v.name.decode(): v.reference for v in execution.slave_variables(plant)}["theta"]
+    observer = CosimObserver.create_last_value()
+    execution.add_observer(observer)
+    theirs = []
+    for _ in range(6000):
+        execution.step()
+        theirs.append(observer.last_real_values(plant, [theta])[0])
+    del execution
+    ours = run_scenario(scenario, fmu_dir).frame["plant.theta"].to_numpy()[1:]
+    assert np.max(np.abs(np.array(theirs) - ours)) < 1e-6

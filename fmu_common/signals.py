@@ -10,7 +10,7 @@ import math
 from dataclasses import dataclass
 from typing import Sequence
 
-import numpy as np
+import numpy as np  # the table signal; the FMUs ship numpy anyway
 
 _TOL_S = 1e-9
 
