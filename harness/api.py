@@ -3,7 +3,9 @@
 `result.csv` of `hosmc run` on the same scenario."""
 from __future__ import annotations
 
+import hashlib
 import os
+import sys
 from dataclasses import replace
 from pathlib import Path
 from typing import Iterable, Mapping
@@ -15,10 +17,13 @@ from .scenario import Scenario, load_scenario
 
 
 def default_fmu_dir() -> Path:
-    """Where the API builds and keeps the built-in FMUs: $HOSMC_FMU_DIR, else the user's cache folder."""
+    """Where the built-in FMUs are built and kept: $HOSMC_FMU_DIR, else a folder of the user's cache for this
+    interpreter (an FMU records the interpreter that built it, so two venvs must not rebuild over each other)."""
     if os.environ.get("HOSMC_FMU_DIR"):
         return Path(os.environ["HOSMC_FMU_DIR"])
-    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "hosmc" / "fmus"
+    interpreter = hashlib.sha256(sys.executable.encode()).hexdigest()[:8]
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "hosmc" / "fmus" / \
+        f"{sys.implementation.cache_tag}-{interpreter}"
 
 
 def with_changes(scenario: Scenario, parameters: Mapping[str, float] | None = None, stop_time: float | None = None,

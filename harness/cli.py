@@ -20,7 +20,7 @@ def _fmu_dir(args) -> Path:
 
 def _add_fmu_dir(parser) -> None:
     parser.add_argument("--fmu-dir", help="where the built-in FMUs are (built there if missing or stale; default "
-                                          "$HOSMC_FMU_DIR, else ~/.cache/hosmc/fmus, shared by every command)")
+                                          "$HOSMC_FMU_DIR, else ~/.cache/hosmc/fmus/<interpreter>/, shared by every command)")
 
 
 def _cmd_build(args) -> int:
