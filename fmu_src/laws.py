@@ -17,7 +17,7 @@ import numpy as np
 from .nominal import nominal_model_from_values
 from .parameters import (LAW_ARBFNN, LAW_DROSMC, LAW_ESO_STA, LAW_PID, LAW_QC, LAW_STA, LEAKAGE_E, R_MAX,
                          SURFACE_ZETA,
-                         default_values, validate)
+                         default_values, surface_coefficients, validate)
 from .rbf import RbfLayer
 from .surface import SlidingSurface
 
@@ -69,11 +69,8 @@ class Controller:
             raise ControllerError(p.name, p.value, p.reason)
         self.n, self.r = n, int(merged["r"])
         self.values = merged
-        self.surface = SlidingSurface(n, self.r, self._lambdas(merged), merged["lambda_I"], self._alphas(merged))
+        self.surface = SlidingSurface(n, self.r, *surface_coefficients(merged, n), self._alphas(merged))
         self._setup(merged)
-
-    def _lambdas(self, v: Mapping[str, float]) -> list[float]:
-        return [v[f"lambda_{i}"] for i in range(self.n - 1)]
 
     @staticmethod
     def _alphas(v: Mapping[str, float]) -> list[float]:
@@ -98,7 +95,7 @@ class Controller:
             p = problems[0]
             raise ControllerError(p.name, p.value, p.reason)
         self.values = merged
-        self.surface.retune(self._lambdas(merged), merged["lambda_I"], self._alphas(merged))
+        self.surface.retune(*surface_coefficients(merged, self.n), self._alphas(merged))
         self._setup(merged)
 
     # --- the reaching terms shared by the sliding-mode laws --------------------------------------------

@@ -7,7 +7,10 @@ garbage.
 """
 from __future__ import annotations
 
-from typing import Mapping
+import math
+from typing import Mapping, Sequence
+
+import numpy as np
 
 from ..fmu_common.parameters import ParameterProblem, ParamSpec, check_values
 
@@ -38,14 +41,19 @@ def parameter_specs(n: int) -> list[ParamSpec]:
         P("zeta_pole", 2.0, "Pole lambda_c of the zeta variant's Hurwitz polynomial (p + lambda_c)^(r-1)",
           unit="1/s", min=0.0, min_exclusive=True),
     ]
+    alpha_defaults = (0.5, 1.0, 1.5)  # the paper's r = 2 alpha_0; p^2 + p + 0.5 and p^3 + 1.5 p^2 + p + 0.5 Hurwitz
     for j in range(R_MAX - 1):
-        specs.append(P(f"alpha_{j}", 0.5 if j == 0 else 0.0,
+        specs.append(P(f"alpha_{j}", alpha_defaults[j],
                        f"Surface filter coefficient alpha_{j} of s^({j}) in eq. 4 (used when r >= {j + 2})", min=0.0))
-    for i in range(n - 1):
-        specs.append(P(f"lambda_{i}", 1.25 if i == 0 else 1.0,
-                       f"Surface coefficient lambda_{i} of e^({i}) in eq. 4", min=0.0))
-    specs.append(P("lambda_I", 1.0, "Surface coefficient lambda_I of the error integral in eq. 4", min=0.0))
-    k_defaults = (100.0, 150.0, 0.0, 0.0)
+    for i in range(n - 1):  # n = 2: the paper's T1 surface; other n: all poles at -1, (p + 1)^n
+        specs.append(P(f"lambda_{i}", (1.25 if i == 0 else 1.0) if n == 2 else float(math.comb(n, i + 1)),
+                       f"Surface coefficient lambda_{i} of e^({i}) in eq. 4 (ignored when surface_pole > 0)", min=0.0))
+    specs.append(P("lambda_I", 1.0, "Surface coefficient lambda_I of the error integral in eq. 4 (ignored when "
+                   "surface_pole > 0)", min=0.0))
+    specs.append(P("surface_pole", 0.0, "All n poles of the surface at -surface_pole: lambda_i = C(n, i+1) p^(n-1-i),"
+                   " lambda_I = p^n (a control engineer's one knob); 0 = use lambda_i and lambda_I", unit="1/s",
+                   min=0.0))
+    k_defaults = (100.0, 150.0, 250.0, 250.0)  # the paper's r = 2 gains; k_3 = 250 its r = 3 reaching gain
     for i in range(1, R_MAX + 1):
         specs.append(P(f"k_{i}", k_defaults[i - 1],
                        f"Gain k_{i} of eqs. 18/24: the reaching gain k_r when r = {i}, the gain of s^({i - 1}) "
@@ -72,7 +80,8 @@ def parameter_specs(n: int) -> list[ParamSpec]:
         P("kd", 100.0, "PID derivative gain (uses the measured e' = x[2] - yd[2]; ignored when n = 1)", min=0.0),
         P("u_max", 1.0e6, "Actuator saturation: -u_max <= u <= u_max, in the unit of u (default: effectively none, "
           "as in the paper)", min=0.0, min_exclusive=True),
-        P("nominal_model", NOMINAL_CARTPOLE, "Nominal model for DROSMC and for the ARBFNN prior g_0: "
+        P("nominal_model", NOMINAL_CARTPOLE if n == 2 else NOMINAL_CONSTANT,
+          "Nominal model for DROSMC and for the ARBFNN prior g_0: "
           "0 = constant gain (f_n = 0, g_n = g_0), 1 = cart-pole of docs/plant-and-scenarios.md (needs n = 2)",
           kind="integer", min=0, max=1, tunable=False),
         P("g_0", 1.463, "Constant nominal input gain g_n (used when nominal_model = 0)", min=0.0, min_exclusive=True),
@@ -132,4 +141,43 @@ def validate(values: Mapping[str, float], n: int) -> list[ParameterProblem]:
         lo, hi = get(f"rbf_lo[{i}]"), get(f"rbf_hi[{i}]")
         if lo > hi:
             problems.append(ParameterProblem(f"rbf_lo[{i}]", lo, f"must not exceed rbf_hi[{i}] = {hi!r}"))
+    lambdas, lambda_i = surface_coefficients({**{s.name: s.default for s in specs.values()}, **values}, n)
+    unstable = unstable_roots([1.0, *reversed(lambdas), lambda_i])
+    if unstable and get("surface_pole") == 0:
+        names = [f"lambda_{i}" for i in range(n - 1)] + ["lambda_I"]
+        problems.append(ParameterProblem(names[0], get(names[0]), f"the surface polynomial p^{n} + ... with "
+                                         f"{', '.join(f'{k} = {get(k)!r}' for k in names)} is not Hurwitz: roots "
+                                         f"{_roots_text(unstable)} (set surface_pole > 0 for all poles at -p)"))
+    r = int(get("r"))
+    alphas = [get(f"alpha_{j}") for j in range(r - 1)]
+    unstable = unstable_roots([1.0, *reversed(alphas)])
+    if r >= 2 and unstable:
+        names = [f"alpha_{j}" for j in range(r - 1)]
+        problems.append(ParameterProblem(names[0], get(names[0]), f"the surface filter polynomial p^{r - 1} + ... "
+                                         f"with {', '.join(f'{k} = {get(k)!r}' for k in names)} is not Hurwitz: roots "
+                                         f"{_roots_text(unstable)}"))
     return problems
+
+
+def surface_coefficients(values: Mapping[str, float], n: int) -> tuple[list[float], float]:
+    """lambda_0..lambda_{n-2} and lambda_I: from surface_pole when it is set (all poles at -p), else as given."""
+    pole = values.get("surface_pole", 0.0)
+    if pole > 0:
+        return [math.comb(n, i + 1) * pole ** (n - 1 - i) for i in range(n - 1)], pole ** n
+    return [values[f"lambda_{i}"] for i in range(n - 1)], values["lambda_I"]
+
+
+def unstable_roots(coefficients: Sequence[float]) -> list[complex]:
+    """The roots with a non-negative real part of the polynomial (highest power first). A zero constant
+    coefficient means that term is unused (no integral, no s term): the polynomial's order drops."""
+    trimmed = list(coefficients)
+    while len(trimmed) > 1 and trimmed[-1] == 0.0:
+        trimmed.pop()
+    if len(trimmed) < 2:
+        return []
+    return [complex(z) for z in np.roots(trimmed) if z.real >= 0.0]
+
+
+def _roots_text(roots: list[complex]) -> str:
+    return ", ".join(f"{z.real + 0.0:.3g}{z.imag:+.3g}j" if abs(z.imag) > 1e-12 else f"{z.real + 0.0:.3g}"
+                     for z in roots)

@@ -24,12 +24,31 @@ _extracted: dict[tuple[str, float], Path] = {}
 _cache_root: Path | None = None
 
 
+def controller_order(fmu: Path) -> int | None:
+    """The system order n a controller FMU was built for (its x[1..n] inputs), or None if it is not one."""
+    from fmpy import read_model_description
+
+    try:
+        names = {v.name for v in read_model_description(str(fmu)).modelVariables if v.causality == "input"}
+    except Exception:  # not readable: the caller rebuilds it
+        return None
+    n = 0
+    while f"x[{n + 1}]" in names:
+        n += 1
+    return n or None
+
+
 def builtin_fmu_path(fmu_dir: Path, name: str, n: int | None) -> Path:
     """Where a built-in FMU lives in fmu_dir (built there on first use, rebuilt when its sources changed)."""
     fmu_dir = Path(fmu_dir)
     if name == CONTROLLER_NAME:
         n = n or 2
         path = fmu_dir / f"{CONTROLLER_NAME}.fmu" if n == 2 else fmu_dir / f"n{n}" / f"{CONTROLLER_NAME}.fmu"
+        built_for = controller_order(path) if path.exists() else None
+        if built_for is not None and built_for != n:  # never replaced by a build for another order
+            raise ScenarioError(str(path), "n", f"this controller FMU is built for n = {built_for} and the scenario "
+                                f"needs n = {n}: it is not rebuilt over (use another --fmu-dir, or `hosmc build "
+                                f"--n {n}` there)")
         if not is_current(path, n):
             say(f"building {path} (n = {n}; once, until its sources change)")
             build_controller(path.parent, n)

@@ -244,6 +244,16 @@ def builtin_scenarios() -> list[Path]:
     return sorted(BUILTIN_DIR.glob("*.toml"))
 
 
+def default_metrics(connections: list[tuple[str, str]]) -> MetricsSpec:
+    """With no [metrics] section: the output is what feeds a controller's x[1], the control that
+    controller's u (else the pendulum's columns; a column that does not exist is refused at load)."""
+    for source, target in connections:
+        inst, _, var = target.partition(".")
+        if var == "x[1]":
+            return MetricsSpec(output=source, control=f"{inst}.u")
+    return MetricsSpec()
+
+
 def parse_scenario(data: dict, file: str, base: Path) -> Scenario:
     top = _Section(file, "", data)
     name = top.take("name", str, Path(file).stem)
@@ -371,7 +381,7 @@ def parse_scenario(data: dict, file: str, base: Path) -> Scenario:
         events.done()
 
     metrics_sec = top.section("metrics", None)
-    metrics = MetricsSpec()
+    metrics = default_metrics(connections)
     if metrics_sec is not None:
         metrics = MetricsSpec(metrics_sec.take("output", str, metrics.output, check=known_instance),
                               metrics_sec.take("control", str, metrics.control, check=known_instance),

@@ -48,7 +48,9 @@ def controller(controller_fmu, tmp_path_factory) -> Unpacked:
 
 
 def run(host: Path, fmu: Unpacked, *commands: str, uri: str | None = None, env: dict | None = None):
-    """The host's lines ("call status") and its stderr; a crash fails here, with the signal."""
+    """The host's lines ("call status") and its stderr; a crash fails here, with the signal. `@name` in a
+    command is the value reference of that variable, from the model description."""
+    commands = [re.sub(r"@([\w\[\]]+)", lambda m: str(fmu.vr[m.group(1)]), c) for c in commands]
     done = subprocess.run([str(host), str(fmu.binary), fmu.guid, uri or fmu.uri, *commands], capture_output=True,
                           text=True, timeout=120, env={} if env is None else env)
     assert done.returncode == 0, f"host exited with {done.returncode}: {done.stderr}"
@@ -110,15 +112,15 @@ def test_instantiate_refuses_with_a_message(host, controller, command, uri, mess
 @pytest.mark.parametrize("commands,expected,state", [
     (("inst", "step=0,0.001"), [3], "Instantiated"),
     (("inst", "exit"), [3], "Instantiated"),
-    (("inst", "getr=46", "terminate"), [3, 3], "Instantiated"),
+    (("inst", "getr=@u", "terminate"), [3, 3], "Instantiated"),
     (("inst", "setup", "enter", "terminate"), [0, 0, 3], "Initialization Mode"),
     (("inst", "setup", "enter", "enter"), [0, 0, 3], "Initialization Mode"),
     (("inst", "setup", "enter", "step=0,0.001"), [0, 0, 3], "Initialization Mode"),
     ((*INIT, "setup"), [0, 0, 0, 3], "Step Complete"),
-    ((*INIT, "terminate", "setr=41,1"), [0, 0, 0, 0, 3], "Terminated"),
+    ((*INIT, "terminate", "setr=@x[1],1"), [0, 0, 0, 0, 3], "Terminated"),
     ((*INIT, "terminate", "step=0,0.001"), [0, 0, 0, 0, 3], "Terminated"),
     ((*INIT, "terminate", "terminate"), [0, 0, 0, 0, 3], "Terminated"),
-    ((*INIT, "setr=41,nan", "step=0,0.001", "step=0,0.001", "setr=41,1", "terminate"), [0, 0, 0, 0, 3, 3, 3, 3],
+    ((*INIT, "setr=@x[1],nan", "step=0,0.001", "step=0,0.001", "setr=@x[1],1", "terminate"), [0, 0, 0, 0, 3, 3, 3, 3],
      "Error"),
 ])
 def test_out_of_state_calls_answer_error_naming_call_and_state(host, controller, commands, expected, state):
@@ -129,7 +131,7 @@ def test_out_of_state_calls_answer_error_naming_call_and_state(host, controller,
 
 def test_every_message_has_a_declared_category(host, controller, controller_fmu):
     declared = {c.name for c in read_model_description(str(controller_fmu)).logCategories}
-    _, err = run(host, controller, *INIT, "step=0,0.001", "setr=41,nan", "step=0.001,0.001", "step=0.001,0.001",
+    _, err = run(host, controller, *INIT, "step=0,0.001", "setr=@x[1],nan", "step=0.001,0.001", "step=0.001,0.001",
                  "free")
     categories = re.findall(r"^\[\d\] host (\S+):", err, re.M)
     assert len(categories) == 2 and set(categories) <= declared and "logStatusError" in categories
@@ -142,8 +144,8 @@ def test_a_step_beyond_the_laws_validity_is_taken_with_one_warning(host, control
 
 
 def test_the_error_state_allows_reset_and_state_restore(host, controller):
-    lines, err = run(host, controller, *INIT, "step=0,0.001", "getstate", "setr=41,nan", "step=0.001,0.001",
-                     f"getr={controller.vr['u']}", "setstate", "setr=41,0.1", "step=0.001,0.001", "reset",
+    lines, err = run(host, controller, *INIT, "step=0,0.001", "getstate", "setr=@x[1],nan", "step=0.001,0.001",
+                     f"getr={controller.vr['u']}", "setstate", "setr=@x[1],0.1", "step=0.001,0.001", "reset",
                      "setup", "enter", "exit", "step=0,0.001", "free")
     assert statuses(lines) == [0, 0, 0, 0, 0, 0, 3] + [0] * 10
     assert "x[1] = nan: input is not finite" in err
