@@ -873,28 +873,27 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tol_defined, fmi2Rea
     LEAVE(gil, settle(inst, status, 0));
 }
 
-fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
+/* A call that is one adapter method and, when it succeeds, a move to `next_state`. */
+static fmi2Status transition(fmi2Component c, const char *function, int allowed, const char *method, int next_state) {
     PyGILState_STATE gil;
     fmi2Status refused;
-    Instance *inst = enter(c, "fmi2EnterInitializationMode", HOSMC_INSTANTIATED, &gil, &refused);
+    Instance *inst = enter(c, function, allowed, &gil, &refused);
     if (!inst) return refused;
-    LEAVE(gil, settle(inst, invoke(inst, "enter_initialization_mode", NULL, NULL), HOSMC_INITIALIZATION_MODE));
+    LEAVE(gil, settle(inst, invoke(inst, method, NULL, NULL), next_state));
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
+    return transition(c, "fmi2EnterInitializationMode", HOSMC_INSTANTIATED, "enter_initialization_mode",
+                      HOSMC_INITIALIZATION_MODE);
 }
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
-    PyGILState_STATE gil;
-    fmi2Status refused;
-    Instance *inst = enter(c, "fmi2ExitInitializationMode", HOSMC_INITIALIZATION_MODE, &gil, &refused);
-    if (!inst) return refused;
-    LEAVE(gil, settle(inst, invoke(inst, "exit_initialization_mode", NULL, NULL), HOSMC_STEP_COMPLETE));
+    return transition(c, "fmi2ExitInitializationMode", HOSMC_INITIALIZATION_MODE, "exit_initialization_mode",
+                      HOSMC_STEP_COMPLETE);
 }
 
 fmi2Status fmi2Terminate(fmi2Component c) {
-    PyGILState_STATE gil;
-    fmi2Status refused;
-    Instance *inst = enter(c, "fmi2Terminate", HOSMC_STEP_COMPLETE | HOSMC_STEP_FAILED, &gil, &refused);
-    if (!inst) return refused;
-    LEAVE(gil, settle(inst, invoke(inst, "terminate", NULL, NULL), HOSMC_TERMINATED));
+    return transition(c, "fmi2Terminate", HOSMC_STEP_COMPLETE | HOSMC_STEP_FAILED, "terminate", HOSMC_TERMINATED);
 }
 
 fmi2Status fmi2Reset(fmi2Component c) {
@@ -954,25 +953,16 @@ static fmi2Status set_values(Instance *inst, int kind, const fmi2ValueReference 
     }                                                                                              \
     if (n == 0) return fmi2OK;
 
-#define GETTER(NAME, TYPE, KIND)                                                                          \
-    fmi2Status fmi2Get##NAME(fmi2Component c, const fmi2ValueReference vr[], size_t n, TYPE v[]) {        \
-        fmi2Status refused;                                                                               \
-        PyGILState_STATE gil;                                                                             \
-        Instance *inst = enter(c, "fmi2Get" #NAME, MAY_GET, NULL, &refused);                              \
-        if (!inst) return refused;                                                                        \
-        CHECK_ARRAYS("fmi2Get" #NAME)                                                                     \
-        gil = py.ensure();                                                                                \
-        LEAVE(gil, get_values(inst, KIND, vr, n, v));                                                     \
-    }
-#define SETTER(NAME, TYPE, KIND)                                                                          \
-    fmi2Status fmi2Set##NAME(fmi2Component c, const fmi2ValueReference vr[], size_t n, const TYPE v[]) {  \
-        fmi2Status refused;                                                                               \
-        PyGILState_STATE gil;                                                                             \
-        Instance *inst = enter(c, "fmi2Set" #NAME, MAY_SET, NULL, &refused);                              \
-        if (!inst) return refused;                                                                        \
-        CHECK_ARRAYS("fmi2Set" #NAME)                                                                     \
-        gil = py.ensure();                                                                                \
-        LEAVE(gil, set_values(inst, KIND, vr, n, v));                                                     \
+/* fmi2GetX / fmi2SetX of the types that always go through the adapter */
+#define VALUE_FUNCTION(DIR, NAME, QUALIFIED_TYPE, KIND, MASK, CALL)                                        \
+    fmi2Status fmi2##DIR##NAME(fmi2Component c, const fmi2ValueReference vr[], size_t n, QUALIFIED_TYPE v[]) { \
+        fmi2Status refused;                                                                                \
+        PyGILState_STATE gil;                                                                              \
+        Instance *inst = enter(c, "fmi2" #DIR #NAME, MASK, NULL, &refused);                                \
+        if (!inst) return refused;                                                                         \
+        CHECK_ARRAYS("fmi2" #DIR #NAME)                                                                    \
+        gil = py.ensure();                                                                                 \
+        LEAVE(gil, CALL(inst, KIND, vr, n, v));                                                            \
     }
 
 /* Real and Boolean outputs and inputs of a bound slave are served from its buffers, without Python. */
@@ -1018,11 +1008,11 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
     LEAVE(gil, set_values(inst, 0, vr, n, v));
 }
 
-GETTER(Integer, fmi2Integer, 1)
-GETTER(String, fmi2String, 3)
-SETTER(Integer, fmi2Integer, 1)
-SETTER(Boolean, fmi2Boolean, 2)
-SETTER(String, fmi2String, 3)
+VALUE_FUNCTION(Get, Integer, fmi2Integer, 1, MAY_GET, get_values)
+VALUE_FUNCTION(Get, String, fmi2String, 3, MAY_GET, get_values)
+VALUE_FUNCTION(Set, Integer, const fmi2Integer, 1, MAY_SET, set_values)
+VALUE_FUNCTION(Set, Boolean, const fmi2Boolean, 2, MAY_SET, set_values)
+VALUE_FUNCTION(Set, String, const fmi2String, 3, MAY_SET, set_values)
 
 /* ---- stepping ----------------------------------------------------------------------------------- */
 
@@ -1094,14 +1084,24 @@ fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Status *v)
                             "fmi2Pending)");
 }
 
+/* The instance for a status query that is allowed in its state and asks for the one kind defined, else NULL
+ * with *status set (an error naming the kind that is defined). */
+static Instance *status_query(fmi2Component c, const char *function, int kind, int defined, const char *name,
+                              const void *value, fmi2Status *status) {
+    Instance *inst = enter(c, function, MAY_STATUS, NULL, status);
+    if (inst && (kind != defined || !value)) {
+        say(inst, fmi2Error, "%s: %s: only %s is defined (with a non-NULL value pointer)", inst->name, function, name);
+        *status = fmi2Error;
+        return NULL;
+    }
+    return inst;
+}
+
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *v) {
     fmi2Status refused;
-    Instance *inst = enter(c, "fmi2GetRealStatus", MAY_STATUS, NULL, &refused);
+    Instance *inst = status_query(c, "fmi2GetRealStatus", (int)k, fmi2LastSuccessfulTime, "fmi2LastSuccessfulTime",
+                                  v, &refused);
     if (!inst) return refused;
-    if (k != fmi2LastSuccessfulTime || !v) {
-        say(inst, fmi2Error, "%s: fmi2GetRealStatus: only fmi2LastSuccessfulTime is defined", inst->name);
-        return fmi2Error;
-    }
     *v = inst->time_known ? inst->time : NAN;
     return fmi2OK;
 }
@@ -1113,12 +1113,8 @@ fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind k, fmi2Int
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v) {
     fmi2Status refused;
-    Instance *inst = enter(c, "fmi2GetBooleanStatus", MAY_STATUS, NULL, &refused);
+    Instance *inst = status_query(c, "fmi2GetBooleanStatus", (int)k, fmi2Terminated, "fmi2Terminated", v, &refused);
     if (!inst) return refused;
-    if (k != fmi2Terminated || !v) {
-        say(inst, fmi2Error, "%s: fmi2GetBooleanStatus: only fmi2Terminated is defined", inst->name);
-        return fmi2Error;
-    }
     *v = fmi2False; /* the slave never asks to end the simulation */
     return fmi2OK;
 }
