@@ -10,6 +10,7 @@ the controls u_0..u_{K-1} actually applied, so the measures of u use rows 1..K.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
