@@ -20,7 +20,8 @@ def _fmu_dir(args) -> Path:
 
 def _add_fmu_dir(parser) -> None:
     parser.add_argument("--fmu-dir", help="where the built-in FMUs are (built there if missing or stale; default "
-                                          "$HOSMC_FMU_DIR, else ~/.cache/hosmc/fmus/<interpreter>/, shared by every command)")
+                                          "$HOSMC_FMU_DIR, else ~/.cache/hosmc/fmus/<interpreter>/, shared by "
+                                          "every command)")
 
 
 def _cmd_build(args) -> int:
@@ -339,7 +340,8 @@ def make_parser() -> argparse.ArgumentParser:
                    help="set a parameter, e.g. --set controller.k_2=100 (repeatable)")
     p.add_argument("--stop-time", type=float, help="simulated end time, s (default: the scenario's)")
     p.add_argument("--step-size", type=float, help="communication step, s (default: the scenario's)")
-    p.add_argument("--record", help="record only these outputs besides the connected ones, e.g. plant.theta,controller.u")
+    p.add_argument("--record", help="record only these outputs besides the connected ones, e.g. "
+                                    "plant.theta,controller.u")
     p.add_argument("--plot", action="store_true", help="also write response.png: y and y_d, u, disturbances marked")
     _add_fmu_dir(p)
     _add_progress(p)

@@ -83,7 +83,8 @@ def build_all(out_dir: Path, n: int = 2) -> tuple[Path, Path]:
 def _digest(package: str, class_name: str, build_args: dict, binding: bool) -> tuple[list[Path], str]:
     """The sources an FMU ships and a digest of everything that makes it (sources, binary, arguments)."""
     sources = sorted(_folder(package).glob("*.py")) + sorted(_folder(COMMON).glob("*.py"))
-    digest = hashlib.sha256(repr((class_name, sorted(build_args.items()), binding, sys.executable, sys.version_info[:2])).encode()
+    identity = (class_name, sorted(build_args.items()), binding, sys.executable, sys.version_info[:2])
+    digest = hashlib.sha256(repr(identity).encode()
                             + b"".join(f.name.encode() + f.read_bytes() for f in sources + binary_sources()))
     return sources, digest.hexdigest()[:10]
 
@@ -153,7 +154,8 @@ def build_package(package: str, slave_module: str, class_name: str, dest: Path, 
         stage = Path(tmp) / "stage"
         (stage / parent / "fmu_common").mkdir(parents=True)
         (stage / parent / own_package).mkdir()
-        (stage / parent / "__init__.py").write_text(f'"""The Python of the {identifier} FMU (hosmc build {digest})."""\n')
+        (stage / parent / "__init__.py").write_text(
+            f'"""The Python of the {identifier} FMU (hosmc build {digest})."""\n')
         for f in sources:
             into = "fmu_common" if f.parent == _folder(COMMON) else own_package
             shutil.copy2(f, stage / parent / into / f.name)

@@ -222,7 +222,8 @@ def read_toml(path: Path) -> dict:
     except OSError as err:
         raise ScenarioError(str(path), "(file)", f"cannot be read: {err}") from None
     except UnicodeDecodeError as err:
-        raise ScenarioError(str(path), "(file)", f"is not UTF-8 text (byte {err.start}): TOML files are UTF-8") from None
+        raise ScenarioError(str(path), "(file)", f"is not UTF-8 text (byte {err.start}): TOML files are "
+                                                 "UTF-8") from None
     except tomllib.TOMLDecodeError as err:
         raise ScenarioError(str(path), "(syntax)", str(err)) from None
 

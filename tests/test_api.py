@@ -64,7 +64,8 @@ def hosmc_cli(*args):
 
 def test_run_options_equal_the_edited_scenario(fmu_dir, tmp_path):
     done = hosmc_cli("run", "T1_pid", "--out", tmp_path / "cli", "--fmu-dir", fmu_dir, "--set", "controller.kp=80",
-                     "--set", "controller.ki=5", "--stop-time", "0.4", "--step-size", "0.002", "--record", "plant.theta")
+                     "--set", "controller.ki=5", "--stop-time", "0.4", "--step-size", "0.002",
+                     "--record", "plant.theta")
     assert done.returncode == 0, done.stderr
     written = pd.read_csv(tmp_path / "cli" / "result.csv", float_precision="round_trip")
     expected = hosmc.simulate("T1_pid", parameters={"controller.kp": 80, "controller.ki": 5}, stop_time=0.4,

@@ -70,7 +70,8 @@ def test_the_header_and_the_python_side_agree():
     header = (ROOT / "fmu_common" / "binary" / "hosmc_binding.h").read_text()
     defined = {m[0]: int(m[1]) for m in re.findall(r"#define (HOSMC_\w+) \(?(\d+)", header)}
     assert defined["HOSMC_BINDING_VERSION"] == slave_base.BINDING_VERSION
-    assert (defined["HOSMC_KIND_REAL"], defined["HOSMC_KIND_BOOLEAN"]) == (slave_base.KIND_REAL, slave_base.KIND_BOOLEAN)
+    assert (defined["HOSMC_KIND_REAL"], defined["HOSMC_KIND_BOOLEAN"]) == \
+        (slave_base.KIND_REAL, slave_base.KIND_BOOLEAN)
     assert (defined["HOSMC_STEP_LOGGED"], defined["HOSMC_STEP_REFUSED"], defined["HOSMC_STEP_RAISED"]) == \
         (slave_base.STEP_LOGGED, slave_base.STEP_REFUSED, slave_base.STEP_RAISED)
     assert defined["HOSMC_REFUSED"] == adapter.REFUSED
@@ -232,7 +233,8 @@ def test_fmpy_simulate_and_hosmc_run_in_a_tmpdir_named_with_a_space_and_umlaut(c
     done = subprocess.run([sys.executable, "-m", "hosmc", "run", "T1_pid", "--out", str(tmp_path / "run"),
                            "--fmu-dir", str(fmu_dir)], env=env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0 and "IAE" in done.stdout, done.stderr
-    for fmu, extra in [(plant_fmu, []), (controller_fmu, ["--input-file", str(ROOT / "fmu_src" / "example_input.csv")])]:
+    example = ["--input-file", str(ROOT / "fmu_src" / "example_input.csv")]
+    for fmu, extra in [(plant_fmu, []), (controller_fmu, example)]:
         done = subprocess.run([sys.executable, "-m", "fmpy.cli", "simulate", str(fmu), "--stop-time", "0.1", *extra,
                                "--output-file", str(tmp_path / f"{fmu.stem}.csv")], env=env, capture_output=True,
                               text=True, timeout=120)
@@ -280,7 +282,8 @@ def test_fmpy_low_level_calls_get_errors_not_fatal(controller_fmu, tmp_path):
     results = [line[2:] for line in done.stdout.splitlines() if line.startswith("= ")]  # fmpy logs on stdout too
     assert results == ["getReal-unknown 3", "getBoolean-on-real 3", "setReal-output 3", "deserialize-17MiB 3",
                        "doStep 0", "done"]
-    assert "no variable has value reference 999999" in done.stdout and "refused a state of 17825794 bytes" in done.stdout
+    assert "no variable has value reference 999999" in done.stdout
+    assert "refused a state of 17825794 bytes" in done.stdout
 
 
 def test_a_moved_build_venv_is_replaced_in_the_documented_order(host, tmp_path):
@@ -289,7 +292,8 @@ def test_a_moved_build_venv_is_replaced_in_the_documented_order(host, tmp_path):
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", "--without-pip", str(venv)], check=True)
     out = tmp_path / "fmus"
-    subprocess.run([str(venv / "bin" / "python"), "-c", f"from hosmc.fmu_build import build_plant; build_plant({str(out)!r})"],
+    build = f"from hosmc.fmu_build import build_plant; build_plant({str(out)!r})"
+    subprocess.run([str(venv / "bin" / "python"), "-c", build],
                    check=True, capture_output=True, cwd=ROOT)
     plant = Unpacked(out / "CartPole.fmu", tmp_path / "plant")
     assert f"executable={venv}/bin/python" in (plant.folder / "resources" / "hosmc_python.txt").read_text()

@@ -238,7 +238,8 @@ def test_a_csv_signal_with_a_short_row_is_refused(tmp_path, capsys):
                                              ("time,plant.theta,controller.u\n", "has no rows"),
                                              ("time,plant.theta,controller.u\n0,0.1,0\n0.001,0.1\n", "row 2"),
                                              ("time,plant.theta,controller.u\n0,0.1,0\n0.001,nan,1\n", "not finite"),
-                                             ("time,plant.theta,controller.u\n0,0.1,0\n0,0.1,1\n", "does not increase")])
+                                             ("time,plant.theta,controller.u\n0,0.1,0\n0,0.1,1\n",
+                                              "does not increase")])
 def test_hosmc_metrics_refuses_malformed_results(tmp_path, capsys, content, problem):
     path = tmp_path / "result.csv"
     path.write_text(content)
