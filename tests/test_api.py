@@ -24,7 +24,7 @@ def test_simulate_returns_the_frame_hosmc_run_writes(fmu_dir, tmp_path):
     done = subprocess.run([sys.executable, "-m", "hosmc", "run", str(scenario), "--out", str(tmp_path / "out"),
                            "--fmu-dir", str(fmu_dir)], capture_output=True, text=True, timeout=1800)
     assert done.returncode == 0, done.stderr
-    written = pd.read_csv(tmp_path / "out" / "result.csv", float_precision="round_trip")
+    written = pd.read_csv(tmp_path / "out" / "result.csv", engine="python")  # exact floats
     assert len(frame) == 501 and frame.equals(written)
     assert hosmc.metrics(frame) == compute_metrics(frame)
 
@@ -67,7 +67,7 @@ def test_run_options_equal_the_edited_scenario(fmu_dir, tmp_path):
                      "--set", "controller.ki=5", "--stop-time", "0.4", "--step-size", "0.002",
                      "--record", "plant.theta")
     assert done.returncode == 0, done.stderr
-    written = pd.read_csv(tmp_path / "cli" / "result.csv", float_precision="round_trip")
+    written = pd.read_csv(tmp_path / "cli" / "result.csv", engine="python")
     expected = hosmc.simulate("T1_pid", parameters={"controller.kp": 80, "controller.ki": 5}, stop_time=0.4,
                               step_size=0.002, record=["plant.theta"], fmu_dir=fmu_dir)
     assert len(written) == 201 and written.equals(expected)
