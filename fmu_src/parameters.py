@@ -99,8 +99,8 @@ def parameter_specs(n: int) -> list[ParamSpec]:
           f"(1..{n})", kind="integer", min=1, max=n, tunable=False),
         P("rbf_per_dim", 5, "RBF centres per input dimension (grid); neurons m = rbf_per_dim^rbf_inputs",
           kind="integer", min=1, max=50, tunable=False),
-        P("rbf_width", 2.0, "Gaussian width sigma_l of every neuron: psi = exp(-||x - c||^2 / sigma^2)", min=0.0,
-          min_exclusive=True, tunable=False),
+        P("rbf_width", 2.0, "Gaussian width sigma_l of every neuron: psi = exp(-||x - c||^2 / sigma^2); 0 = from "
+          "the operating ranges: the largest rbf_hi[i] - rbf_lo[i]", min=0.0, tunable=False),
     ]
     for i in range(1, n + 1):
         specs.append(P(f"rbf_lo[{i}]", -1.0, f"Lowest RBF centre along state component x[{i}]", tunable=False))

@@ -7,6 +7,12 @@ from typing import Sequence
 import numpy as np
 
 
+def width_from_ranges(lo: Sequence[float], hi: Sequence[float]) -> float:
+    """The width that makes every Gaussian cover the operating range: the largest range of an input (1 when
+    every range is a point). For the pendulum's [-1, 1]^2 it is 2, the default width."""
+    return max([b - a for a, b in zip(lo, hi)] + [0.0]) or 1.0
+
+
 class RbfLayer:
     """psi_l(x) = exp(-||x - c_l||^2 / sigma^2) over the first `inputs` state components.
 
@@ -15,6 +21,8 @@ class RbfLayer:
     """
 
     def __init__(self, lo: Sequence[float], hi: Sequence[float], per_dim: int, width: float):
+        """Centres on a grid of per_dim points per input over [lo, hi]; width 0: width_from_ranges."""
+        width = width or width_from_ranges(lo, hi)
         axes = [np.linspace(a, b, per_dim) if per_dim > 1 else np.array([0.5 * (a + b)]) for a, b in zip(lo, hi)]
         self.centres = np.array(list(itertools.product(*axes)), dtype=float)  # shape (m, inputs)
         self.inputs = len(axes)

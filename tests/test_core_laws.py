@@ -201,7 +201,7 @@ def test_non_finite_input_is_refused_by_name_and_changes_nothing(bad):
 
 @pytest.mark.parametrize("name,value,reason", [
     ("r", 0, ">= 1"), ("r", 5, "<= 4"), ("k_2", -1.0, ">= 0"), ("g_min", 0.0, "> 0"), ("gamma_f", 0.0, "> 0"),
-    ("g_min", 20.0, "below g_max"), ("lambda_0", math.nan, "not finite"), ("rbf_width", -2.0, "> 0"),
+    ("g_min", 20.0, "below g_max"), ("lambda_0", math.nan, "not finite"), ("rbf_width", -2.0, ">= 0"),
     ("law", 7, "one of"), ("r", 2.5, "not an integer"),
 ])
 def test_invalid_parameter_is_named(name, value, reason):

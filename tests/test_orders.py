@@ -94,3 +94,16 @@ def test_metrics_follow_the_connections_when_the_scenario_has_no_metrics_section
                        "connections": [{"from": "rig.theta", "to": "ctrl.x[1]"}, {"from": "ctrl.u", "to": "rig.F"}]}}
     scenario = parse_scenario(data, "mine.toml", tmp_path)
     assert (scenario.metrics.output, scenario.metrics.control) == ("rig.theta", "ctrl.u")
+
+
+def test_the_rbf_width_follows_the_operating_ranges_when_it_is_zero():
+    from hosmc.fmu_src.laws import make_controller
+    from hosmc.fmu_src.rbf import RbfLayer, width_from_ranges
+
+    assert width_from_ranges([-1.0, -1.0], [1.0, 1.0]) == 2.0  # the pendulum's: its default width
+    assert width_from_ranges([-3.0, -0.5], [3.0, 0.5]) == 6.0
+    auto, fixed = (RbfLayer([-3.0, -0.5], [3.0, 0.5], 5, w) for w in (0.0, 6.0))
+    assert (auto.activations([0.4, 0.1]) == fixed.activations([0.4, 0.1])).all()
+    default, ranged = (make_controller(2, {"rbf_width": w}) for w in (2.0, 0.0))
+    x, yd = [0.1, -0.2], [0.0, 0.0, 0.0]
+    assert [default.step(x, yd, 1e-3).u for _ in range(20)] == [ranged.step(x, yd, 1e-3).u for _ in range(20)]
