@@ -86,6 +86,14 @@ def fmu_paths(scenario: Scenario, fmu_dir: Path) -> dict[str, Path]:
     return paths
 
 
+def _remove_at_exit(folder: Path) -> None:
+    """The extraction folder goes at exit; a Ctrl-C that lands here leaves it to the OS, without a traceback."""
+    try:
+        shutil.rmtree(folder, ignore_errors=True)
+    except KeyboardInterrupt:
+        pass
+
+
 def extracted(path: Path) -> Path:
     """One extraction per FMU file (and version of it) per process, removed at exit."""
     global _cache_root
@@ -93,7 +101,7 @@ def extracted(path: Path) -> Path:
     if key not in _extracted:
         if _cache_root is None:
             _cache_root = Path(tempfile.mkdtemp(prefix="hosmc_fmus_"))
-            atexit.register(shutil.rmtree, _cache_root, True)
+            atexit.register(_remove_at_exit, _cache_root)
         _extracted[key] = safe_extract(Path(path), _cache_root / str(len(_extracted)))
     return _extracted[key]
 
