@@ -46,10 +46,11 @@ def run_libcosim(scenario: Scenario, fmu_dir: Path, record: tuple[str, ...] = ()
     with tempfile.TemporaryDirectory(prefix="hosmc_ssp_") as tmp:
         # the self-contained package (the reference and disturbances inside, the step size in its annotation),
         # run as any SSP tool would: from the folder alone
-        ssp = write_ssp(scenario, fmu_paths(scenario, fmu_dir), Path(tmp) / "system", fmu_dir)
+        paths = fmu_paths(scenario, fmu_dir)
+        signals = signal_components(scenario, paths)
+        ssp = write_ssp(scenario, paths, Path(tmp) / "system", fmu_dir, signals)
         execution = CosimExecution.from_ssp_file(str(ssp))
-        names = [f.name for f in scenario.fmus] + [name for name, _, _ in signal_components(scenario, fmu_paths(
-            scenario, fmu_dir))]
+        names = [f.name for f in scenario.fmus] + [name for name, _, _ in signals]
         index = {name: execution.slave_index_from_instance_name(name) for name in names}
         refs = {name: {v.name.decode(): v.reference for v in execution.slave_variables(i)} for name, i in index.items()}
 
@@ -61,9 +62,7 @@ def run_libcosim(scenario: Scenario, fmu_dir: Path, record: tuple[str, ...] = ()
         initial = CosimObserver.create_time_series()  # it keeps the sample of step 0: the values after init
         execution.add_observer(observer)
         execution.add_observer(initial)
-        reference = next((f"{name}.y[1]" for name, _, targets in signal_components(scenario, fmu_paths(
-            scenario, fmu_dir)) if scenario.reference is not None and targets[0].startswith(
-                f"{scenario.reference.target}.yd[")), None)
+        reference = f"{signals[0][0]}.y[1]" if scenario.reference is not None else None  # the reference comes first
         watched = [locate(c) for c in (*record, *([reference] if reference else []))]
         for i, vr in watched:
             initial.start_time_series(i, vr, CosimVariableType.REAL)

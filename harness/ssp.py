@@ -30,9 +30,18 @@ def _q(prefix: str, tag: str) -> str:
     return f"{{{NS[prefix]}}}{tag}"
 
 
-def signal_components(scenario: Scenario, paths: dict[str, Path]) -> list[tuple[str, object, list[str]]]:
-    """(component name, signal, the inputs its outputs y[1], y[2], ... drive) for the reference and each
-    disturbance; names that a scenario instance already uses get a `signal_` prefix."""
+def signal_components(scenario: Scenario, paths: dict[str, Path]) -> list[tuple[str, dict, list[str]]]:
+    """(component name, its SignalSource parameters, the inputs its outputs y[1], y[2], ... drive) for the
+    reference (first, when there is one) and each disturbance; names that a scenario instance already uses
+    get a `signal_` prefix. A signal the FMU cannot carry (a table) is a ScenarioError."""
+    from .signal_fmu.signal_slave import parameters_of
+
+    def carried(signal, where: str) -> dict:
+        try:
+            return parameters_of(signal)
+        except ValueError as err:
+            raise ScenarioError(scenario.path, where, str(err)) from None
+
     taken = {f.name for f in scenario.fmus}
 
     def name(base: str) -> str:
@@ -49,9 +58,10 @@ def signal_components(scenario: Scenario, paths: dict[str, Path]) -> list[tuple[
         count = 0
         while f"yd[{count + 1}]" in inputs:
             count += 1
-        found.append((name("reference"), scenario.reference.signal, [f"{target}.yd[{i + 1}]" for i in range(count)]))
+        found.append((name("reference"), carried(scenario.reference.signal, "events.reference"),
+                      [f"{target}.yd[{i + 1}]" for i in range(count)]))
     for i, d in enumerate(scenario.disturbances):
-        found.append((name(f"disturbance{i + 1}"), d.signal, [d.target]))
+        found.append((name(f"disturbance{i + 1}"), carried(d.signal, f"events.disturbances[{i}]"), [d.target]))
     return found
 
 
@@ -90,8 +100,6 @@ def system_structure(scenario: Scenario, paths: dict[str, Path], signals: list |
                      signal_paths: dict[str, Path] | None = None) -> ET.Element:
     """The SystemStructure.ssd element of a scenario whose FMUs are at `paths` (by instance name), with the
     signal components `signals` (see signal_components) whose FMUs are at `signal_paths`."""
-    from .signal_fmu.signal_slave import parameters_of
-
     for prefix, uri in NS.items():
         ET.register_namespace(prefix, uri)
     root = ET.Element(_q("ssd", "SystemStructureDescription"), version="1.0", name=scenario.name)
@@ -100,9 +108,9 @@ def system_structure(scenario: Scenario, paths: dict[str, Path], signals: list |
     for spec in scenario.fmus:
         _component(elements, spec.name, f"resources/{spec.name}.fmu", read_model_description(str(paths[spec.name])),
                    spec.parameters)
-    for name, signal, _ in signals or []:
+    for name, parameters, _ in signals or []:
         _component(elements, name, f"resources/{name}.fmu", read_model_description(str(signal_paths[name])),
-                   parameters_of(signal))
+                   parameters)
     connections = ET.SubElement(system, _q("ssd", "Connections"))
     wires = list(scenario.connections) + [(f"{name}.y[{i + 1}]", target) for name, _, targets in signals or []
                                           for i, target in enumerate(targets)]
@@ -121,26 +129,20 @@ def system_structure(scenario: Scenario, paths: dict[str, Path], signals: list |
     return root
 
 
-def write_ssp(scenario: Scenario, paths: dict[str, Path], out: Path, fmu_dir: Path | None = None) -> Path:
+def write_ssp(scenario: Scenario, paths: dict[str, Path], out: Path, fmu_dir: Path | None = None,
+              signals: list | None = None) -> Path:
     """Write `out` (.ssp zip) or, when `out` has no .ssp suffix, an unpacked SSP folder. With `fmu_dir`, the
     reference and disturbances go in as SignalSource components (built there); without, the package is the
-    system structure alone."""
+    system structure alone; `signals` (from signal_components) when the caller has them already."""
     from .fmu_build import signal_fmu
 
     for spec in scenario.fmus:  # resources/<instance>.fmu must stay inside the package
         if not (spec.name.isidentifier() and spec.name.isascii()):
             raise ScenarioError(scenario.path, f"system.fmus.{spec.name}", "an instance name must be an identifier "
                                                                            "(it names a file of the package)")
-    signals = signal_components(scenario, paths) if fmu_dir is not None else []
-    signal_paths = {}
-    for name, signal, targets in signals:
-        try:
-            from .signal_fmu.signal_slave import parameters_of
-
-            parameters_of(signal)
-        except ValueError as err:
-            raise ScenarioError(scenario.path, "events", f"{name}: {err}") from None
-        signal_paths[name] = signal_fmu(fmu_dir, len(targets))
+    if signals is None:
+        signals = signal_components(scenario, paths) if fmu_dir is not None else []
+    signal_paths = {name: signal_fmu(fmu_dir, len(targets)) for name, _, targets in signals}
     root = system_structure(scenario, paths, signals, signal_paths)
     ET.indent(root)
     ssd = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
