@@ -25,14 +25,16 @@ def _add_fmu_dir(parser) -> None:
 
 
 def _cmd_build(args) -> int:
+    from .builtins import PLANTS
     from .fmu_build import build_controller, build_plant
     from .progress import bar
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    with bar(2, "build", args.progress, unit="FMU") as shown:
+    makers = [lambda: build_controller(out, args.n), *(lambda name=name: build_plant(out, name) for name in PLANTS)]
+    with bar(len(makers), "build", args.progress, unit="FMU") as shown:
         paths = []
-        for make in (lambda: build_controller(out, args.n), lambda: build_plant(out)):
+        for make in makers:
             paths.append(make())
             shown.update()
     for path in paths:
@@ -269,6 +271,34 @@ def _cmd_compare(args) -> int:
     return 0 if (frame["status"] == "ok").all() else 2
 
 
+def _cmd_tune(args) -> int:
+    from .tune import tune
+
+    params = [p.strip() for p in args.params.split(",") if p.strip()] if args.params else None
+    table = tune(args.scenario, Path(args.out), _fmu_dir(args), trials=args.trials, budget_tv=args.budget_tv,
+                 objective=args.objective, params=params, workers=args.workers, scheduler=args.scheduler,
+                 seed=args.seed, batch=args.batch, progress=args.progress, plots=not args.no_plots)
+    start = table.iloc[0]
+    ok = table[table["status"] == "ok"]
+    best = ok.loc[ok["objective"].idxmin()] if len(ok) else None
+    counts = ", ".join(f"{n} {s}" for s, n in table["status"].value_counts().items())
+    print(f"{len(table)} trials ({counts})")
+    print(f"start (trial 0): {args.objective} {start['objective']:.5g} at TV(u)/s {start['tv_u_per_s']:.4g}"
+          f" [{start['status']}]")
+    if best is not None:
+        print(f"best (trial {int(best['trial'])}): {args.objective} {best['objective']:.5g} at TV(u)/s "
+              f"{best['tv_u_per_s']:.4g}: " + ", ".join(f"{k} = {best[k]:.4g}" for k in table.columns
+                                                       if k not in _TRIAL_COLUMNS))
+    out = Path(args.out)
+    print(f"wrote {out / 'trials.csv'}, {out / 'best.toml'}" + ("" if args.no_plots else
+                                                              f", {out / 'convergence.png'}, {out / 'response.png'}"))
+    return 0 if best is not None else 2
+
+
+_TRIAL_COLUMNS = {"trial", "status", "objective", "fell", "error", "wall_time_s", "IAE", "ITAE", "ISE", "tv_u_per_s",
+                  "rms_du_dt", "max_abs_u", "overshoot", "settling_time_s"}
+
+
 def _cmd_reproduce(args) -> int:
     from .reproduce import reproduce
 
@@ -292,7 +322,8 @@ def _cmd_metrics(args) -> int:
 def _cmd_list(args) -> int:
     """What is built in: scenarios, sweeps, FMUs, and the controller's laws by number and name."""
     from .fmu_src.parameters import LAW_NAMES
-    from .scenario import BUILTIN_FMUS, builtin_scenarios, read_toml
+    from .builtins import BUILTIN_FMUS
+    from .scenario import builtin_scenarios, read_toml
     from .sweep import BUILTIN_SWEEPS
 
     print("scenarios (hosmc run NAME):")
@@ -302,8 +333,8 @@ def _cmd_list(args) -> int:
     for path in sorted(BUILTIN_SWEEPS.glob("*.toml")):
         print(f"  {path.stem}")
     print("FMUs (fmu = NAME in a scenario):")
-    for name in BUILTIN_FMUS:
-        print(f"  {name}")
+    for name, fmu in BUILTIN_FMUS.items():
+        print(f"  {name:<12} {fmu.summary}")
     print("laws (controller parameter law):")
     for number, name in LAW_NAMES.items():
         print(f"  {number} = {name}")
@@ -324,7 +355,7 @@ def make_parser() -> argparse.ArgumentParser:
                        epilog="example:\n  hosmc list")
     p.set_defaults(func=_cmd_list)
 
-    p = sub.add_parser("build", help="build ArbfnnHosmc.fmu and CartPole.fmu", formatter_class=formatter,
+    p = sub.add_parser("build", help="build ArbfnnHosmc.fmu and the plant FMUs (CartPole.fmu, Duffing.fmu)", formatter_class=formatter,
                        epilog="example:\n  hosmc build --out fmus --n 2")
     p.add_argument("--out", required=True, help="folder to write the FMUs to")
     p.add_argument("--n", type=int, default=2, help="system order of the controller FMU (default 2)")
@@ -385,6 +416,24 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-search", action="store_true", help="skip the matched-smoothness gain search")
     _add_progress(p)
     p.set_defaults(func=_cmd_compare)
+
+    p = sub.add_parser("tune", help="tune a scenario's controller gains (optuna on Dask) within a TV(u)/s budget",
+                       formatter_class=formatter, epilog="example:\n  hosmc tune duffing_arbfnn --out tuned --trials 40 --workers 2")
+    p.add_argument("scenario", help="a scenario .toml file, or a built-in one by name")
+    p.add_argument("--out", required=True, help="folder for trials.csv, best.toml, convergence.png, response.png")
+    p.add_argument("--trials", type=int, default=40, help="trials, the scenario's own gains first (default 40)")
+    p.add_argument("--budget-tv", type=float, help="chattering budget: TV(u)/s at most this (default: trial 0's)")
+    p.add_argument("--objective", choices=("IAE", "ITAE", "ISE"), default="IAE", help="what to minimize")
+    p.add_argument("--params", help="comma-separated controller parameters to tune (default: the law's space)")
+    p.add_argument("--seed", type=int, default=0, help="the optimizer's seed (default 0): same seed, same trials")
+    p.add_argument("--batch", type=int, default=8,
+                   help="trials asked at a time (default 8; results do not depend on --workers)")
+    p.add_argument("--workers", type=int, default=2, help="worker processes of the local Dask cluster (default 2)")
+    p.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://HOST:8786")
+    p.add_argument("--no-plots", action="store_true", help="skip convergence.png and response.png")
+    _add_fmu_dir(p)
+    _add_progress(p)
+    p.set_defaults(func=_cmd_tune)
 
     p = sub.add_parser("reproduce", help="the paper's Tables 1-4 for PID, DrSMC and ARBFNN-CrSMC",
                        formatter_class=formatter, epilog="example:\n  hosmc reproduce --out results")

@@ -32,7 +32,9 @@ from xml.dom.minidom import parseString
 import fmpy
 from pythonfmu import FmuBuilder
 
-CONTROLLER_NAME, PLANT_NAME = "ArbfnnHosmc", "CartPole"
+from .builtins import BUILTIN_FMUS, CONTROLLER as CONTROLLER_NAME, PLANTS
+
+PLANT_NAME = "CartPole"  # the benchmark's plant
 
 # SI exponents of every unit the FMUs use (kg, m, s, rad)
 UNITS = {
@@ -40,10 +42,10 @@ UNITS = {
     "m/s2": {"m": 1, "s": -2}, "kg": {"kg": 1}, "s": {"s": 1}, "1/s": {"s": -1},
     "N": {"kg": 1, "m": 1, "s": -2}, "N.m": {"kg": 1, "m": 2, "s": -2},
     "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1}, "N.s/m": {"kg": 1, "s": -1},
+    "N/m": {"kg": 1, "s": -2}, "N/m3": {"kg": 1, "m": -2, "s": -2},
 }
 # model identifier: (package import name, slave module, class)
-_SOURCES = {CONTROLLER_NAME: ("hosmc.fmu_src", "arbfnn_hosmc_slave", CONTROLLER_NAME),
-            PLANT_NAME: ("hosmc.plant_fmu", "cart_pole_slave", PLANT_NAME)}
+_SOURCES = {name: (f.package, f.module, name) for name, f in BUILTIN_FMUS.items()}
 COMMON = "hosmc.fmu_common"
 _OPTIONS = dict(needsExecutionTool=False, canHandleVariableCommunicationStepSize=True,
                 canGetAndSetFMUstate=True, canSerializeFMUstate=True)
@@ -69,15 +71,16 @@ def build_controller(out_dir: Path, n: int = 2) -> Path:
     return build_package(*_SOURCES[CONTROLLER_NAME], Path(out_dir) / f"{CONTROLLER_NAME}.fmu", {"n": n})
 
 
-def build_plant(out_dir: Path) -> Path:
-    """DIR/CartPole.fmu."""
-    return build_package(*_SOURCES[PLANT_NAME], Path(out_dir) / f"{PLANT_NAME}.fmu", {})
+def build_plant(out_dir: Path, name: str = PLANT_NAME) -> Path:
+    """DIR/NAME.fmu for a built-in plant (default the benchmark's CartPole)."""
+    return build_package(*_SOURCES[name], Path(out_dir) / f"{name}.fmu", {})
 
 
-def build_all(out_dir: Path, n: int = 2) -> tuple[Path, Path]:
+def build_all(out_dir: Path, n: int = 2) -> tuple[Path, ...]:
+    """The controller for order n and every built-in plant in out_dir."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    return build_controller(out_dir, n), build_plant(out_dir)
+    return (build_controller(out_dir, n), *(build_plant(out_dir, name) for name in PLANTS))
 
 
 def _digest(package: str, class_name: str, build_args: dict, binding: bool) -> tuple[list[Path], str]:
@@ -102,7 +105,9 @@ def is_built(fmu: Path, package: str, class_name: str, build_args: dict) -> bool
 
 def is_current(fmu: Path, n: int | None = None) -> bool:
     """Whether a built-in FMU was built from the sources as they are now."""
-    identifier = CONTROLLER_NAME if fmu.name == f"{CONTROLLER_NAME}.fmu" else PLANT_NAME
+    identifier = fmu.name[:-len(".fmu")]
+    if identifier not in _SOURCES:
+        return False
     package, _, class_name = _SOURCES[identifier]
     return is_built(fmu, package, class_name, {"n": n or 2} if identifier == CONTROLLER_NAME else {})
 

@@ -9,7 +9,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .algorithms import GaussSeidel, Jacobi
-from .fmu_build import CONTROLLER_NAME, PLANT_NAME, build_controller, build_plant, is_current
+from .builtins import BUILTIN_FMUS
+from .fmu_build import CONTROLLER_NAME, build_controller, build_plant, is_current
 from .errors import ScenarioError
 from .execution import Connection, Execution, RunResult
 from .manipulators import InputSignal, ParameterChange, ReferenceGenerator, SensorNoise
@@ -53,10 +54,10 @@ def builtin_fmu_path(fmu_dir: Path, name: str, n: int | None) -> Path:
             say(f"building {path} (n = {n}; once, until its sources change)")
             build_controller(path.parent, n)
         return path
-    path = fmu_dir / f"{PLANT_NAME}.fmu"
+    path = fmu_dir / f"{name}.fmu"
     if not is_current(path):
         say(f"building {path} (once, until its sources change)")
-        build_plant(fmu_dir)
+        build_plant(fmu_dir, name)
     return path
 
 
@@ -75,7 +76,7 @@ def _type_problem(declared: str, value) -> str | None:
 def fmu_paths(scenario: Scenario, fmu_dir: Path) -> dict[str, Path]:
     paths = {}
     for spec in scenario.fmus:
-        path = builtin_fmu_path(fmu_dir, spec.fmu, spec.n) if spec.fmu in (CONTROLLER_NAME, PLANT_NAME) \
+        path = builtin_fmu_path(fmu_dir, spec.fmu, spec.n) if spec.fmu in BUILTIN_FMUS \
             else Path(spec.fmu)
         key = f"system.fmus.{spec.name}.fmu"
         if not path.exists():

@@ -13,10 +13,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .builtins import BUILTIN_FMUS
 from .errors import ScenarioError
 from .fmu_common.signals import Constant, Pulse, Ramp, Sine, Step, Table
 
-BUILTIN_FMUS = ("ArbfnnHosmc", "CartPole")
 BUILTIN_DIR = Path(__file__).resolve().parent / "scenarios"
 _ALGORITHMS = ("gauss-seidel", "jacobi")
 

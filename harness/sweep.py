@@ -27,6 +27,7 @@ the cause.
 """
 from __future__ import annotations
 
+import contextlib
 import itertools
 import json
 import logging
@@ -286,56 +287,81 @@ def _worker_death(settings: dict, err: BaseException, client) -> dict:
                 f"{type(err).__name__}: {err}")
 
 
-def run_settings(runs: list[dict], base_dir: Path, fmu_dir: Path, workers: int = 2, scheduler: str | None = None,
-                 progress: bool = True, journal: Path | None = None, resume: bool = False,
-                 description: str = "sweep") -> pd.DataFrame:
-    """Runs given by their settings (see `expand`) on Dask; one row each, in the order given. With a
-    `journal`, each finished row is appended to it; with `resume`, the runs it holds are not run again."""
+@contextlib.contextmanager
+def dask_client(workers: int = 2, scheduler: str | None = None):
+    """A Dask client: of an existing scheduler, or of a local cluster of `workers` single-threaded processes
+    (closed on exit). One run per worker thread at a time (the default saturation 1.1 queues a second on each
+    worker, which a crashing run would then take down with it), and a bounded retry of a run whose worker died."""
     import dask
-    from dask.distributed import Client, LocalCluster, as_completed
+    from dask.distributed import Client, LocalCluster
+
+    with dask.config.set({"distributed.scheduler.allowed-failures": RETRIES_AFTER_A_WORKER_DIED,
+                          "distributed.scheduler.worker-saturation": 1.0}):
+        cluster = None
+        if scheduler:
+            client = Client(scheduler)
+        else:
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   dashboard_address=":0", silence_logs=logging.ERROR)
+            client = Client(cluster)
+        try:
+            yield client
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+
+
+def prebuild(runs: list[dict], base_dir: Path, fmu_dir: Path) -> None:
+    """The built-in FMUs the runs' scenarios need, built before the workers start (not by each of them)."""
+    from .runner import fmu_paths
+
+    first: dict[str, dict] = {}
+    for settings in runs:
+        first.setdefault(settings["scenario"], settings)
+    for settings in first.values():
+        try:
+            fmu_paths(apply(settings, Path(base_dir)), Path(fmu_dir))
+        except ScenarioError:  # the run itself records why it cannot start
+            pass
+
+
+def run_settings(runs: list[dict], base_dir: Path, fmu_dir: Path, workers: int = 2, scheduler: str | None = None,
+                 progress: bool = True, journal: Path | Journal | None = None, resume: bool = False,
+                 description: str = "sweep", client=None, shown=None) -> pd.DataFrame:
+    """Runs given by their settings (see `expand`) on Dask; one row each, in the order given. With a
+    `journal` (a path, or a Journal kept across calls), each finished row is appended to it; with `resume`,
+    the runs it holds are not run again. A `client` (see `dask_client`) is used instead of a new cluster, and
+    `shown` (a progress bar) instead of a new bar."""
+    from dask.distributed import as_completed
     from distributed import KilledWorker
 
-    from .runner import builtin_fmu_path
-
-    book = Journal(journal, resume) if journal is not None else None
+    book = journal if isinstance(journal, Journal) else Journal(journal, resume) if journal is not None else None
     if book is not None:
         book.check(runs)
     pending = [r for r in runs if book is None or r["run"] not in book.done]
     rows = [book.done[r["run"]] for r in runs if book is not None and r["run"] in book.done]
-    if book is not None and rows:  # said even without a bar: it explains why fewer runs follow
+    if book is not None and rows and resume:  # said even without a bar: it explains why fewer runs follow
         sys.stderr.write(f"resuming: {len(rows)} of {len(runs)} runs recorded in {book.path}, {len(pending)} to run\n")
     fmu_dir = Path(fmu_dir)
     if pending:
-        for name in ("ArbfnnHosmc", "CartPole"):  # built before the workers start, not by each of them
-            builtin_fmu_path(fmu_dir, name, None)
-        # one run per worker thread at a time (the default saturation 1.1 queues a second on each worker, which a
-        # crashing run would then take down with it), and a bounded retry of a run whose worker died
-        with dask.config.set({"distributed.scheduler.allowed-failures": RETRIES_AFTER_A_WORKER_DIED,
-                              "distributed.scheduler.worker-saturation": 1.0}):
-            cluster = None
-            if scheduler:
-                client = Client(scheduler)
-            else:
-                cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                       dashboard_address=":0", silence_logs=logging.ERROR)
-                client = Client(cluster)
-            try:
-                futures = {client.submit(run_one, settings, str(base_dir), str(fmu_dir), pure=False): settings
-                           for settings in pending}
-                with bar(len(pending), description, progress) as shown:
-                    for future in as_completed(futures):
-                        try:
-                            row = future.result()
-                        except KilledWorker as err:
-                            row = _worker_death(futures[future], err, client)
-                        rows.append(row)
-                        if book is not None:
-                            book.add(row)
-                        shown.update()
-            finally:
-                client.close()
-                if cluster is not None:
-                    cluster.close()
+        prebuild(pending, base_dir, fmu_dir)
+        with contextlib.ExitStack() as stack:
+            if client is None:
+                client = stack.enter_context(dask_client(workers, scheduler))
+            if shown is None:
+                shown = stack.enter_context(bar(len(pending), description, progress))
+            futures = {client.submit(run_one, settings, str(base_dir), str(fmu_dir), pure=False): settings
+                       for settings in pending}
+            for future in as_completed(futures):
+                try:
+                    row = future.result()
+                except KilledWorker as err:
+                    row = _worker_death(futures[future], err, client)
+                rows.append(row)
+                if book is not None:
+                    book.add(row)
+                shown.update()
     frame = pd.DataFrame(rows).sort_values("run").reset_index(drop=True)
     ordered = [c for c in frame if c not in METRIC_NAMES + ("status", "error", "stopped_at_s", "wall_time_s")]
     return frame[ordered + [c for c in METRIC_NAMES if c in frame] + ["status", "error", "stopped_at_s",

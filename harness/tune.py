@@ -1,0 +1,299 @@
+"""`hosmc tune`: the controller's gains of a scenario, tuned on the Dask engine the sweeps use.
+
+The optimizer is optuna's TPE sampler (constrained: the chattering budget TV(u)/s <= X is its constraint),
+seeded, asked for a fixed batch of trials at a time and told their results in trial order, so the same seed
+gives the same trials whatever the number of workers. Trial 0 is always the scenario as it stands (its own
+gains); its TV(u)/s is the default budget, so that a tuned result is no rougher than the start.
+
+A trial is one of: ok (within the budget), over_budget, fell (the plant's `fallen` output rose), failed (an
+FMU error, a non-finite state, a run that could not start). Only an ok trial can be the best; the others
+are told to the optimizer as infeasible, so it learns to avoid them. Every trial is recorded.
+
+Search spaces (log-scaled, `LAW_SPACES`): the surface by its pole (all n poles at -p: the one knob a
+control engineer turns; lambda_i and lambda_I follow), the reaching or super-twisting gains, the adaptation
+or observer rates. A range is widened to hold the scenario's own value. `--params` picks other tunable
+real parameters too: their range is a decade either side of the scenario's value.
+"""
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+
+from .builtins import CONTROLLER
+from .errors import ScenarioError
+from .fmu_src.parameters import (LAW_ARBFNN, LAW_DROSMC, LAW_ESO_STA, LAW_PID, LAW_QC, LAW_STA, default_values,
+                                 parameter_specs)
+from .progress import bar, say
+from .results import write_csv_atomically
+from .scenario import Scenario, load_scenario, read_toml, resolve_scenario_path
+from .scoring import METRIC_NAMES
+
+OBJECTIVES = ("IAE", "ITAE", "ISE")
+INFEASIBLE = 1e12  # the value and constraint violation told for a trial that fell or failed
+SURFACE = {"surface_pole": (0.2, 20.0)}
+
+
+def law_space(law: int, r: int) -> dict[str, tuple[float, float]]:
+    """The default search space of a law (parameter: (low, high), every one log-scaled)."""
+    reaching = {f"k_{i}": (1.0, 5000.0) for i in range(1, r + 1)}
+    twisting = {f"k_{r}": (0.1, 500.0), "sta_beta": (0.1, 5000.0)}
+    spaces = {
+        LAW_ARBFNN: {**SURFACE, **reaching, "gamma_f": (0.01, 10.0), "gamma_delta": (0.005, 10.0)},
+        LAW_DROSMC: {**SURFACE, **reaching},
+        LAW_PID: {"kp": (0.1, 5000.0), "ki": (0.01, 2000.0), "kd": (0.1, 2000.0)},
+        LAW_STA: {**SURFACE, **twisting},
+        LAW_QC: {"qc_alpha": (1.0, 2000.0)},
+        LAW_ESO_STA: {**SURFACE, **twisting, "eso_bandwidth": (5.0, 1000.0)},
+    }
+    return dict(spaces[law])
+
+
+@dataclass(frozen=True)
+class TuneSetup:
+    scenario: Scenario
+    instance: str  # the controller instance whose parameters are tuned
+    n: int
+    own: dict[str, float]  # the scenario's own value of every tuned parameter
+    space: dict[str, tuple[float, float]]
+
+
+def controller_instance(scenario: Scenario) -> tuple[str, int]:
+    """The instance of the hosmc controller in a scenario, and its system order."""
+    for spec in scenario.fmus:
+        if spec.fmu == CONTROLLER or Path(spec.fmu).name == f"{CONTROLLER}.fmu":
+            return spec.name, spec.n or 2
+    raise ScenarioError(scenario.path, "system.fmus", f"has no {CONTROLLER} controller to tune")
+
+
+def equivalent_pole(values: dict, n: int) -> float:
+    """The surface pole p whose (s + p)^n has the constant term of the given surface (lambda_I = p^n), or
+    from lambda_0 when there is no integral: how trial 0's surface is placed in the pole's search space."""
+    if values.get("surface_pole", 0.0) > 0:
+        return float(values["surface_pole"])
+    if values["lambda_I"] > 0:
+        return float(values["lambda_I"]) ** (1.0 / n)
+    if n >= 2 and values["lambda_0"] > 0:
+        return (float(values["lambda_0"]) / math.comb(n, n - 1)) ** (1.0 / (n - 1)) if n > 2 else \
+            float(values["lambda_0"]) / 2.0
+    return SURFACE["surface_pole"][0]
+
+
+def setup(scenario_path: str | Path, params: list[str] | None = None) -> TuneSetup:
+    scenario = load_scenario(scenario_path)
+    instance, n = controller_instance(scenario)
+    values = {**default_values(n), **scenario.fmu(instance).parameters}
+    space = law_space(int(values["law"]), int(values["r"]))
+    specs = {s.name: s for s in parameter_specs(n)}
+    if params:
+        chosen = {}
+        for name in params:
+            spec = specs.get(name)
+            if spec is None or not spec.tunable or spec.kind != "real":
+                raise ScenarioError("(command line)", "--params", f"{name!r} is not a tunable real parameter of "
+                                    f"the controller (the law's default space: {', '.join(space)})")
+            if name in space:
+                chosen[name] = space[name]
+            elif name == "surface_pole" or values[name] > 0:
+                v = equivalent_pole(values, n) if name == "surface_pole" else float(values[name])
+                chosen[name] = (v / 10.0, v * 10.0)
+            else:
+                raise ScenarioError("(command line)", "--params", f"{name} is {values[name]!r} in the scenario: "
+                                    "a log-scaled range needs a positive value to centre on")
+        space = chosen
+    own = {name: equivalent_pole(values, n) if name == "surface_pole" else float(values[name]) for name in space}
+    space = {name: (min(lo, own[name]) if own[name] > 0 else lo, max(hi, own[name])) for name, (lo, hi) in
+             space.items()}
+    return TuneSetup(scenario, instance, n, own, space)
+
+
+def _status(row: dict, objective: str, budget: float) -> str:
+    if row.get("status") != "ok":
+        return "failed"
+    if row.get("fell"):
+        return "fell"
+    if not math.isfinite(row.get(objective, math.nan)):
+        return "failed"
+    return "over_budget" if row["tv_u_per_s"] > budget else "ok"
+
+
+def _study(seed: int, trials: int):
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
+    sampler = optuna.samplers.TPESampler(seed=seed, multivariate=True, constant_liar=True,
+                                         n_startup_trials=min(10, max(2, trials // 4)))
+    return optuna.create_study(direction="minimize", sampler=sampler)
+
+
+def tune(scenario_path: str | Path, out_dir: Path, fmu_dir: Path, trials: int = 40, budget_tv: float | None = None,
+         objective: str = "IAE", params: list[str] | None = None, workers: int = 2, scheduler: str | None = None,
+         seed: int = 0, batch: int = 8, progress: bool = False, plots: bool = True) -> pd.DataFrame:
+    """Tune; writes out_dir/trials.csv, best.toml, convergence.png, response.png; returns the trials."""
+    import optuna
+
+    from .sweep import Journal, dask_client, run_settings
+
+    if objective not in OBJECTIVES:
+        raise ScenarioError("(command line)", "--objective", f"must be one of {', '.join(OBJECTIVES)}")
+    if trials < 1 or batch < 1:
+        raise ScenarioError("(command line)", "--trials" if trials < 1 else "--batch", "must be at least 1")
+    if budget_tv is not None and not (budget_tv > 0 and math.isfinite(budget_tv)):
+        raise ScenarioError("(command line)", "--budget-tv", f"must be a positive number, got {budget_tv!r}")
+    path = resolve_scenario_path(scenario_path)
+    plan = setup(path, params)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    study = _study(seed, trials)
+    distributions = {name: optuna.distributions.FloatDistribution(lo, hi, log=True)
+                     for name, (lo, hi) in plan.space.items()}
+    journal = Journal(out_dir / "trials.jsonl", resume=False)
+    rows: list[dict] = []
+    budget = budget_tv
+    start = time.perf_counter()
+
+    def settings(number: int, values: dict | None) -> dict:
+        gains = {f"{plan.instance}.{k}": v for k, v in (values or {}).items()}
+        return {"run": number, "sample": 0, "seed": seed, "scenario": str(path), **gains}
+
+    def record(trial, row: dict, values: dict) -> None:
+        nonlocal budget
+        if budget is None:  # trial 0 sets the default budget: no rougher than the start
+            budget = row["tv_u_per_s"] if row.get("status") == "ok" and not row.get("fell") else math.inf
+        status = _status(row, objective, budget)
+        value = row[objective] if status in ("ok", "over_budget") else INFEASIBLE
+        violation = row["tv_u_per_s"] - budget if status in ("ok", "over_budget") else INFEASIBLE
+        trial.set_constraint("tv_u_per_s", min(violation, INFEASIBLE) if math.isfinite(violation) else -1.0)
+        study.tell(trial, value)
+        rows.append({"trial": row["run"], "status": status, "objective": row.get(objective, math.nan),
+                     **{k: values[k] for k in plan.space},
+                     **{m: row.get(m, math.nan) for m in METRIC_NAMES}, "fell": bool(row.get("fell", False)),
+                     "error": row.get("error", ""), "wall_time_s": row.get("wall_time_s", math.nan)})
+
+    with dask_client(workers, scheduler) as client, bar(trials, f"tune {objective}", progress, unit="trial") as shown:
+        study.enqueue_trial(dict(plan.own))
+        number = 0
+        while number < trials:
+            size = 1 if number == 0 else min(batch, trials - number)
+            asked = [study.ask(distributions) for _ in range(size)]
+            runs = [settings(number + i, None if number + i == 0 else t.params) for i, t in enumerate(asked)]
+            frame = run_settings(runs, path.parent, fmu_dir, journal=journal, client=client, shown=shown,
+                                 progress=False)
+            for trial, row in zip(asked, frame.to_dict("records")):
+                record(trial, row, trial.params)
+            number += size
+            write_csv_atomically(pd.DataFrame(rows), out_dir / "trials.csv")  # an interrupted tune keeps these
+            best = _best(rows)
+            if hasattr(shown, "set_postfix"):
+                shown.set_postfix({f"best {objective}": f"{best['objective']:.4g}" if best else "-"})
+    table = pd.DataFrame(rows)
+    best = _best(rows)
+    wall = time.perf_counter() - start
+    write_best(path, out_dir / "best.toml", plan, best, objective, budget, trials, seed, wall)
+    if plots:
+        plot_convergence(table, objective, budget, out_dir / "convergence.png")
+        plot_response(path, out_dir / "best.toml", fmu_dir, out_dir / "response.png")
+    return table
+
+
+def _best(rows: list[dict]) -> dict | None:
+    """The ok trial with the lowest objective (the earliest of equals), or None."""
+    ok = [r for r in rows if r["status"] == "ok"]
+    return min(ok, key=lambda r: (r["objective"], r["trial"])) if ok else None
+
+
+def write_best(source: Path, dest: Path, plan: TuneSetup, best: dict | None, objective: str, budget: float,
+               trials: int, seed: int, wall_s: float) -> None:
+    """The input scenario with the best trial's gains written in; file paths made relative to dest."""
+    import os
+
+    from .builtins import BUILTIN_FMUS
+    from .toml_writer import dumps
+
+    data = read_toml(source)
+    base = Path(source).resolve().parent
+
+    def moved(value: str) -> str:
+        return os.path.relpath((base / value).resolve(), dest.parent.resolve())
+
+    for inst in data.get("system", {}).get("fmus", {}).values():
+        if isinstance(inst.get("fmu"), str) and inst["fmu"] not in BUILTIN_FMUS:
+            inst["fmu"] = moved(inst["fmu"])
+    events = data.get("events", {})
+    for section in [events.get("reference", {}), *events.get("disturbances", [])]:
+        if isinstance(section.get("file"), str):
+            section["file"] = moved(section["file"])
+    if best is not None and best["trial"] != 0:
+        gains = data["system"]["fmus"][plan.instance].setdefault("parameters", {})
+        gains.update({k: float(best[k]) for k in plan.space})
+        summary = (f"tuned by hosmc tune (trial {best['trial']} of {trials}): {objective} {best['objective']:.6g} "
+                   f"at TV(u)/s {best['tv_u_per_s']:.4g} <= {budget:.4g}")
+    elif best is not None:
+        summary = f"hosmc tune found nothing better than the scenario's own gains in {trials} trials"
+    else:
+        summary = f"hosmc tune found no trial within the budget TV(u)/s <= {budget:.4g}: the gains are unchanged"
+    data["description"] = f"{data.get('description', '')} [{summary}]".strip()
+    header = (f"Written by `hosmc tune {source}` (seed {seed}, {trials} trials, {wall_s:.0f} s): {summary}.\n"
+              f"Tuned: {', '.join(plan.space)} of instance {plan.instance}. Run it with `hosmc run {dest.name}`.")
+    dest.write_text(dumps(data, header), encoding="utf-8")
+
+
+def plot_convergence(table: pd.DataFrame, objective: str, budget: float, path: Path) -> None:
+    """Each trial's objective (by status) and the best one so far, against the trial number."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, ax = plt.subplots(figsize=(8, 5))
+    for status, marker in (("ok", "o"), ("over_budget", "x"), ("fell", "v"), ("failed", "s")):
+        part = table[(table["status"] == status) & np.isfinite(table["objective"])]
+        if len(part):
+            ax.scatter(part["trial"], part["objective"], marker=marker, s=22, alpha=0.7, label=status)
+    ok = table["objective"].where(table["status"] == "ok")
+    ax.step(table["trial"], ok.cummin().ffill(), where="post", color="black", label="best within the budget")
+    ax.set_yscale("log")
+    ax.set_xlabel("trial (0 = the scenario's own gains)")
+    ax.set_ylabel(objective)
+    ax.set_title(f"hosmc tune: {objective}, budget TV(u)/s <= {budget:.4g}")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_response(start: Path, tuned: Path, fmu_dir: Path, path: Path) -> None:
+    """The tuned run against the starting one: output and reference, control."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .runner import REFERENCE_COLUMN, run_scenario
+
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True)
+    for label, scenario_path, colour in (("start", start, "tab:grey"), ("tuned", tuned, "tab:blue")):
+        scenario = load_scenario(scenario_path)
+        frame = run_scenario(scenario, fmu_dir).frame
+        m = scenario.metrics
+        top.plot(frame["time"], frame[m.output], color=colour, label=f"{label}: {m.output}")
+        bottom.plot(frame["time"], frame[m.control], color=colour, lw=0.8, label=f"{label}: {m.control}")
+    if REFERENCE_COLUMN in frame:
+        top.plot(frame["time"], frame[REFERENCE_COLUMN], "--", color="tab:orange", label="reference")
+    top.set_ylabel(m.output)
+    bottom.set_ylabel(m.control)
+    bottom.set_xlabel("t [s]")
+    for ax in (top, bottom):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    top.set_title(f"{scenario.name}: the scenario's own gains against the tuned ones")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
