@@ -194,7 +194,7 @@ def tune(scenario_path: str | Path, out_dir: Path, fmu_dir: Path, trials: int = 
     table = pd.DataFrame(rows)
     best = _best(rows)
     wall = time.perf_counter() - start
-    write_best(path, out_dir / "best.toml", plan, best, objective, budget, trials, seed, wall)
+    write_best(path, out_dir / "best.toml", plan, best, objective, budget, trials, seed, wall, str(scenario_path))
     if plots:
         plot_convergence(table, objective, budget, out_dir / "convergence.png")
         plot_response(path, out_dir / "best.toml", fmu_dir, out_dir / "response.png")
@@ -208,7 +208,7 @@ def _best(rows: list[dict]) -> dict | None:
 
 
 def write_best(source: Path, dest: Path, plan: TuneSetup, best: dict | None, objective: str, budget: float,
-               trials: int, seed: int, wall_s: float) -> None:
+               trials: int, seed: int, wall_s: float, named: str | None = None) -> None:
     """The input scenario with the best trial's gains written in; file paths made relative to dest."""
     import os
 
@@ -238,7 +238,7 @@ def write_best(source: Path, dest: Path, plan: TuneSetup, best: dict | None, obj
     else:
         summary = f"hosmc tune found no trial within the budget TV(u)/s <= {budget:.4g}: the gains are unchanged"
     data["description"] = f"{data.get('description', '')} [{summary}]".strip()
-    header = (f"Written by `hosmc tune {source}` (seed {seed}, {trials} trials, {wall_s:.0f} s): {summary}.\n"
+    header = (f"Written by `hosmc tune {named or source}` (seed {seed}, {trials} trials, {wall_s:.0f} s): {summary}.\n"
               f"Tuned: {', '.join(plan.space)} of instance {plan.instance}. Run it with `hosmc run {dest.name}`.")
     dest.write_text(dumps(data, header), encoding="utf-8")
 

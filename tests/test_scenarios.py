@@ -12,12 +12,14 @@ from hosmc.fmu_common.signals import Sine, Step
 T1 = tomllib.loads(builtin_scenarios()[0].read_text())
 
 
-def test_twelve_builtin_scenarios_load():
+def test_the_builtin_scenarios_load():
     names = sorted(p.stem for p in builtin_scenarios())
-    assert names == sorted(f"T{t}_{c}" for t in (1, 2, 3, 4) for c in ("arbfnn", "drsmc", "pid"))
+    tables = sorted(f"T{t}_{c}" for t in (1, 2, 3, 4) for c in ("arbfnn", "drsmc", "pid"))
+    assert names == sorted(tables + ["duffing_arbfnn", "duffing_tuned"])
     for path in builtin_scenarios():
         s = load_scenario(path)
-        assert s.table in (1, 2, 3, 4) and s.run.step_size_s == 0.001 and s.run.horizon_s == 10.0
+        assert s.run.step_size_s == 0.001 and s.run.horizon_s == 10.0
+        assert s.table in (1, 2, 3, 4) if path.stem in tables else s.fmu("plant").fmu == "Duffing"
     t2 = load_scenario("T2_arbfnn")
     assert isinstance(t2.reference.signal, Sine) and isinstance(t2.disturbances[0].signal, Step)
     assert t2.disturbances[0].signal.time_s == 5.0

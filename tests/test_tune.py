@@ -1,0 +1,138 @@
+"""`hosmc tune`: search spaces, trial 0 = the scenario's own gains, reproducible with a seed whatever the
+workers, failed trials recorded and never the best, best.toml runnable; the TOML writer round-trips."""
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from hosmc.errors import ScenarioError
+from hosmc.fmu_src.parameters import LAW_ARBFNN, LAW_ESO_STA, LAW_PID, surface_coefficients
+from hosmc.scenario import BUILTIN_DIR, load_scenario
+from hosmc.toml_writer import dumps
+from hosmc.tune import _best, _status, equivalent_pole, law_space, setup, tune
+
+
+def test_every_law_has_a_log_space_and_the_surface_is_one_pole():
+    for law in range(1, 7):
+        space = law_space(law, 2)
+        assert space and all(0 < lo < hi for lo, hi in space.values())
+    assert "surface_pole" in law_space(LAW_ARBFNN, 3) and {"k_1", "k_2", "k_3"} <= set(law_space(LAW_ARBFNN, 3))
+    assert "surface_pole" not in law_space(LAW_PID, 2) and "eso_bandwidth" in law_space(LAW_ESO_STA, 1)
+
+
+def test_the_equivalent_pole_reproduces_a_pole_placed_surface():
+    for n in (1, 2, 3):
+        lambdas, lambda_i = surface_coefficients({"surface_pole": 2.5}, n)
+        values = {"lambda_I": lambda_i, **{f"lambda_{i}": v for i, v in enumerate(lambdas)}}
+        assert equivalent_pole(values, n) == pytest.approx(2.5)
+
+
+def test_the_space_holds_the_scenarios_own_values(tmp_path):
+    text = (BUILTIN_DIR / "T1_arbfnn.toml").read_text().replace("k_1 = 100.0", "k_1 = 9000.0")
+    (tmp_path / "s.toml").write_text(text)
+    plan = setup(tmp_path / "s.toml")
+    assert plan.own["k_1"] == 9000.0 and plan.space["k_1"][1] == 9000.0
+    assert plan.own["surface_pole"] == pytest.approx(1.0)  # lambda_I = 1 = p^2
+
+
+def test_params_picks_parameters_and_refuses_others_by_name():
+    plan = setup("T1_arbfnn", ["k_2", "gamma_g"])
+    assert list(plan.space) == ["k_2", "gamma_g"] and plan.space["gamma_g"] == pytest.approx((0.075, 7.5))
+    for bad in (["law"], ["no_such"], ["rbf_width"]):
+        with pytest.raises(ScenarioError) as err:
+            setup("T1_arbfnn", bad)
+        assert err.value.key == "--params" and bad[0] in str(err.value)
+
+
+def test_only_an_ok_trial_within_the_budget_can_be_the_best():
+    rows = [{"status": "ok", "fell": False, "IAE": 0.3, "tv_u_per_s": 5.0},
+            {"status": "ok", "fell": False, "IAE": 0.1, "tv_u_per_s": 9.0},
+            {"status": "ok", "fell": True, "IAE": 0.01, "tv_u_per_s": 1.0},
+            {"status": "failed", "fell": False, "IAE": math.nan, "tv_u_per_s": math.nan},
+            {"status": "ok", "fell": False, "IAE": math.nan, "tv_u_per_s": 1.0}]
+    assert [_status(r, "IAE", 8.0) for r in rows] == ["ok", "over_budget", "fell", "failed", "failed"]
+    table = [{"trial": i, "status": _status(r, "IAE", 8.0), "objective": r["IAE"]} for i, r in enumerate(rows)]
+    assert _best(table)["trial"] == 0
+
+
+def test_the_toml_writer_round_trips_every_builtin_scenario():
+    for path in sorted(BUILTIN_DIR.glob("*.toml")):
+        data = tomllib.loads(path.read_text())
+        assert tomllib.loads(dumps(data, "a header\nof two lines")) == data
+    odd = {"a b": {"x[1]": 1.5, "s": 'quote " and \\ back', "l": [1, 2.5, "z"], "t": True}, "arr": [{"k": 1}, {"k": 2}]}
+    assert tomllib.loads(dumps(odd)) == odd
+
+
+def _comparable(table: pd.DataFrame) -> pd.DataFrame:
+    return table.drop(columns=["wall_time_s"]).reset_index(drop=True)
+
+
+@pytest.mark.integration
+def test_tune_beats_the_own_gains_on_the_second_plant_reproducibly_whatever_the_workers(fmu_dir, tmp_path):
+    one = tune("duffing_arbfnn", tmp_path / "one", fmu_dir, trials=8, batch=4, workers=1, seed=3, plots=False)
+    two = tune("duffing_arbfnn", tmp_path / "two", fmu_dir, trials=8, batch=4, workers=2, seed=3, plots=False)
+    pd.testing.assert_frame_equal(_comparable(one), _comparable(two))
+    own = load_scenario("duffing_arbfnn").fmu("controller").parameters
+    assert one.loc[0, "k_1"] == own.get("k_1", 100.0) and one.loc[0, "status"] == "ok"  # trial 0: the own gains
+    best = one[one["status"] == "ok"].sort_values("objective").iloc[0]
+    assert best["trial"] != 0 and best["objective"] < 0.5 * one.loc[0, "objective"]
+    assert best["tv_u_per_s"] <= one.loc[0, "tv_u_per_s"]  # the default budget: no rougher than the start
+    written = tomllib.loads((tmp_path / "one" / "best.toml").read_text())
+    gains = written["system"]["fmus"]["controller"]["parameters"]
+    assert gains["surface_pole"] == pytest.approx(best["surface_pole"]) and gains["k_2"] == pytest.approx(best["k_2"])
+    journal = (tmp_path / "one" / "trials.jsonl").read_text().splitlines()
+    assert len(journal) == 8
+
+
+@pytest.mark.integration
+def test_failed_trials_are_recorded_with_their_error_and_never_best(fmu_dir, tmp_path):
+    """g_0 searched over [0.6, 60] while g_min = 5, g_max = 10: most trials are refused by the FMU."""
+    text = (BUILTIN_DIR / "duffing_arbfnn.toml").read_text().replace("\ng_0 = 0.8\n", "\ng_0 = 6.0\ng_min = 5.0\n")
+    (tmp_path / "s.toml").write_text(text)
+    table = tune(tmp_path / "s.toml", tmp_path / "out", fmu_dir, trials=8, batch=4, workers=2,
+                 params=["g_0"], plots=False)
+    failed = table[table["status"] == "failed"]
+    assert len(failed) >= 1 and failed["error"].str.contains("g_0").all()
+    assert (table.loc[table["status"] == "ok", "g_0"].between(5.0, 10.0)).all()
+    recorded = pd.read_csv(tmp_path / "out" / "trials.csv")
+    assert len(recorded) == 8 and set(recorded["status"]) == set(table["status"])
+
+
+@pytest.mark.integration
+def test_the_cli_writes_every_file_and_best_toml_runs(fmu_dir, tmp_path):
+    out = tmp_path / "t"
+    done = subprocess.run([sys.executable, "-m", "hosmc", "tune", "duffing_arbfnn", "--out", str(out), "--trials",
+                           "4", "--batch", "2", "--fmu-dir", str(fmu_dir), "--no-progress"],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "start (trial 0)" in done.stdout and "best (trial" in done.stdout
+    for name in ("trials.csv", "best.toml", "convergence.png", "response.png"):
+        assert (out / name).stat().st_size > 0
+    run = subprocess.run([sys.executable, "-m", "hosmc", "run", str(out / "best.toml"), "--out", str(tmp_path / "r"),
+                          "--fmu-dir", str(fmu_dir)], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+
+
+def test_bad_options_are_refused_by_name(fmu_dir, tmp_path):
+    for kwargs, key in (({"objective": "RMS"}, "--objective"), ({"trials": 0}, "--trials"),
+                        ({"budget_tv": -1.0}, "--budget-tv")):
+        with pytest.raises(ScenarioError) as err:
+            tune("duffing_arbfnn", tmp_path, fmu_dir, **kwargs)
+        assert err.value.key == key
+    with pytest.raises(ScenarioError) as err:
+        setup(BUILTIN_DIR.parent / "no_such.toml")
+    assert "no_such" in str(err.value)
+
+
+def test_a_scenario_without_the_controller_is_refused(tmp_path):
+    (tmp_path / "p.toml").write_text('[system.fmus.plant]\nfmu = "Duffing"\n[metrics]\noutput = "plant.x"\n'
+                                     'control = "plant.v"\n')
+    with pytest.raises(ScenarioError) as err:
+        setup(Path(tmp_path / "p.toml"))
+    assert "ArbfnnHosmc" in str(err.value)
