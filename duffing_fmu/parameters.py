@@ -1,7 +1,7 @@
 """The Duffing plant's parameters: one table that drives the FMU interface, its model description and validation."""
 from __future__ import annotations
 
-from ..fmu_common.parameters import ParamSpec, check_values
+from ..fmu_common.parameters import ParamSpec
 
 _P = ParamSpec
 PARAMETERS = [

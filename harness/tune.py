@@ -28,7 +28,7 @@ from .builtins import CONTROLLER
 from .errors import ScenarioError
 from .fmu_src.parameters import (LAW_ARBFNN, LAW_DROSMC, LAW_ESO_STA, LAW_PID, LAW_QC, LAW_STA, default_values,
                                  parameter_specs)
-from .progress import bar, say
+from .progress import bar
 from .results import write_csv_atomically
 from .scenario import Scenario, load_scenario, read_toml, resolve_scenario_path
 from .scoring import METRIC_NAMES
