@@ -13,12 +13,11 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from ..fmu_common.parameters import ParameterProblem, ParamSpec, check_values
+from .laws import registry
+from .laws.registry import LAW_ARBFNN, LAW_DROSMC, LAW_ESO_STA, LAW_PID, LAW_QC, LAW_STA  # noqa: F401
 
 R_MAX = 4  # highest sliding order the FMU exposes gains for (alpha_0..alpha_{R_MAX-2}, k_1..k_{R_MAX})
 
-LAW_ARBFNN, LAW_DROSMC, LAW_PID, LAW_STA, LAW_QC, LAW_ESO_STA = 1, 2, 3, 4, 5, 6
-LAW_NAMES = {LAW_ARBFNN: "ARBFNN-CROSMC", LAW_DROSMC: "DROSMC", LAW_PID: "PID", LAW_STA: "STA",
-             LAW_QC: "QC-HOSM", LAW_ESO_STA: "ESO-STA"}
 NOMINAL_CONSTANT, NOMINAL_CARTPOLE = 0, 1
 SURFACE_PAPER, SURFACE_ZETA = 0, 1
 LEAKAGE_NONE, LEAKAGE_SIGMA, LEAKAGE_E = 0, 1, 2
@@ -30,9 +29,8 @@ def parameter_specs(n: int) -> list[ParamSpec]:
         raise ValueError(f"system order n must be at least 1, got {n}")
     P = ParamSpec
     specs = [
-        P("law", LAW_ARBFNN, "Control law: 1 = ARBFNN-CROSMC (eqs. 21-24, 31), 2 = DROSMC (eq. 18), 3 = PID, "
-          "4 = super-twisting (STA), 5 = Levant's quasi-continuous HOSM on e (n <= 3), 6 = ESO + super-twisting",
-          kind="integer", min=1, max=6, tunable=False),
+        P("law", LAW_ARBFNN, registry.description(), kind="integer", min=min(registry.BY_NUMBER),
+          max=max(registry.BY_NUMBER), tunable=False),
         P("r", 2, f"Sliding order r of the surface filter (eq. 4), 1..{R_MAX}", kind="integer", min=1, max=R_MAX,
           tunable=False),
         P("surface_variant", SURFACE_PAPER,

@@ -13,7 +13,7 @@ from typing import Iterable, Mapping
 import pandas as pd
 
 from .errors import ScenarioError
-from .scenario import Scenario, load_scenario
+from .scenario import Scenario, load_scenario, with_parameter
 
 
 def default_fmu_dir() -> Path:
@@ -36,7 +36,7 @@ def with_changes(scenario: Scenario, parameters: Mapping[str, float] | None = No
         if inst not in fmus or not name:
             raise ScenarioError(scenario.path, qualified, f"names no parameter of an instance (have "
                                                           f"{', '.join(fmus)}): use instance.parameter")
-        fmus[inst] = replace(fmus[inst], parameters={**fmus[inst].parameters, name: value})
+        fmus[inst] = with_parameter(fmus[inst], name, value, scenario.path, qualified)
     run = scenario.run
     if step_size is not None:
         run = replace(run, step_size_s=float(step_size))

@@ -175,7 +175,7 @@ def _cmd_run(args) -> int:
 
 
 def _settings(items: list[str] | None) -> dict:
-    """--set instance.parameter=value, the value read as TOML (2, 2.5, true)."""
+    """--set instance.parameter=value, the value read as TOML (2, 2.5, true), else as a name (law=PID)."""
     import tomllib
 
     settings = {}
@@ -184,10 +184,10 @@ def _settings(items: list[str] | None) -> dict:
         try:
             value = tomllib.loads(f"v = {text}")["v"] if sep and name else None
         except tomllib.TOMLDecodeError:
-            value = None
+            value = text.strip() if sep and name and text.strip().replace("-", "").isalnum() else None
         if value is None or isinstance(value, (dict, list)):
-            raise ScenarioError("(command line)", f"--set {item}", "must be instance.parameter=VALUE with a number "
-                                                                   "or true/false as VALUE")
+            raise ScenarioError("(command line)", f"--set {item}", "must be instance.parameter=VALUE with a number, "
+                                                                   "true/false or a law's name as VALUE")
         settings[name.strip()] = value
     return settings
 
@@ -322,7 +322,7 @@ def _cmd_metrics(args) -> int:
 
 def _cmd_list(args) -> int:
     """What is built in: scenarios, sweeps, FMUs, and the controller's laws by number and name."""
-    from .fmu_src.parameters import LAW_NAMES
+    from .fmu_src.laws import LAWS
     from .builtins import BUILTIN_FMUS
     from .scenario import builtin_scenarios, read_toml
     from .sweep import BUILTIN_SWEEPS
@@ -337,8 +337,8 @@ def _cmd_list(args) -> int:
     for name, fmu in BUILTIN_FMUS.items():
         print(f"  {name:<12} {fmu.summary}")
     print("laws (controller parameter law):")
-    for number, name in LAW_NAMES.items():
-        print(f"  {number} = {name}")
+    for law in LAWS:
+        print(f"  {law.number} = {law.name:<14} {law.summary}")
     return 0
 
 
@@ -457,6 +457,7 @@ def make_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     try:  # Ctrl-C at any point, imports included: one line and 130, never a traceback
+        from .errors import BuildError
         from .scoring import ResultFileError
 
         args = make_parser().parse_args(argv)
@@ -465,7 +466,7 @@ def main(argv: list[str] | None = None) -> int:
         except (ScenarioError, ResultFileError) as err:
             print(f"error: {err}", file=sys.stderr)
             return 2
-        except (KeyError, ValueError, FileNotFoundError) as err:
+        except (BuildError, FileNotFoundError) as err:  # user-facing failures; anything else is a bug: a traceback
             print(f"error: {err.args[0] if err.args else err}", file=sys.stderr)
             return 2
     except KeyboardInterrupt:

@@ -26,10 +26,10 @@ from .sweep import run_settings
 
 # the new laws' gains (this project's tuning on T1, kept for every table)
 NEW_LAWS = {
-    "STA": {"controller.law": 4, "controller.r": 1, "controller.lambda_0": 5.0, "controller.lambda_I": 0.0,
+    "STA": {"controller.law": "STA", "controller.r": 1, "controller.lambda_0": 5.0, "controller.lambda_I": 0.0,
             "controller.k_1": 15.0, "controller.sta_beta": 300.0},
-    "QC-HOSM": {"controller.law": 5, "controller.qc_alpha": 150.0},
-    "ESO-STA": {"controller.law": 6, "controller.r": 1, "controller.lambda_0": 5.0, "controller.lambda_I": 0.0,
+    "QC-HOSM": {"controller.law": "QC-HOSM", "controller.qc_alpha": 150.0},
+    "ESO-STA": {"controller.law": "ESO-STA", "controller.r": 1, "controller.lambda_0": 5.0, "controller.lambda_I": 0.0,
                 "controller.k_1": 5.0, "controller.sta_beta": 20.0, "controller.eso_bandwidth": 100.0},
 }
 PAPER_LAWS = {"PID": "pid", "DrSMC": "drsmc", "ARBFNN-CrSMC": "arbfnn"}

@@ -17,3 +17,7 @@ class SimulationError(RuntimeError):
         text = f"{instance}: {function} returned {status} at t = {time_s:.6g} s"
         super().__init__(text + (f": {detail}" if detail else ""))
         self.instance, self.function, self.status, self.time_s, self.detail = instance, function, status, time_s, detail
+
+
+class BuildError(RuntimeError):
+    """An FMU could not be built (no C compiler, no Python headers, a slave that does not load)."""

@@ -33,6 +33,7 @@ import fmpy
 from pythonfmu import FmuBuilder
 
 from .builtins import BUILTIN_FMUS, CONTROLLER as CONTROLLER_NAME, PLANTS
+from .errors import BuildError  # noqa: F401 (raised here; importers take it from either place)
 
 PLANT_NAME = "CartPole"  # the benchmark's plant
 
@@ -51,10 +52,6 @@ _OPTIONS = dict(needsExecutionTool=False, canHandleVariableCommunicationStepSize
                 canGetAndSetFMUstate=True, canSerializeFMUstate=True)
 
 
-class BuildError(RuntimeError):
-    """An FMU could not be built (no C compiler, no Python headers, a slave that does not load)."""
-
-
 def _folder(package: str) -> Path:
     return Path(importlib.import_module(package).__file__).resolve().parent
 
@@ -67,7 +64,7 @@ def binary_sources() -> list[Path]:
 def build_controller(out_dir: Path, n: int = 2) -> Path:
     """DIR/ArbfnnHosmc.fmu for system order n (n fixes the number of x and yd ports)."""
     if n < 1:
-        raise ValueError(f"--n must be at least 1, got {n}")
+        raise BuildError(f"the system order n must be at least 1, got {n}")
     return build_package(*_SOURCES[CONTROLLER_NAME], Path(out_dir) / f"{CONTROLLER_NAME}.fmu", {"n": n})
 
 
@@ -83,12 +80,21 @@ def build_all(out_dir: Path, n: int = 2) -> tuple[Path, ...]:
     return (build_controller(out_dir, n), *(build_plant(out_dir, name) for name in PLANTS))
 
 
-def _digest(package: str, class_name: str, build_args: dict, binding: bool) -> tuple[list[Path], str]:
-    """The sources an FMU ships and a digest of everything that makes it (sources, binary, arguments)."""
-    sources = sorted(_folder(package).glob("*.py")) + sorted(_folder(COMMON).glob("*.py"))
+def _python_sources(package: str, into: str) -> list[tuple[str, Path]]:
+    """(place inside the FMU's parent package, file) of every Python file of a package, subpackages included."""
+    root = _folder(package)
+    return [(f"{into}/{f.relative_to(root).as_posix()}", f) for f in sorted(root.rglob("*.py"))
+            if "__pycache__" not in f.parts]
+
+
+def _digest(package: str, class_name: str, build_args: dict, binding: bool) -> tuple[list[tuple[str, Path]], str]:
+    """The sources an FMU ships (place, file) and a digest of everything that makes it (sources, binary,
+    arguments)."""
+    sources = _python_sources(package, package.rsplit(".", 1)[-1]) + _python_sources(COMMON, "fmu_common")
     identity = (class_name, sorted(build_args.items()), binding, sys.executable, sys.version_info[:2])
     digest = hashlib.sha256(repr(identity).encode()
-                            + b"".join(f.name.encode() + f.read_bytes() for f in sources + binary_sources()))
+                            + b"".join(place.encode() + f.read_bytes() for place, f in sources)
+                            + b"".join(f.name.encode() + f.read_bytes() for f in binary_sources()))
     return sources, digest.hexdigest()[:10]
 
 
@@ -161,9 +167,9 @@ def build_package(package: str, slave_module: str, class_name: str, dest: Path, 
         (stage / parent / own_package).mkdir()
         (stage / parent / "__init__.py").write_text(
             f'"""The Python of the {identifier} FMU (hosmc build {digest})."""\n')
-        for f in sources:
-            into = "fmu_common" if f.parent == _folder(COMMON) else own_package
-            shutil.copy2(f, stage / parent / into / f.name)
+        for place, f in sources:
+            (stage / parent / place).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(f, stage / parent / place)
         (stage / f"{entry}.py").write_text(_ENTRY.format(identifier=identifier, parent=parent, package=own_package,
                                                          module=slave_module, cls=class_name, args=build_args))
         built = Path(tmp) / f"{identifier}.fmu"

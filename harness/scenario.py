@@ -9,12 +9,13 @@ from __future__ import annotations
 import csv
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from .builtins import BUILTIN_FMUS
+from .builtins import BUILTIN_FMUS, CONTROLLER
 from .errors import ScenarioError
+from .fmu_src.laws.registry import law_number
 from .fmu_common.signals import Constant, Pulse, Ramp, Sine, Step, Table
 
 BUILTIN_DIR = Path(__file__).resolve().parent / "scenarios"
@@ -241,6 +242,27 @@ def resolve_scenario_path(path: str | Path) -> Path:
     return p
 
 
+def is_controller(fmu: str) -> bool:
+    """Whether an FMU spec names the hosmc controller (built in, or a build of it on disk)."""
+    return fmu == CONTROLLER or Path(fmu).name == f"{CONTROLLER}.fmu"
+
+
+def parameter_value(fmu: str, name: str, value: Any, file: str, key: str) -> Any:
+    """A scenario's value of an FMU parameter as the FMU takes it: the controller's `law` may be given by its
+    name (law = "PID"); an unknown name is refused naming the key and the laws."""
+    if name == "law" and isinstance(value, str) and is_controller(fmu):
+        try:
+            return law_number(value)
+        except ValueError as err:
+            raise ScenarioError(file, key, str(err)) from None
+    return value
+
+
+def with_parameter(spec: FmuSpec, name: str, value: Any, file: str, key: str) -> FmuSpec:
+    """The FMU spec with one parameter value replaced (a law by name made its number)."""
+    return replace(spec, parameters={**spec.parameters, name: parameter_value(spec.fmu, name, value, file, key)})
+
+
 def builtin_scenarios() -> list[Path]:
     return sorted(BUILTIN_DIR.glob("*.toml"))
 
@@ -284,6 +306,7 @@ def parse_scenario(data: dict, file: str, base: Path) -> Scenario:
             raise ScenarioError(file, sec.key("n"), "only the built-in ArbfnnHosmc controller takes n")
         params = sec.take("parameters", dict, {})
         for pname, pvalue in params.items():
+            pvalue = params[pname] = parameter_value(fmu, pname, pvalue, file, f"{sec.key('parameters')}.{pname}")
             if isinstance(pvalue, (dict, list)) or isinstance(pvalue, str):
                 raise ScenarioError(file, f"{sec.key('parameters')}.{pname}", f"must be a number or a boolean, "
                                                                               f"got {pvalue!r}")

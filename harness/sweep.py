@@ -44,7 +44,7 @@ import pandas as pd
 
 from .errors import ScenarioError
 from .scoring import METRIC_NAMES, compute_metrics
-from .scenario import Noise, Scenario, load_scenario, read_toml, resolve_scenario_path
+from .scenario import Noise, Scenario, load_scenario, read_toml, resolve_scenario_path, with_parameter
 from .fmu_common.signals import Step
 from .progress import bar
 from .results import strict
@@ -151,7 +151,7 @@ def apply(settings: dict, base_dir: Path) -> Scenario:
             inst, _, param = key.partition(".")
             if inst not in fmus:
                 raise ScenarioError(scenario.path, key, f"no instance {inst!r} in the scenario")
-            fmus[inst] = replace(fmus[inst], parameters={**fmus[inst].parameters, param: value})
+            fmus[inst] = with_parameter(fmus[inst], param, value, scenario.path, key)
     steps = run.horizon_s / run.step_size_s
     if abs(steps - round(steps)) > 1e-6:
         raise ScenarioError(scenario.path, "run.step_size_s", f"{run.horizon_s} s is not a whole number of "

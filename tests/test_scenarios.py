@@ -93,12 +93,13 @@ def test_csv_and_table_signals(tmp_path):
         parse_scenario(data, str(tmp_path / "s.toml"), tmp_path)
 
 
-def test_fmu_readmes_list_every_variable(controller_fmu, plant_fmu):
+def test_fmu_readmes_list_every_variable(controller_fmu, plant_fmu, fmu_dir):
     from fmpy import read_model_description
 
     from tests.conftest import ROOT
 
-    for fmu, readme in ((controller_fmu, "fmu_src/README.md"), (plant_fmu, "plant_fmu/README.md")):
+    for fmu, readme in ((controller_fmu, "fmu_src/README.md"), (plant_fmu, "plant_fmu/README.md"),
+                        (fmu_dir / "Duffing.fmu", "duffing_fmu/README.md")):
         text = (ROOT / readme).read_text()
         for v in read_model_description(str(fmu)).modelVariables:
             assert f"| `{v.name}` |" in text, f"{readme} lacks {v.name}"

@@ -1,0 +1,39 @@
+"""The controller's laws, one module each, behind one registry (registry.py) and one base (base.py).
+
+Names are exported lazily: the parameter table reads the registry while the laws import the parameter
+table, so importing this package must not import the laws themselves.
+"""
+from __future__ import annotations
+
+from typing import Mapping
+
+from .registry import LAWS, law_class, law_number
+
+__all__ = ["LAWS", "law_number", "make_controller", "Controller", "ControllerError", "ControlOutput",
+           "ArbfnnController", "DrosmcController", "PidController", "StaController", "QuasiContinuousController",
+           "EsoStaController"]
+_BASE = ("Controller", "ControllerError", "ControlOutput", "Command")
+
+
+def make_controller(n: int, values: Mapping[str, float] | None = None):
+    """The controller that the parameter `law` chooses, with every other parameter at its default."""
+    from ..parameters import default_values
+    from .base import ControllerError
+
+    law = (values or {}).get("law", default_values(n)["law"])
+    try:
+        number = law_number(int(law) if isinstance(law, float) and law == int(law) else law)
+    except ValueError as err:
+        raise ControllerError("law", law, str(err)) from None
+    return law_class(number)(n, {**(values or {}), "law": number})
+
+
+def __getattr__(name: str):
+    if name in _BASE:
+        from . import base
+
+        return getattr(base, name)
+    for law in LAWS:
+        if law.cls == name:
+            return law_class(law.number)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
