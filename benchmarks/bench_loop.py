@@ -9,7 +9,7 @@ exported SSP in libcosim (Jacobi), and bare pairs of trivial FMUs in our master:
 (every call through the binary's Python adapter) and a HosmcSlave (through the binary's direct binding: our
 floor). The ablation rows undo one speed-up each, on the every-output run: the compiled per-step calls
 (HOSMC_NATIVE_CALLS=0: ctypes), the binary's direct binding (both FMUs built with binding=False, the
-HOSMC_NO_BINDING build: every call through the adapter), the frozen heap (FREEZE_GC off), and all three.
+HOSMC_NO_BINDING build: every call through the adapter), the frozen heap (the Execution's freeze_gc=False), and all three.
 """
 from __future__ import annotations
 
@@ -21,28 +21,25 @@ from dataclasses import replace
 from pathlib import Path
 
 from hosmc.algorithms import GaussSeidel
-from hosmc import execution
 from hosmc.fmu_build import CONTROLLER_NAME, PLANT_NAME, build_package
 from hosmc.execution import Connection, Execution
 from hosmc.inprocess import run_inprocess
 from hosmc.observers import Recorder
-from hosmc.runner import extracted, run_scenario
+from hosmc.runner import extracted, prepare_run, run_prepared, run_scenario
 from hosmc.scenario import load_scenario
 from hosmc.slave import Slave
 
 from .common import build_fmus, table
 
 
-def undone(run, env: dict[str, str] | None = None, freeze_gc: bool = True):
-    """`run` with speed-ups switched off: environment switches read at each instantiation, the GC freeze."""
+def undone(run, env: dict[str, str] | None = None):
+    """`run` with speed-ups switched off by environment switches (read at each instantiation)."""
     def variant():
         saved = {k: os.environ.get(k) for k in env or {}}
         os.environ.update(env or {})
-        execution.FREEZE_GC = freeze_gc
         try:
             run()
         finally:
-            execution.FREEZE_GC = True
             for key, value in saved.items():
                 if value is None:
                     del os.environ[key]
@@ -51,10 +48,17 @@ def undone(run, env: dict[str, str] | None = None, freeze_gc: bool = True):
     return variant
 
 
+def thawed(scenario, fmu_dir: Path) -> None:
+    """The scenario run with the heap left unfrozen (the Execution's freeze_gc=False)."""
+    prepared = prepare_run(scenario, fmu_dir)
+    prepared.execution.freeze_gc = False
+    run_prepared(prepared)
+
+
 def trivial_pair(fmu: Path, horizon_s: float, h: float) -> None:
     slaves = [Slave(name, fmu, extracted(fmu)) for name in ("a", "b")]
     ex = Execution(slaves, [Connection("a.out", "b.u_in"), Connection("b.out", "a.u_in")], GaussSeidel(), h)
-    ex.add_observer(Recorder())
+    ex.add_recorder(Recorder())
     ex.run(horizon_s)
 
 
@@ -89,9 +93,8 @@ def main() -> None:
     variants.update({
         "  ablation: ctypes calls": undone(full, {"HOSMC_NATIVE_CALLS": "0"}),
         "  ablation: no direct binding": lambda: run_scenario(no_binding, fmu_dir),
-        "  ablation: heap not frozen": undone(full, freeze_gc=False),
-        "  ablation: all three undone": undone(lambda: run_scenario(no_binding, fmu_dir), {"HOSMC_NATIVE_CALLS": "0"},
-                                               False),
+        "  ablation: heap not frozen": lambda: thawed(scenario, fmu_dir),
+        "  ablation: all three undone": undone(lambda: thawed(no_binding, fmu_dir), {"HOSMC_NATIVE_CALLS": "0"}),
     })
     try:
         from hosmc.cosim_engine import run_libcosim

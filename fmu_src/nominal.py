@@ -5,7 +5,7 @@ import math
 from dataclasses import dataclass
 from typing import Mapping, Sequence
 
-from .parameters import NOMINAL_CARTPOLE
+NOMINAL_CONSTANT, NOMINAL_CARTPOLE = 0, 1  # the values of the parameter nominal_model
 
 
 @dataclass(frozen=True)
@@ -27,7 +27,9 @@ class ConstantGainModel:
 
 @dataclass(frozen=True)
 class CartPoleModel:
-    """The cart-pole reduced to the pole angle (theta = 0 upright): theta'' = f(theta, theta') + g(theta) F."""
+    """The cart-pole reduced to the pole angle (theta = 0 upright): theta'' = f(theta, theta') + g(theta) F.
+    The defaults are the benchmark's nominal plant (docs/plant-and-scenarios.md); the FMU's nom_* parameters
+    take their defaults from here."""
 
     cart_mass_kg: float = 1.0
     pole_mass_kg: float = 0.1
@@ -55,8 +57,8 @@ class CartPoleModel:
 
 
 def nominal_model_from_values(values: Mapping[str, float]) -> ConstantGainModel | CartPoleModel:
-    """The nominal model the FMU parameters choose (defaults where a value is missing)."""
-    if int(values.get("nominal_model", NOMINAL_CARTPOLE)) == NOMINAL_CARTPOLE:
-        return CartPoleModel(values.get("nom_cart_mass_kg", 1.0), values.get("nom_pole_mass_kg", 0.1),
-                             values.get("nom_half_length_m", 0.5), values.get("nom_gravity_m_s2", 9.8))
-    return ConstantGainModel(values.get("g_0", 1.463))
+    """The nominal model a complete set of controller parameter values chooses."""
+    if int(values["nominal_model"]) == NOMINAL_CARTPOLE:
+        return CartPoleModel(values["nom_cart_mass_kg"], values["nom_pole_mass_kg"], values["nom_half_length_m"],
+                             values["nom_gravity_m_s2"])
+    return ConstantGainModel(values["g_0"])

@@ -14,11 +14,11 @@ import numpy as np
 
 from ..fmu_common.parameters import ParameterProblem, ParamSpec, check_values
 from .laws import registry
+from .nominal import NOMINAL_CARTPOLE, NOMINAL_CONSTANT, CartPoleModel, nominal_model_from_values
 from .laws.registry import LAW_ARBFNN, LAW_DROSMC, LAW_ESO_STA, LAW_PID, LAW_QC, LAW_STA  # noqa: F401
 
 R_MAX = 4  # highest sliding order the FMU exposes gains for (alpha_0..alpha_{R_MAX-2}, k_1..k_{R_MAX})
 
-NOMINAL_CONSTANT, NOMINAL_CARTPOLE = 0, 1
 SURFACE_PAPER, SURFACE_ZETA = 0, 1
 LEAKAGE_NONE, LEAKAGE_SIGMA, LEAKAGE_E = 0, 1, 2
 
@@ -83,13 +83,14 @@ def parameter_specs(n: int) -> list[ParamSpec]:
           "0 = constant gain (f_n = 0, g_n = g_0), 1 = cart-pole of docs/plant-and-scenarios.md (needs n = 2)",
           kind="integer", min=0, max=1, tunable=False),
         P("g_0", 1.463, "Constant nominal input gain g_n (used when nominal_model = 0)", min=0.0, min_exclusive=True),
-        P("nom_cart_mass_kg", 1.0, "Nominal cart mass m_c of the cart-pole model", unit="kg", min=0.0,
-          min_exclusive=True),
-        P("nom_pole_mass_kg", 0.1, "Nominal pole mass m of the cart-pole model", unit="kg", min=0.0,
-          min_exclusive=True),
-        P("nom_half_length_m", 0.5, "Nominal pole half-length l of the cart-pole model", unit="m", min=0.0,
-          min_exclusive=True),
-        P("nom_gravity_m_s2", 9.8, "Nominal gravity g0 of the cart-pole model", unit="m/s2", min=0.0),
+        P("nom_cart_mass_kg", CartPoleModel.cart_mass_kg, "Nominal cart mass m_c of the cart-pole model", unit="kg",
+          min=0.0, min_exclusive=True),
+        P("nom_pole_mass_kg", CartPoleModel.pole_mass_kg, "Nominal pole mass m of the cart-pole model", unit="kg",
+          min=0.0, min_exclusive=True),
+        P("nom_half_length_m", CartPoleModel.half_length_m, "Nominal pole half-length l of the cart-pole model",
+          unit="m", min=0.0, min_exclusive=True),
+        P("nom_gravity_m_s2", CartPoleModel.gravity_m_s2, "Nominal gravity g0 of the cart-pole model", unit="m/s2",
+          min=0.0),
         P("g_min", 0.3, "Lower bound kept on g_hat (ARBFNN) and on the nominal g_n (DROSMC)", min=0.0,
           min_exclusive=True),
         P("g_max", 10.0, "Upper bound kept on g_hat and on g_n", min=0.0, min_exclusive=True),
@@ -127,9 +128,7 @@ def validate(values: Mapping[str, float], n: int) -> list[ParameterProblem]:
         problems.append(ParameterProblem("nominal_model", get("nominal_model"),
                                          f"the cart-pole model needs n = 2, this FMU has n = {n}"))
     if get("nominal_model") == NOMINAL_CARTPOLE and n == 2:
-        from .nominal import nominal_model_from_values  # the prior g_0 follows from the masses and length
-
-        g_prior = nominal_model_from_values(values).g0_prior
+        g_prior = nominal_model_from_values({**{s.name: s.default for s in specs.values()}, **values}).g0_prior
         if not get("g_min") <= g_prior <= get("g_max"):
             problems.append(ParameterProblem("g_min", get("g_min"), f"the nominal g_n(0) = {g_prior:.4g} must lie "
                                              f"within [g_min, g_max] = [{get('g_min')!r}, {get('g_max')!r}]"))

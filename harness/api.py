@@ -13,6 +13,7 @@ from typing import Iterable, Mapping
 import pandas as pd
 
 from .errors import ScenarioError
+from .execution import whole_steps
 from .scenario import Scenario, load_scenario, with_parameter
 
 
@@ -44,8 +45,7 @@ def with_changes(scenario: Scenario, parameters: Mapping[str, float] | None = No
         run = replace(run, horizon_s=float(stop_time) - run.start_time_s)
     if record is not None:
         run = replace(run, record=tuple(record))
-    steps = run.horizon_s / run.step_size_s
-    if not run.horizon_s > 0 or abs(steps - round(steps)) > 1e-6:
+    if not run.horizon_s > 0 or whole_steps(run.horizon_s, run.step_size_s) is None:
         raise ScenarioError(scenario.path, "run.horizon_s", f"{run.horizon_s!r} s is not a positive whole number "
                                                             f"of steps of {run.step_size_s!r} s")
     return replace(scenario, fmus=tuple(fmus[f.name] for f in scenario.fmus), run=run)

@@ -356,7 +356,8 @@ def make_parser() -> argparse.ArgumentParser:
                        epilog="example:\n  hosmc list")
     p.set_defaults(func=_cmd_list)
 
-    p = sub.add_parser("build", help="build ArbfnnHosmc.fmu and the plant FMUs (CartPole.fmu, Duffing.fmu)", formatter_class=formatter,
+    p = sub.add_parser("build", help="build ArbfnnHosmc.fmu and the plant FMUs (CartPole.fmu, Duffing.fmu)",
+                       formatter_class=formatter,
                        epilog="example:\n  hosmc build --out fmus --n 2")
     p.add_argument("--out", required=True, help="folder to write the FMUs to")
     p.add_argument("--n", type=int, default=2, help="system order of the controller FMU (default 2)")
@@ -419,7 +420,8 @@ def make_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser("tune", help="tune a scenario's controller gains (optuna on Dask) within a TV(u)/s budget",
-                       formatter_class=formatter, epilog="example:\n  hosmc tune duffing_arbfnn --out tuned --trials 40 --workers 2")
+                       formatter_class=formatter,
+                       epilog="example:\n  hosmc tune duffing_arbfnn --out tuned --trials 40 --workers 2")
     p.add_argument("scenario", help="a scenario .toml file, or a built-in one by name")
     p.add_argument("--out", required=True, help="folder for trials.csv, best.toml, convergence.png, response.png")
     p.add_argument("--trials", type=int, default=40, help="trials, the scenario's own gains first (default 40)")

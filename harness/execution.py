@@ -22,16 +22,23 @@ import pandas as pd
 
 from .errors import SimulationError
 
-FREEZE_GC = True  # freeze the heap during a run (frozen_heap); a switch for the benchmarks' ablation only
+def whole_steps(horizon_s: float, step_size_s: float) -> int | None:
+    """The number of steps of step_size_s in horizon_s, or None when it is not a positive whole number (to
+    1e-9 of the horizon): the one rule the scenario, the sweeps, the API and the Execution apply."""
+    steps = round(horizon_s / step_size_s)
+    if steps < 1 or abs(steps * step_size_s - horizon_s) > 1e-9 * max(1.0, abs(horizon_s)):
+        return None
+    return steps
 
 
 @contextmanager
-def frozen_heap():
+def frozen_heap(enabled: bool = True):
     """The heap as it is, frozen for the block (gc.freeze): the cyclic collector then scans only what the
     block allocates, not the whole heap again and again as results grow. Measured: a sixth of a 10 s run's
     wall time in the benchmark's process, which has libcosim and pandas loaded (README, "Where the speed
-    comes from"), and fewer pauses for a real-time rig. A caller's own freeze is left alone."""
-    frozen = FREEZE_GC and gc.get_freeze_count() == 0
+    comes from"), and fewer pauses for a real-time rig. A caller's own freeze is left alone; `enabled=False`
+    is the benchmarks' ablation."""
+    frozen = enabled and gc.get_freeze_count() == 0
     if frozen:
         gc.freeze()
     try:
@@ -93,10 +100,12 @@ class RunResult:
 class Execution:
     def __init__(self, slaves: Sequence, connections: Sequence[Connection], algorithm, step_size_s: float,
                  start_time_s: float = 0.0, decimation: dict[str, int] | None = None, name: str = "run",
-                 record: Sequence[str] | None = None):
+                 record: Sequence[str] | None = None, freeze_gc: bool = True):
         if not step_size_s > 0:
             raise ValueError(f"step_size_s must be positive, got {step_size_s!r}")
         self.name = name
+        self.freeze_gc = freeze_gc  # the heap frozen during a run (frozen_heap)
+        self.recorder = None  # the observer whose rows become the RunResult's frame (add_recorder)
         self.record = None if record is None else set(record)  # outputs to read besides the connected ones
         self.slaves = list(slaves)
         self.index = {s.name: i for i, s in enumerate(self.slaves)}
@@ -129,6 +138,13 @@ class Execution:
     # --- wiring ------------------------------------------------------------------------------------
     def add_observer(self, observer) -> None:
         self.observers.append(observer)
+
+    def add_recorder(self, recorder) -> None:
+        """An observer whose `to_pandas()` rows become the RunResult's frame (one per execution)."""
+        if self.recorder is not None:
+            raise ValueError("the execution has a recorder already")
+        self.recorder = recorder
+        self.add_observer(recorder)
 
     def add_manipulator(self, manipulator) -> None:
         self.manipulators.append(manipulator)
@@ -176,7 +192,7 @@ class Execution:
                 raise KeyError(f"{c.source!r} is not an output of {slave.name!r}")
             self._drive(c.target, (si, slave.outputs.index(variable)))
         for m in self.manipulators:
-            for target in getattr(m, "targets", ()):
+            for target in m.targets:
                 self._drive(target)
 
     # --- what manipulators call ----------------------------------------------------------------------
@@ -234,15 +250,15 @@ class Execution:
             ) -> RunResult:
         """Initialise every slave with its parameters, step to stop_time_s, always close the slaves (or,
         with keep_instances, terminate them and keep them for another run)."""
-        steps = round((stop_time_s - self.start_time_s) / self.step_size_s)
-        if steps < 0 or abs(self.start_time_s + steps * self.step_size_s - stop_time_s) > 1e-9 * max(1.0, stop_time_s):
+        steps = whole_steps(stop_time_s - self.start_time_s, self.step_size_s)
+        if steps is None:
             raise ValueError(f"the horizon {stop_time_s - self.start_time_s!r} s is not a whole number of steps "
                              f"of {self.step_size_s!r} s")
         self.stop_time_s = stop_time_s
-        recorder = next((o for o in self.observers if hasattr(o, "to_pandas")), None)
+        recorder = self.recorder
         failure, stopped_at, self.steps_done = None, None, 0
         start = time.perf_counter()
-        with frozen_heap(), interrupts_at_step_boundaries() as interrupted:
+        with frozen_heap(self.freeze_gc), interrupts_at_step_boundaries() as interrupted:
             try:
                 self._begin(stop_time_s, parameters or {})
                 self._loop(steps, interrupted)
@@ -270,10 +286,9 @@ class Execution:
         self._step_h = [self.step_size_s * d for d in self.decimation]
         for si in range(len(self.slaves)):
             self.refresh(si)
-        for hook in [getattr(m, "simulation_initialized", None) for m in self.manipulators] + \
+        for hook in [m.simulation_initialized for m in self.manipulators] + \
                 [o.simulation_initialized for o in self.observers]:
-            if hook is not None:  # manipulators may keep per-run state (a seed, a one-off change)
-                hook(self, self.start_time_s)
+            hook(self, self.start_time_s)  # manipulators may keep per-run state (a seed, a one-off change)
         self.algorithm.start(self)
 
     def _loop(self, steps: int, interrupted: list) -> None:

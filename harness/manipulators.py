@@ -11,12 +11,26 @@ import numpy as np
 
 
 class Manipulator(Protocol):
-    """step_commencing at every step; an optional simulation_initialized(execution, t) at each run's start."""
+    """What the Execution asks of a manipulator: the inputs it drives (`targets`, wired once), a fresh start
+    at each run (`simulation_initialized`), and its action at every step (`step_commencing`)."""
+
+    targets: Sequence[str]
+
+    def simulation_initialized(self, execution, t: float) -> None: ...
 
     def step_commencing(self, execution, t: float) -> None: ...
 
 
-class InputSignal:
+class _Stateless:
+    """The manipulators without per-run state start each run as they are."""
+
+    targets: Sequence[str] = ()
+
+    def simulation_initialized(self, execution, t: float) -> None:
+        pass
+
+
+class InputSignal(_Stateless):
     """Adds a signal to an input (on a connected input: on top of the connected value)."""
 
     def __init__(self, target: str, signal):
@@ -44,6 +58,8 @@ class SensorNoise:
 
 class ParameterChange:
     """Sets a (tunable) parameter once, at the first step whose time reaches time_s."""
+
+    targets: Sequence[str] = ()  # drives no input
 
     def __init__(self, target: str, time_s: float, value: float):
         self.target, self.time_s, self.value = target, time_s, value

@@ -197,7 +197,7 @@ def build_execution(scenario: Scenario, paths: dict[str, Path], progress: bool =
                                 "parameter: FMI 2.0 lets only tunable parameters change during a run")
         execution.add_manipulator(ParameterChange(c.target, c.time_s, c.value))
     recorder = Recorder(signals, sink=sink)
-    execution.add_observer(recorder)
+    execution.add_recorder(recorder)
     if progress:
         execution.add_observer(ProgressDisplay(run.horizon_s))
     parameters = {spec.name: dict(spec.parameters) for spec in scenario.fmus}

@@ -13,13 +13,14 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from .algorithms import ALGORITHMS
 from .builtins import BUILTIN_FMUS, CONTROLLER
+from .execution import whole_steps
 from .errors import ScenarioError
 from .fmu_src.laws.registry import law_number
 from .fmu_common.signals import Constant, Pulse, Ramp, Sine, Step, Table
 
 BUILTIN_DIR = Path(__file__).resolve().parent / "scenarios"
-_ALGORITHMS = ("gauss-seidel", "jacobi")
 
 
 @dataclass(frozen=True)
@@ -358,14 +359,13 @@ def parse_scenario(data: dict, file: str, base: Path) -> Scenario:
             record = tuple(record)
         run = RunSpec(run_sec.take("horizon_s", float, 10.0, check=_positive),
                       run_sec.take("step_size_s", float, 0.001, check=_positive),
-                      run_sec.take("algorithm", str, "gauss-seidel", check=lambda a: None if a in _ALGORITHMS else
-                                   f"must be one of {', '.join(_ALGORITHMS)}"),
+                      run_sec.take("algorithm", str, "gauss-seidel", check=lambda a: None if a in ALGORITHMS else
+                                   f"must be one of {', '.join(ALGORITHMS)}"),
                       order, dict(decimation), run_sec.take("start_time_s", float, 0.0), record)
         run_sec.done()
         if run.order and sorted(run.order) != sorted(names):
             raise ScenarioError(file, "run.order", "must name every instance exactly once")
-        steps = run.horizon_s / run.step_size_s
-        if abs(steps - round(steps)) > 1e-6:
+        if whole_steps(run.horizon_s, run.step_size_s) is None:
             raise ScenarioError(file, "run.horizon_s", f"{run.horizon_s} s is not a whole number of steps of "
                                                        f"{run.step_size_s} s")
         t0, h = run.start_time_s, run.step_size_s

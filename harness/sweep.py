@@ -43,6 +43,7 @@ import numpy as np
 import pandas as pd
 
 from .errors import ScenarioError
+from .execution import whole_steps
 from .scoring import METRIC_NAMES, compute_metrics
 from .scenario import Noise, Scenario, load_scenario, read_toml, resolve_scenario_path, with_parameter
 from .fmu_common.signals import Step
@@ -152,8 +153,7 @@ def apply(settings: dict, base_dir: Path) -> Scenario:
             if inst not in fmus:
                 raise ScenarioError(scenario.path, key, f"no instance {inst!r} in the scenario")
             fmus[inst] = with_parameter(fmus[inst], param, value, scenario.path, key)
-    steps = run.horizon_s / run.step_size_s
-    if abs(steps - round(steps)) > 1e-6:
+    if whole_steps(run.horizon_s, run.step_size_s) is None:
         raise ScenarioError(scenario.path, "run.step_size_s", f"{run.horizon_s} s is not a whole number of "
                                                               f"steps of {run.step_size_s} s")
     return replace(scenario, fmus=tuple(fmus[f.name] for f in scenario.fmus), run=run,

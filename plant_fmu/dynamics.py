@@ -10,17 +10,21 @@ import math
 from dataclasses import dataclass
 from typing import Sequence
 
+from .parameters import PARAMETERS
+
+_DEFAULT = {spec.name: spec.default for spec in PARAMETERS}  # the one place the true plant's values are written
 
 @dataclass(frozen=True)
 class CartPoleParams:
-    """Physical parameters; the defaults are the 'true plant' of docs/plant-and-scenarios.md (severe uncertainty)."""
+    """Physical parameters; the defaults (from parameters.py) are the 'true plant' of
+    docs/plant-and-scenarios.md (severe uncertainty)."""
 
-    cart_mass_kg: float = 1.3
-    pole_mass_kg: float = 0.25
-    half_length_m: float = 0.6
-    gravity_m_s2: float = 9.8
-    pivot_damping_N_m_s: float = 0.02
-    cart_friction_N_s_m: float = 0.0
+    cart_mass_kg: float = _DEFAULT["cart_mass_kg"]
+    pole_mass_kg: float = _DEFAULT["pole_mass_kg"]
+    half_length_m: float = _DEFAULT["half_length_m"]
+    gravity_m_s2: float = _DEFAULT["gravity_m_s2"]
+    pivot_damping_N_m_s: float = _DEFAULT["pivot_damping_N_m_s"]
+    cart_friction_N_s_m: float = _DEFAULT["cart_friction_N_s_m"]
 
 
 def dynamics(t: float, state: Sequence[float], inputs: Sequence[float], p: CartPoleParams) -> tuple:

@@ -74,7 +74,7 @@ def run_fakes(algorithm, steps=5, decimation=None):
     clock, echo = FakeSlave("clock", "clock"), FakeSlave("echo", "echo")
     ex = Execution([clock, echo], [Connection("clock.y", "echo.u_in")], algorithm, H, decimation=decimation)
     recorder = Recorder()
-    ex.add_observer(recorder)
+    ex.add_recorder(recorder)
     result = ex.run(steps * H)
     return result.frame, clock, echo
 
@@ -104,7 +104,7 @@ def test_manipulators_add_on_connections_and_set_parameters():
     ex.add_manipulator(InputSignal("echo.u_in", Step(0.25, 10.0)))
     ex.add_manipulator(ParameterChange("echo.gain", 0.3, 2.0))
     recorder = Recorder()
-    ex.add_observer(recorder)
+    ex.add_recorder(recorder)
     frame = ex.run(0.5).frame
     assert np.allclose(frame["echo.out"], frame["clock.y"] + np.where(frame["time"] >= 0.35, 10.0, 0.0))
     assert echo.params == {"gain": 2.0}
@@ -115,7 +115,7 @@ def test_sensor_noise_is_seeded():
         clock, echo = FakeSlave("clock", "clock"), FakeSlave("echo", "echo")
         ex = Execution([clock, echo], [Connection("clock.y", "echo.u_in")], GaussSeidel(), H)
         ex.add_manipulator(SensorNoise("echo.u_in", 0.1, seed))
-        ex.add_observer(Recorder())
+        ex.add_recorder(Recorder())
         return ex.run(2.0).frame["echo.out"].to_numpy()
     assert np.array_equal(noisy(3), noisy(3)) and not np.array_equal(noisy(3), noisy(4))
 
@@ -126,7 +126,7 @@ def test_a_second_run_of_the_same_execution_repeats_the_first():
     ex = Execution([clock, echo], [Connection("clock.y", "echo.u_in")], GaussSeidel(), H)
     ex.add_manipulator(SensorNoise("echo.u_in", 0.1, 7))
     ex.add_manipulator(ParameterChange("echo.gain", 0.3, 2.0))
-    ex.add_observer(Recorder())
+    ex.add_recorder(Recorder())
     first = ex.run(1.0).frame
     echo.params = {}
     second = ex.run(1.0).frame
@@ -142,7 +142,7 @@ def test_a_time_invariant_reference_is_set_once_and_held():
     reference.signal = SimpleNamespace(time_invariant=True,
                                        derivative=lambda t, order: (calls.append(t), 0.7)[1])
     ex.add_manipulator(reference)
-    ex.add_observer(Recorder())
+    ex.add_recorder(Recorder())
     frame = ex.run(0.5).frame
     assert np.allclose(frame["echo.ref[1]"].iloc[1:], 0.7) and np.allclose(frame["echo.out"].iloc[1:], 0.7)
     assert calls == [0.0]
