@@ -21,6 +21,7 @@ R_MAX = 4  # highest sliding order the FMU exposes gains for (alpha_0..alpha_{R_
 
 SURFACE_PAPER, SURFACE_ZETA = 0, 1
 LEAKAGE_NONE, LEAKAGE_SIGMA, LEAKAGE_E = 0, 1, 2
+G_RESCALE, G_PROJECT, G_CLIP = 0, 1, 2  # g_projection (projection.py)
 
 
 def parameter_specs(n: int) -> list[ParamSpec]:
@@ -66,6 +67,10 @@ def parameter_specs(n: int) -> list[ParamSpec]:
           min_exclusive=True),
         P("leakage", LEAKAGE_NONE, "Leakage of the estimator states: 0 = none (paper), 1 = sigma-modification, "
           "2 = e-modification", kind="integer", min=0, max=2, tunable=False),
+        P("g_projection", G_RESCALE, "How g_hat is kept in [g_min, g_max]: 0 = W_g rescaled into the set where it "
+          "holds for every x (default, the tables'), 1 = Euclidean projection of W_g onto that set (the parameter "
+          "projection of adaptive control), 2 = g_hat clipped at the current state only", kind="integer", min=0,
+          max=2, tunable=False),
         P("leakage_gain", 0.01, "Leakage gain (1/s for sigma-modification)", min=0.0),
         P("sta_beta", 50.0, "Super-twisting integral gain (laws 4, 6): v' = -sta_beta sign(drive); k_r is its "
           "root gain: -k_r sqrt(abs(drive)) sign(drive) + v", min=0.0),

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from hosmc.fmu_src import ControllerError, make_controller
+from hosmc.fmu_src.projection import rescale_into
 from hosmc.fmu_src.parameters import LAW_ARBFNN, LAW_DROSMC, LAW_PID, SURFACE_ZETA
 from tests.conftest import sine_reference
 
@@ -156,8 +157,9 @@ def test_g_hat_stays_within_its_bounds_for_every_x():
     g_hats = [c.g_prior + float(c.w_g @ c.rbf.activations(x)) for x in grid]
     assert min(g_hats) >= 0.8 - 1e-12 and max(g_hats) <= 1.3 + 1e-12
     assert all(0.8 - 1e-12 <= o.g_hat <= 1.3 + 1e-12 for o in outs)
-    pushed_up = c._project(np.full(c.rbf.size, 1.0))  # far outside: scaled back onto the bound
-    pushed_down = c._project(np.full(c.rbf.size, -1.0))
+    rooms = (0.8 - c.g_prior, 1.3 - c.g_prior)
+    pushed_up = rescale_into(np.full(c.rbf.size, 1.0), *rooms)  # far outside: scaled back onto the bound
+    pushed_down = rescale_into(np.full(c.rbf.size, -1.0), *rooms)
     assert c.g_prior + pushed_up.sum() == pytest.approx(1.3) and c.g_prior + pushed_down.sum() == pytest.approx(0.8)
 
 

@@ -5,7 +5,8 @@ from typing import Mapping, NamedTuple
 
 import numpy as np
 
-from ..parameters import LEAKAGE_E
+from ..parameters import G_CLIP, G_PROJECT, LEAKAGE_E
+from ..projection import project_onto, rescale_into
 from ..rbf import RbfLayer
 from .base import Command, Controller, ControllerError
 from .registry import LAW_ARBFNN
@@ -19,8 +20,9 @@ class ArbfnnStates(NamedTuple):
 class ArbfnnController(Controller):
     """ARBFNN-CROSMC: u = [N - f_hat - k_{r-1} s^(r-2) - k_r s^(r-1) - R - varsigma_hat] / g_hat.
 
-    f_hat = W_f' Psi(x), g_hat = g_0 + W_g' Psi(x) with g_0 the nominal g_n(0); W_g is rescaled so that
-    g_min <= g_hat <= g_max for every x. Adaptation (docs/control-laws.md, from V of eq. 32 with e = y - y_d):
+    f_hat = W_f' Psi(x), g_hat = g_0 + W_g' Psi(x) with g_0 the nominal g_n(0); W_g is kept so that
+    g_min <= g_hat <= g_max for every x (rescaled, or projected: `g_projection`, projection.py), or g_hat is
+    clipped at the current state only. Adaptation (docs/control-laws.md, from V of eq. 32 with e = y - y_d):
     dW_f/dt = drive Psi / gamma_f, dW_g/dt = drive Psi u / gamma_g, d varsigma_hat/dt = drive / gamma_delta.
     """
 
@@ -31,6 +33,7 @@ class ArbfnnController(Controller):
         self.g_prior = self.model.g0_prior
         self.inv_gamma = (1.0 / v["gamma_f"], 1.0 / v["gamma_g"], 1.0 / v["gamma_delta"])
         self.leakage, self.leakage_gain = int(v["leakage"]), v["leakage_gain"]
+        self.g_rule = int(v["g_projection"])
         if not hasattr(self, "rbf"):  # the layout is structural: fixed after the first setup
             inputs = int(v["rbf_inputs"])
             self.rbf = RbfLayer([v[f"rbf_lo[{i}]"] for i in range(1, inputs + 1)],
@@ -52,6 +55,8 @@ class ArbfnnController(Controller):
         psi = self.rbf.activations(x)
         f_hat, g_part = (self.weights @ psi).tolist()
         g_hat = self.g_prior + g_part
+        if self.g_rule == G_CLIP:
+            g_hat = min(self.g_max, max(self.g_min, g_hat))
         n_term = self.surface.shared_term(e, s, yd[self.n])
         drive, reaching = self._reaching(s, float)
         u_raw = (n_term - f_hat - reaching - self.varsigma_hat) / g_hat
@@ -69,28 +74,13 @@ class ArbfnnController(Controller):
             rate = h * self.leakage_gain * (abs(drive) if self.leakage == LEAKAGE_E else 1.0)
             weights -= rate * self.weights
             vh -= rate * self.varsigma_hat
-        row = weights[1]
-        projected = self._project(row)
-        if projected is not row:  # scaled back: copy it in (untouched, it is already there)
-            weights[1] = projected
+        if self.g_rule != G_CLIP:
+            row = weights[1]
+            keep = project_onto if self.g_rule == G_PROJECT else rescale_into
+            projected = keep(row, self.g_min - self.g_prior, self.g_max - self.g_prior)
+            if projected is not row:  # moved into the set: copy it in (untouched, it is already there)
+                weights[1] = projected
         return ArbfnnStates(weights, vh)
-
-    def _project(self, w_g: np.ndarray) -> np.ndarray:
-        """Keep g_min <= g_0 + W_g' Psi <= g_max for every x.
-
-        Since 0 < psi_l <= 1, W_g' Psi lies between the sum of the negative and the sum of the positive
-        weights; scaling each part back to its bound keeps the whole set inside, for every x.
-        """
-        room_up, room_down = self.g_max - self.g_prior, self.g_min - self.g_prior
-        total, size = float(w_g.sum()), float(np.abs(w_g).sum())
-        pos, neg = 0.5 * (size + total), 0.5 * (total - size)  # the sums of the positive and negative parts
-        if pos > room_up or neg < room_down:
-            w_g = w_g.copy()
-            if pos > room_up:
-                w_g[w_g > 0.0] *= room_up / pos
-            if neg < room_down:
-                w_g[w_g < 0.0] *= room_down / neg
-        return w_g
 
     def _adapted_check(self, adapted: ArbfnnStates) -> float:
         return float(adapted.weights.sum()) + adapted.varsigma_hat
