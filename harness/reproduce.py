@@ -16,7 +16,9 @@ from .scenario import load_scenario
 CONTROLLERS = ("pid", "drsmc", "arbfnn")  # built-in scenario suffixes, in the paper's row order
 CHATTERING_RATIO_REQUIRED = 100.0
 TABLE_COLUMNS = ["table", "algorithm", "ITAE", "IAE", "ISE", "tv_u_per_s", "rms_du_dt", "max_abs_u", "overshoot",
-                 "settling_time_s", "step_s", "horizon_s", "completed"]
+                 "settling_time_s", "final_offset", "settled", "step_s", "horizon_s", "completed"]
+# shown beside the paper's law where it does not settle: the variant that does (fmu_src/README.md, zeta)
+SETTLING_VARIANT = ("ARBFNN-zeta", {"controller.surface_variant": 1, "controller.zeta_pole": 5.0})
 
 
 def run_table(table: int, fmu_dir: Path, progress=None) -> tuple[list[dict], dict]:
@@ -30,12 +32,30 @@ def run_table(table: int, fmu_dir: Path, progress=None) -> tuple[list[dict], dic
         m = scenario.metrics
         metrics = compute_metrics(result.frame, m.output, m.control, settle_band=m.settle_band) \
             if len(result.frame) > 1 else {k: math.nan for k in TABLE_COLUMNS[2:10]}
-        rows.append({"table": table, "algorithm": scenario.label, **metrics, "step_s": scenario.run.step_size_s,
-                     "horizon_s": scenario.run.horizon_s, "completed": result.completed})
+        rows.append({"table": table, "algorithm": scenario.label, **metrics, **settling(result.frame, m),
+                     "step_s": scenario.run.step_size_s, "horizon_s": scenario.run.horizon_s,
+                     "completed": result.completed})
         frames[scenario.label] = (result.frame, m)
         if not result.completed:
             rows[-1]["error"] = str(result.failure)
     return rows, frames
+
+
+def settling(frame: pd.DataFrame, m) -> dict:
+    """The error at the horizon (signed, in the output's unit), and whether the run ends inside the settling
+    band of the metrics (settle_band x max(|e(0)|, max |y_d|)) and stays there."""
+    if len(frame) < 2:
+        return {"final_offset": math.nan, "settled": False}
+    error = frame[m.output] - (frame["reference.y_d"] if "reference.y_d" in frame else 0.0)
+    settle = compute_metrics(frame, m.output, m.control, settle_band=m.settle_band)["settling_time_s"]
+    return {"final_offset": float(error.iloc[-1]), "settled": bool(math.isfinite(settle))}
+
+
+def honest_lines(rows: list[dict]) -> list[str]:
+    """Besides the orderings: where each controller ends, and whether it settles by the horizon."""
+    return [f"  {r['algorithm']}: final offset {r['final_offset']:+.4g}, "
+            + (f"settles (in band from t = {r['settling_time_s']:.3g} s)" if r["settled"] else
+               "does NOT settle within the band by the horizon") for r in rows]
 
 
 def verdict(table: int, rows: list[dict]) -> list[str]:
@@ -57,6 +77,18 @@ def verdict(table: int, rows: list[dict]) -> list[str]:
     lines.append(f"  chattering: TV(u)/s {labels[1]} / {labels[2]} = {ratio:.3g} ({ok} the required >= "
                  f"{CHATTERING_RATIO_REQUIRED:g})")
     return lines
+
+
+def variant_row(table: int, changes: dict, fmu_dir: Path) -> dict:
+    """The paper's ARBFNN scenario of a table with parameter changes, as a table row."""
+    from .api import with_changes
+
+    scenario = with_changes(load_scenario(f"T{table}_arbfnn"), changes)
+    result = run_scenario(scenario, fmu_dir)
+    m = scenario.metrics
+    return {**compute_metrics(result.frame, m.output, m.control, settle_band=m.settle_band),
+            **settling(result.frame, m), "step_s": scenario.run.step_size_s, "horizon_s": scenario.run.horizon_s,
+            "completed": result.completed}
 
 
 def format_table(table: int, rows: list[dict]) -> str:
@@ -135,8 +167,17 @@ def reproduce(out_dir: Path, fmu_dir: Path | None = None, tables=(1, 2, 3, 4), p
         all_rows += rows
         echo(format_table(table, rows))
         if all(r["completed"] for r in rows):
-            for line in verdict(table, rows):
+            for line in verdict(table, rows) + honest_lines(rows):
                 echo(line)
+            paper_law = rows[-1]
+            if not paper_law["settled"]:
+                name, changes = SETTLING_VARIANT
+                variant = variant_row(table, changes, fmu_dir)
+                echo(f"  {name} ({', '.join(f'{k.split(chr(46))[1]} = {v:g}' for k, v in changes.items())}): final "
+                     f"offset {variant['final_offset']:+.4g}, IAE {variant['IAE']:.4g}, TV(u)/s "
+                     f"{variant['tv_u_per_s']:.4g}, " + ("settles" if variant["settled"] else "does not settle either")
+                     + f" (why: README, 'Known deviations')")
+                all_rows.append({"table": table, "algorithm": name, **variant})
         else:
             for r in rows:
                 if not r["completed"]:

@@ -11,7 +11,7 @@ import time
 import pandas as pd
 import pytest
 
-from hosmc.reproduce import TABLE_COLUMNS, figure_name
+from hosmc.reproduce import SETTLING_VARIANT, TABLE_COLUMNS, figure_name
 from hosmc.scenario import BUILTIN_DIR as ROOT_SCENARIOS
 
 
@@ -90,11 +90,19 @@ def test_reproduce_writes_the_tables_and_figures(tmp_path, fmu_dir):
     done = hosmc("reproduce", "--out", tmp_path, "--fmu-dir", fmu_dir)
     assert done.returncode == 0, done.stderr
     tables = pd.read_csv(tmp_path / "tables.csv")
-    assert list(tables.columns[:len(TABLE_COLUMNS)]) == TABLE_COLUMNS and len(tables) == 12
+    assert list(tables.columns[:len(TABLE_COLUMNS)]) == TABLE_COLUMNS
     assert tables["completed"].all()
+    variant = tables["algorithm"] == SETTLING_VARIANT[0]
+    assert (~variant).sum() == 12  # the paper's twelve runs, plus the variant where the paper's law does not settle
     for table in (1, 2, 3, 4):
         assert (tmp_path / figure_name(table)).stat().st_size > 10_000
-        rows = tables[tables["table"] == table].set_index("algorithm")
+        here = tables[tables["table"] == table]
+        paper_law = here[~variant[here.index]].iloc[2]
+        assert variant[here.index].any() == (not paper_law["settled"])
+        if not paper_law["settled"]:
+            assert f"{paper_law['algorithm']}: final offset" in done.stdout and "does NOT settle" in done.stdout
+            assert here[variant[here.index]].iloc[0]["settled"]  # the zeta variant does
+        rows = here[~variant[here.index]].set_index("algorithm")
         drsmc, arbfnn = rows.index[1], rows.index[2]
         assert rows.loc[drsmc, "tv_u_per_s"] >= 100 * rows.loc[arbfnn, "tv_u_per_s"]  # chattering removed
     assert "not comparable in absolute terms" in done.stdout and "ordering" in done.stdout
