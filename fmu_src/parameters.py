@@ -22,6 +22,7 @@ R_MAX = 4  # highest sliding order the FMU exposes gains for (alpha_0..alpha_{R_
 SURFACE_PAPER, SURFACE_ZETA = 0, 1
 LEAKAGE_NONE, LEAKAGE_SIGMA, LEAKAGE_E = 0, 1, 2
 G_RESCALE, G_PROJECT, G_CLIP = 0, 1, 2  # g_projection (projection.py)
+REACHING_LINEAR, REACHING_TWISTING = 0, 1  # reaching_law of the ARBFNN law
 
 
 def parameter_specs(n: int) -> list[ParamSpec]:
@@ -71,6 +72,9 @@ def parameter_specs(n: int) -> list[ParamSpec]:
           "holds for every x (default, the tables'), 1 = Euclidean projection of W_g onto that set (the parameter "
           "projection of adaptive control), 2 = g_hat clipped at the current state only", kind="integer", min=0,
           max=2, tunable=False),
+        P("reaching_law", REACHING_LINEAR, "Reaching term of the ARBFNN law: 0 = k_r drive (paper), 1 = super-twisting "
+          "on the drive, k_r |drive|^(1/2) sign(drive) + v, v' = sta_beta sign(drive) (not in the paper)",
+          kind="integer", min=0, max=1, tunable=False),
         P("leakage_gain", 0.01, "Leakage gain (1/s for sigma-modification)", min=0.0),
         P("sta_beta", 50.0, "Super-twisting integral gain (laws 4, 6): v' = -sta_beta sign(drive); k_r is its "
           "root gain: -k_r sqrt(abs(drive)) sign(drive) + v", min=0.0),

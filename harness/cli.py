@@ -266,9 +266,10 @@ def _cmd_compare(args) -> int:
 
     out = _study_folder(args)
     frame = compare(out, _fmu_dir(args), workers=args.workers, search=not args.no_search,
-                    resume=bool(args.resume), progress=args.progress)
+                    resume=bool(args.resume), progress=args.progress, trials=args.trials,
+                    montecarlo_samples=args.montecarlo_samples)
     print(f"wrote {out / 'compare.csv'}, {out / 'tradeoff.png'}" + ("" if args.no_search else
-                                                                 f", {out / 'matched.csv'}"))
+                                                                 f", {out / 'matched.csv'}, {out / 'montecarlo.csv'}"))
     return 0 if (frame["status"] == "ok").all() else 2
 
 
@@ -415,7 +416,10 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", metavar="DIR", help="continue the comparison in DIR: only the runs not journalled")
     p.add_argument("--workers", type=int, default=2, help="Dask worker processes (default 2)")
     _add_fmu_dir(p)
-    p.add_argument("--no-search", action="store_true", help="skip the matched-smoothness gain search")
+    p.add_argument("--no-search", action="store_true", help="skip the matched comparison (the tuned searches)")
+    p.add_argument("--trials", type=int, default=40, help="trials per law and noise level (default 40)")
+    p.add_argument("--montecarlo-samples", type=int, default=30,
+                   help="random plants of the Monte Carlo check of the winners (default 30; 0 skips it)")
     _add_progress(p)
     p.set_defaults(func=_cmd_compare)
 

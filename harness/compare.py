@@ -8,13 +8,12 @@ the same in every table; the paper's three laws keep the paper's gains.
 The ARBFNN variants (zeta surface, faster lumped-uncertainty estimation, leakage, tighter g bounds) run
 with each table's paper gains, so that the paper-faithful law stays the default and stays reproducible.
 
-A law that switches at the sample rate can always show a lower error, so the matched comparison gives
-each law a scripted gain search on the batch engine (T1, grids below) and keeps its lowest IAE among the
-gains whose chattering TV(u)/s stays within the budget: the TV(u)/s of the paper's ARBFNN gains on T1.
+A law that switches at the sample rate can always show a lower error, so the matched comparison
+(matched.py) tunes every law with `hosmc tune` on T1 with the same effort and the same chattering budget,
+at two noise levels, and checks the winners over 30 s and at 2 ms.
 """
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import pandas as pd
@@ -40,20 +39,6 @@ VARIANTS = {
     "ARBFNN-leakage": {"controller.leakage": 1, "controller.leakage_gain": 0.01},  # sigma-modification
     "ARBFNN-tight-g": {"controller.g_min": 0.6, "controller.g_max": 2.5},  # better-conditioned g_hat
 }
-# the gain grids of the matched-smoothness search (on T1)
-SEARCH = {
-    "PID": ("T1_pid", {"controller.kp": [50.0, 100.0, 200.0, 400.0], "controller.kd": [20.0, 50.0, 100.0, 200.0]}),
-    "DrSMC": ("T1_drsmc", {"controller.k_2": [5.0, 20.0, 50.0, 100.0, 150.0], "controller.k_1": [2.5, 10.0]}),
-    "ARBFNN-CrSMC": ("T1_arbfnn", {"controller.k_1": [25.0, 50.0, 100.0, 200.0],
-                                   "controller.k_2": [25.0, 50.0, 100.0, 150.0]}),
-    "STA": ("T1_arbfnn", {"controller.k_1": [1.0, 2.0, 5.0, 10.0, 20.0],
-                          "controller.sta_beta": [1.0, 5.0, 20.0, 100.0, 400.0]}),
-    "QC-HOSM": ("T1_arbfnn", {"controller.qc_alpha": [25.0, 50.0, 100.0, 150.0, 300.0]}),
-    "ESO-STA": ("T1_arbfnn", {"controller.eso_bandwidth": [50.0, 100.0, 200.0, 400.0],
-                              "controller.sta_beta": [2.0, 5.0, 20.0], "controller.k_1": [2.0, 5.0]}),
-}
-
-
 def _settings(index: int, scenario: str, law: str, extra: dict) -> dict:
     fixed = NEW_LAWS.get(law, VARIANTS.get(law, {}))
     return {"run": index, "sample": 0, "seed": 0, "scenario": scenario, "law_name": law, **fixed, **extra}
@@ -69,38 +54,10 @@ def table_runs() -> list[dict]:
     return runs
 
 
-def search_runs() -> list[dict]:
-    import itertools
-
-    runs = []
-    for law, (scenario, grid) in SEARCH.items():
-        keys = list(grid)
-        for values in itertools.product(*(grid[k] for k in keys)):
-            runs.append(_settings(len(runs), scenario, law, dict(zip(keys, values))))
-    return runs
-
-
 def _tidy(frame: pd.DataFrame) -> pd.DataFrame:
     frame = frame.copy()
     frame["table"] = frame["scenario"].str.slice(1, 2).astype(int)
     return frame
-
-
-def matched(search: pd.DataFrame, budget: float) -> pd.DataFrame:
-    """Per law: the lowest IAE among the gains within the chattering budget (and the gains)."""
-    rows = []
-    gain_columns = sorted({k for _, grid in SEARCH.values() for k in grid})
-    for law in SEARCH:
-        runs = search[(search["law_name"] == law) & (search["status"] == "ok") & ~search["fell"]]
-        within = runs[runs["tv_u_per_s"] <= budget]
-        best = within.loc[within["IAE"].idxmin()] if len(within) else None
-        gains = {k: best[k] for k in gain_columns if best is not None and k in best and not pd.isna(best[k])}
-        rows.append({"law": law, "runs": int((search["law_name"] == law).sum()), "within_budget": len(within),
-                     "best_IAE": best["IAE"] if best is not None else math.nan,
-                     "its_tv_u_per_s": best["tv_u_per_s"] if best is not None else math.nan,
-                     "its_ISE": best["ISE"] if best is not None else math.nan,
-                     "gains": ", ".join(f"{k.split('.', 1)[1]}={v:g}" for k, v in gains.items()) or "-"})
-    return pd.DataFrame(rows).sort_values("best_IAE", na_position="last")
 
 
 PAPER_LAW = "ARBFNN-CrSMC"
@@ -136,9 +93,10 @@ def plot_tradeoff(frame: pd.DataFrame, path: Path) -> None:
 
 
 def compare(out_dir: Path, fmu_dir: Path, workers: int = 2, search: bool = True, echo=print,
-            resume: bool = False, progress: bool = False) -> pd.DataFrame:
-    """Every law on T1-T4, then the matched search; each finished run is journalled in out_dir (compare_runs.jsonl,
-    search_runs.jsonl), and `resume` runs only the ones missing there."""
+            resume: bool = False, progress: bool = False, trials: int = 40, montecarlo_samples: int = 30
+            ) -> pd.DataFrame:
+    """Every law on T1-T4 (each finished run journalled in out_dir/compare_runs.jsonl; `resume` runs only the
+    ones missing there), then the matched comparison (matched.py: matched.csv, montecarlo.csv)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     tables = _tidy(run_settings(table_runs(), BUILTIN_DIR, fmu_dir, workers, progress=progress,
@@ -152,20 +110,12 @@ def compare(out_dir: Path, fmu_dir: Path, workers: int = 2, search: bool = True,
                                             + (" (fell)" if r.fell else "") for r in group.itertuples()))
     if not search:
         return tables
-    paper_arbfnn = tables[(tables["table"] == 1) & (tables["law_name"] == "ARBFNN-CrSMC")].iloc[0]
-    budget = float(paper_arbfnn["tv_u_per_s"])
-    results = _tidy(run_settings(search_runs(), BUILTIN_DIR, fmu_dir, workers, progress=progress,
-                                 journal=out_dir / "search_runs.jsonl", resume=resume,
-                                 description="compare: matched search"))
-    write_csv_atomically(results, out_dir / "search_runs.csv")
-    best = matched(results, budget)
-    write_csv_atomically(best, out_dir / "matched.csv")
-    echo(f"\nMatched smoothness on T1: lowest IAE with TV(u)/s <= {budget:.4g} (the paper's ARBFNN gains), "
-         f"{len(results)} runs")
-    for r in best.itertuples():
-        echo(f"  {r.law:>13}: " + (f"IAE {r.best_IAE:.4g} at TV {r.its_tv_u_per_s:.3g} ({r.gains}); "
-                                   if not math.isnan(r.best_IAE) else "no gains within the budget; ")
-             + f"{r.within_budget}/{r.runs} within budget")
+    from .matched import matched_comparison
+
+    echo(f"\nMatched comparison on T1: every law tuned with {trials} trials (hosmc tune), TV(u)/s within the "
+         "paper's ARBFNN gains' at each noise level")
+    matched_comparison(out_dir, fmu_dir, trials=trials, workers=workers, echo=echo, progress=progress,
+                       montecarlo_samples=montecarlo_samples)
     return tables
 
 

@@ -38,10 +38,11 @@ INFEASIBLE = 1e12  # the value and constraint violation told for a trial that fe
 SURFACE = {"surface_pole": (0.2, 20.0)}
 
 
-def law_space(law: int, r: int) -> dict[str, tuple[float, float]]:
-    """The default search space of a law (parameter: (low, high), every one log-scaled)."""
-    reaching = {f"k_{i}": (1.0, 5000.0) for i in range(1, r + 1)}
+def law_space(law: int, r: int, twisting_reach: bool = False) -> dict[str, tuple[float, float]]:
+    """The default search space of a law (parameter: (low, high), every one log-scaled); `twisting_reach`:
+    the ARBFNN law with its super-twisting reaching term (reaching_law = 1)."""
     twisting = {f"k_{r}": (0.1, 500.0), "sta_beta": (0.1, 5000.0)}
+    reaching = {**{f"k_{i}": (1.0, 5000.0) for i in range(1, r + 1)}, **(twisting if twisting_reach else {})}
     spaces = {
         LAW_ARBFNN: {**SURFACE, **reaching, "gamma_f": (0.01, 10.0), "gamma_delta": (0.005, 10.0)},
         LAW_DROSMC: {**SURFACE, **reaching},
@@ -87,7 +88,7 @@ def setup(scenario_path: str | Path, params: list[str] | None = None) -> TuneSet
     scenario = load_scenario(scenario_path)
     instance, n = controller_instance(scenario)
     values = {**default_values(n), **scenario.fmu(instance).parameters}
-    space = law_space(int(values["law"]), int(values["r"]))
+    space = law_space(int(values["law"]), int(values["r"]), int(values["reaching_law"]) == 1)
     specs = {s.name: s for s in parameter_specs(n)}
     if params:
         chosen = {}
@@ -133,8 +134,11 @@ def _study(seed: int, trials: int):
 
 def tune(scenario_path: str | Path, out_dir: Path, fmu_dir: Path, trials: int = 40, budget_tv: float | None = None,
          objective: str = "IAE", params: list[str] | None = None, workers: int = 2, scheduler: str | None = None,
-         seed: int = 0, batch: int = 8, progress: bool = False, plots: bool = True) -> pd.DataFrame:
-    """Tune; writes out_dir/trials.csv, best.toml, convergence.png, response.png; returns the trials."""
+         seed: int = 0, batch: int = 8, progress: bool = False, plots: bool = True, client=None) -> pd.DataFrame:
+    """Tune; writes out_dir/trials.csv, best.toml, convergence.png, response.png; returns the trials. A Dask
+    `client` (sweep.dask_client) is used instead of a cluster of its own."""
+    import contextlib
+
     import optuna
 
     from .sweep import Journal, dask_client, run_settings
@@ -175,7 +179,10 @@ def tune(scenario_path: str | Path, out_dir: Path, fmu_dir: Path, trials: int = 
                      **{m: row.get(m, math.nan) for m in METRIC_NAMES}, "fell": bool(row.get("fell", False)),
                      "error": row.get("error", ""), "wall_time_s": row.get("wall_time_s", math.nan)})
 
-    with dask_client(workers, scheduler) as client, bar(trials, f"tune {objective}", progress, unit="trial") as shown:
+    with contextlib.ExitStack() as stack:
+        if client is None:
+            client = stack.enter_context(dask_client(workers, scheduler))
+        shown = stack.enter_context(bar(trials, f"tune {objective}", progress, unit="trial"))
         study.enqueue_trial(dict(plan.own))
         number = 0
         while number < trials:

@@ -109,3 +109,43 @@ def test_an_unknown_rule_is_refused_by_name():
     with pytest.raises(ControllerError) as err:
         make_controller(2, settings(2, 2, g_projection=3))
     assert err.value.variable == "g_projection"
+
+
+# --- the continuous (super-twisting) reaching law of the ARBFNN law (reaching_law = 1) ---------------------------
+TWISTING = dict(reaching_law=1, k_1=2.0, k_2=3.0, sta_beta=5.0)
+
+
+@pytest.mark.parametrize("rule", [0, G_PROJECT])
+def test_the_twisting_reaching_law_tracks_a_perturbed_plant_with_a_continuous_u(rule):
+    import math
+
+    n = 2
+    c = make_controller(n, settings(n, 2, g_projection=rule, **TWISTING))
+    outs = closed_loop(c, n, 15.0, f=lambda x: 0.3 * math.sin(x[0]) + 0.2, g=lambda x: 1.0 + 0.2 * math.cos(x[0]))
+    errors = np.abs([o.e for o in outs])
+    assert errors[-1500:].max() < 0.05 * errors[0] and c.v_twist != 0.0
+    jumps = np.abs(np.diff([o.u for o in outs[1000:]]))
+    assert jumps.max() < 0.5  # no sign switching in u once the transient is over
+
+
+def test_the_twisting_state_round_trips_and_old_states_still_load():
+    n = 2
+    a = make_controller(n, settings(n, 2, **TWISTING))
+    closed_loop(a, n, 1.0)
+    state = a.get_state()
+    assert state["v_twist"] == a.v_twist != 0.0
+    b = make_controller(n, settings(n, 2, **TWISTING))
+    b.set_state(state)
+    for k in range(100):
+        x, yd = [0.1, 0.05 * k / 100], [0.0, 0.0, 0.0]
+        assert a.step(x, yd, 1e-3) == b.step(x, yd, 1e-3)
+    old = {k: v for k, v in state.items() if k != "v_twist"}  # saved before the variant existed
+    c = make_controller(n, settings(n, 2))
+    c.set_state(old)
+    assert c.v_twist == 0.0
+
+
+def test_a_bad_reaching_law_is_refused_by_name():
+    with pytest.raises(ControllerError) as err:
+        make_controller(2, settings(2, 2, reaching_law=2))
+    assert err.value.variable == "reaching_law"

@@ -132,18 +132,6 @@ def test_builtin_sweeps_load():
     assert len(expand(grid)) == 48
 
 
-def test_matched_smoothness_picks_the_lowest_error_within_the_budget():
-    from hosmc.compare import matched
-
-    rows = [("ESO-STA", 0.10, 30.0, 5.0), ("ESO-STA", 0.20, 8.0, 10.0), ("ESO-STA", 0.15, 9.0, 20.0),
-            ("QC-HOSM", 0.01, 1e5, 0.0)]
-    frame = pd.DataFrame([{"law_name": law, "IAE": iae, "ISE": iae / 10, "tv_u_per_s": tv, "status": "ok",
-                           "fell": False, "controller.k_1": k} for law, iae, tv, k in rows])
-    best = matched(frame, budget=9.5).set_index("law")
-    assert best.loc["ESO-STA", "best_IAE"] == 0.15 and "k_1=20" in best.loc["ESO-STA", "gains"]
-    assert math.isnan(best.loc["QC-HOSM", "best_IAE"]) and best.loc["QC-HOSM", "within_budget"] == 0
-
-
 def test_the_stability_map_marks_the_base_scenarios_own_point():
     from hosmc.sweep import _base_point, load_sweep
 

@@ -136,3 +136,26 @@ def test_a_scenario_without_the_controller_is_refused(tmp_path):
     with pytest.raises(ScenarioError) as err:
         setup(Path(tmp_path / "p.toml"))
     assert "ArbfnnHosmc" in str(err.value)
+
+
+@pytest.mark.integration
+def test_the_matched_comparison_gives_every_law_the_same_effort_and_budget(fmu_dir, tmp_path):
+    from hosmc.matched import RERUNS, matched_comparison
+
+    table = matched_comparison(tmp_path, fmu_dir, trials=3, contenders=["ARBFNN-projection", "ESO-STA"],
+                               levels=(0.0, 1e-3), montecarlo_samples=2, echo=lambda *a: None)
+    recorded = pd.read_csv(tmp_path / "matched.csv")
+    assert len(recorded) == 4 and set(recorded["noise_std_rad"]) == {0.0, 1e-3}
+    assert (recorded["trials"] == 3).all() and recorded["search_space"].str.contains("surface_pole").all()
+    for _, level in recorded.groupby("noise_std_rad"):
+        assert level["budget_tv_u_per_s"].nunique() == 1  # the same budget for every law at a level
+    noisy = recorded[recorded["noise_std_rad"] > 0]["budget_tv_u_per_s"].iloc[0]
+    assert noisy > recorded[recorded["noise_std_rad"] == 0]["budget_tv_u_per_s"].iloc[0]  # noise roughens u
+    for law, level in zip(recorded["law"], recorded["noise_std_rad"]):
+        trials = pd.read_csv(tmp_path / "matched" / f"noise{level:g}" / law / "trials.csv")
+        assert len(trials) == 3
+    ok = recorded[recorded["best_trial"] >= 0]
+    assert ok[["IAE", "tv_u_per_s"]].notna().all().all() and (ok["tv_u_per_s"] <= ok["budget_tv_u_per_s"]).all()
+    assert all(key in recorded for key in RERUNS)
+    noise = tomllib.loads((tmp_path / "matched" / "noise0.001" / "scenarios" / "ESO-STA_noise0.001.toml").read_text())
+    assert [n["std"] for n in noise["events"]["noise"]] == [1e-3, 1e-2]

@@ -1,0 +1,178 @@
+"""The matched comparison of `hosmc compare`: every law tuned by `hosmc tune` on Table 1 with the same effort,
+within the same chattering budget, at two sensor-noise levels; winners checked over 30 s and at 2 ms; a
+Monte Carlo study of the best neuro-adaptive law, ESO-STA and the paper's law at their matched gains.
+
+Why: a hand grid per law decides the winner by where the grid lies (ESO-STA's moved its surface, ARBFNN's
+did not). Here every law is searched over the same kinds of knobs (`tune.law_space`: the surface pole, the
+reaching or super-twisting gains, the adaptation or observer rates), with the same number of trials and the
+same seed, and the budget is the TV(u)/s of the paper's ARBFNN gains at that noise level.
+
+Stable (the `stable_*` columns): the rerun completes, the pole does not fall, and over its last 5 s
+max |e| <= STABLE_ERROR_RAD and TV(u)/s <= 2 x the budget (a limit cycle fails one or the other).
+"""
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import pandas as pd
+
+from .results import write_csv_atomically
+from .scenario import BUILTIN_DIR, load_scenario, read_toml
+from .toml_writer import dumps
+
+NOISE_LEVELS_RAD = (0.0, 1e-3)  # std of the noise on theta; omega's is ten times it, in rad/s
+RERUNS = {"stable_30s_1ms": (30.0, 0.001), "stable_30s_2ms": (30.0, 0.002)}
+STABLE_ERROR_RAD = 0.01
+PAPER_LAW = "ARBFNN-CROSMC"
+NEURO_ADAPTIVE = ("ARBFNN-CROSMC", "ARBFNN-projection", "ARBFNN-zeta", "ARBFNN-twisting")
+# name: (Table 1 scenario it starts from, parameters set on its controller, parameters to tune or None = the
+# law's default space). The starting gains are trial 0 of each search.
+CONTENDERS = {
+    "PID": ("T1_pid", {}, None),
+    "DROSMC": ("T1_drsmc", {}, None),
+    "ARBFNN-CROSMC": ("T1_arbfnn", {}, None),
+    "ARBFNN-projection": ("T1_arbfnn", {"g_projection": 1}, None),
+    "ARBFNN-zeta": ("T1_arbfnn", {"g_projection": 1, "surface_variant": 1, "zeta_pole": 5.0},
+                    ["surface_pole", "k_2", "zeta_pole", "gamma_f", "gamma_delta"]),
+    "ARBFNN-twisting": ("T1_arbfnn", {"g_projection": 1, "reaching_law": 1, "k_2": 5.0, "sta_beta": 20.0}, None),
+    "STA": ("T1_arbfnn", {"law": "STA", "r": 1, "lambda_0": 5.0, "lambda_I": 0.0, "k_1": 15.0, "sta_beta": 300.0},
+            None),
+    "QC-HOSM": ("T1_arbfnn", {"law": "QC-HOSM", "qc_alpha": 150.0}, None),
+    "ESO-STA": ("T1_arbfnn", {"law": "ESO-STA", "r": 1, "lambda_0": 5.0, "lambda_I": 0.0, "k_1": 5.0,
+                              "sta_beta": 20.0, "eso_bandwidth": 100.0}, None),
+}
+
+
+def scenario_file(name: str, level: float, folder: Path) -> Path:
+    """The contender's Table 1 scenario at a noise level, written out (the input of its search)."""
+    base, settings, _ = CONTENDERS[name]
+    data = read_toml(BUILTIN_DIR / f"{base}.toml")
+    data["system"]["fmus"]["controller"].setdefault("parameters", {}).update(settings)
+    data["name"] = data["label"] = f"{name} (noise {level:g} rad)"
+    if level > 0:
+        data.setdefault("events", {})["noise"] = [
+            {"target": "controller.x[1]", "std": level, "seed": 1},
+            {"target": "controller.x[2]", "std": 10.0 * level, "seed": 2}]
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"{name}_noise{level:g}.toml"
+    path.write_text(dumps(data, f"hosmc compare: {name} on Table 1 with sensor noise {level:g} rad (theta) and "
+                                f"{10 * level:g} rad/s (omega)"), encoding="utf-8")
+    return path
+
+
+def _metrics_of(path: Path, fmu_dir: Path) -> dict:
+    from .runner import run_scenario
+    from .scoring import compute_metrics
+
+    scenario = load_scenario(path)
+    result = run_scenario(scenario, fmu_dir)
+    m = scenario.metrics
+    return compute_metrics(result.frame, m.output, m.control, settle_band=m.settle_band)
+
+
+def stability(path: str, horizon_s: float, step_s: float, fmu_dir: str, budget: float) -> dict:
+    """Rerun a scenario over horizon_s at step_s; judge its last 5 s (runs on a Dask worker)."""
+    import numpy as np
+
+    from .api import with_changes
+    from .runner import run_scenario
+
+    scenario = with_changes(load_scenario(path), stop_time=horizon_s, step_size=step_s)
+    result = run_scenario(scenario, Path(fmu_dir))
+    frame = result.frame
+    fell = bool(frame["plant.fallen"].any()) if "plant.fallen" in frame else False
+    last = frame[frame["time"] >= frame["time"].iloc[-1] - 5.0]
+    e = (last["plant.theta"] - last["reference.y_d"]).abs().max()
+    u = last["controller.u"].to_numpy()
+    tv = float(np.abs(np.diff(u)).sum() / 5.0)
+    stable = bool(result.completed and not fell and e <= STABLE_ERROR_RAD and tv <= 2.0 * budget)
+    return {"stable": stable, "tail_max_abs_e": float(e), "tail_tv_u_per_s": tv, "completed": result.completed}
+
+
+def matched_comparison(out_dir: Path, fmu_dir: Path, trials: int = 40, workers: int = 2, scheduler: str | None = None,
+                       seed: int = 0, echo=print, progress: bool = False, contenders=None,
+                       levels=NOISE_LEVELS_RAD, montecarlo_samples: int = 30) -> pd.DataFrame:
+    """Tune every contender at every level with the same effort; write matched.csv (one row per law and level)
+    and montecarlo.csv; return the matched table."""
+    from .sweep import dask_client
+    from .tune import setup, tune
+
+    out_dir = Path(out_dir)
+    names = list(contenders or CONTENDERS)
+    rows = []
+    with dask_client(workers, scheduler) as client:
+        for level in levels:
+            folder = out_dir / "matched" / f"noise{level:g}"
+            budget = _metrics_of(scenario_file(PAPER_LAW, level, folder / "scenarios"), fmu_dir)["tv_u_per_s"]
+            echo(f"noise {level:g} rad: budget TV(u)/s <= {budget:.4g} (the paper's ARBFNN gains)")
+            for name in names:
+                path = scenario_file(name, level, folder / "scenarios")
+                params = CONTENDERS[name][2]
+                start = time.perf_counter()
+                table = tune(path, folder / name, fmu_dir, trials=trials, budget_tv=budget, params=params,
+                             seed=seed, client=client, progress=progress, plots=False)
+                plan = setup(path, params)
+                ok = table[table["status"] == "ok"]
+                best = ok.loc[ok["objective"].idxmin()] if len(ok) else None
+                row = {"law": name, "noise_std_rad": level, "trials": len(table), "seed": seed,
+                       "search_space": "; ".join(f"{k} [{lo:.3g}, {hi:.3g}]" for k, (lo, hi) in plan.space.items()),
+                       "budget_tv_u_per_s": budget, "within_budget": len(ok),
+                       "best_trial": int(best["trial"]) if best is not None else -1,
+                       **{m: (best[m] if best is not None else math.nan) for m in ("IAE", "ITAE", "ISE",
+                                                                                    "tv_u_per_s")},
+                       "gains": "-" if best is None else ("the starting gains (trial 0)" if best["trial"] == 0 else
+                                                          ", ".join(f"{k}={best[k]:.4g}" for k in plan.space)),
+                       "search_wall_s": time.perf_counter() - start}
+                if best is not None:
+                    futures = {key: client.submit(stability, str(folder / name / "best.toml"), h_s, step, str(fmu_dir),
+                                                  budget, pure=False) for key, (h_s, step) in RERUNS.items()}
+                    for key, future in futures.items():
+                        check = future.result()
+                        row[key] = check["stable"]
+                        row[f"{key}_tail_max_abs_e"] = check["tail_max_abs_e"]
+                else:
+                    row.update({key: False for key in RERUNS})
+                rows.append(row)
+                echo(f"  {name:>17}: " + (f"IAE {row['IAE']:.4g} at TV {row['tv_u_per_s']:.3g} ({row['gains']}); "
+                                          if best is not None else "nothing within the budget; ")
+                     + f"{row['within_budget']}/{row['trials']} within budget; "
+                     + ", ".join(f"{k[7:]} {'stable' if row[k] else 'NOT stable'}" for k in RERUNS))
+        table = pd.DataFrame(rows)
+        write_csv_atomically(table, out_dir / "matched.csv")
+        if montecarlo_samples and 0.0 in levels:
+            montecarlo(table, out_dir, fmu_dir, client, montecarlo_samples, echo, progress)
+    return table
+
+
+def montecarlo(table: pd.DataFrame, out_dir: Path, fmu_dir: Path, client, samples: int, echo, progress: bool) -> None:
+    """The best neuro-adaptive law, ESO-STA and the paper's law at their matched gains (no noise) on the random
+    plants of the montecarlo_uncertainty sweep: falls, IAE median and p90 (montecarlo.csv)."""
+    from dataclasses import replace
+
+    from .sweep import expand, load_sweep, run_settings
+
+    clean = table[(table["noise_std_rad"] == 0.0) & (table["best_trial"] >= 0)]
+    neuro = clean[clean["law"].isin(NEURO_ADAPTIVE)]
+    if neuro.empty:
+        return
+    chosen = [neuro.loc[neuro["IAE"].idxmin(), "law"], "ESO-STA", PAPER_LAW]
+    chosen = list(dict.fromkeys(c for c in chosen if c in set(clean["law"])))
+    folder = out_dir / "matched" / "noise0"
+    sweep = replace(load_sweep("montecarlo_uncertainty"), samples=samples,
+                    grid={"scenario": [str(folder / name / "best.toml") for name in chosen]})
+    runs = expand(sweep)
+    frame = run_settings(runs, folder, fmu_dir, client=client, progress=progress, description="compare: Monte Carlo")
+    frame["law"] = frame["scenario"].map({str(folder / name / "best.toml"): name for name in chosen})
+    ok = frame[frame["status"] == "ok"]
+    summary = pd.DataFrame([{"law": name, "runs": int((frame["law"] == name).sum()),
+                             "fell": int(frame.loc[frame["law"] == name, "fell"].sum()),
+                             "failed": int((frame.loc[frame["law"] == name, "status"] != "ok").sum()),
+                             "IAE_median": ok.loc[ok["law"] == name, "IAE"].median(),
+                             "IAE_p90": ok.loc[ok["law"] == name, "IAE"].quantile(0.9)} for name in chosen])
+    write_csv_atomically(frame, out_dir / "montecarlo_runs.csv")
+    write_csv_atomically(summary, out_dir / "montecarlo.csv")
+    echo(f"Monte Carlo at the matched gains ({samples} random plants, common random numbers):")
+    for r in summary.itertuples():
+        echo(f"  {r.law:>17}: {r.fell}/{r.runs} fell, IAE median {r.IAE_median:.4g}, p90 {r.IAE_p90:.4g}")
