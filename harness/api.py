@@ -22,7 +22,7 @@ def default_fmu_dir() -> Path:
     interpreter (an FMU records the interpreter that built it, so two venvs must not rebuild over each other)."""
     if os.environ.get("HOSMC_FMU_DIR"):
         return Path(os.environ["HOSMC_FMU_DIR"])
-    interpreter = hashlib.sha256(sys.executable.encode()).hexdigest()[:8]
+    interpreter = hashlib.sha256(os.path.realpath(sys.executable).encode()).hexdigest()[:8]  # python = python3.11
     return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "hosmc" / "fmus" / \
         f"{sys.implementation.cache_tag}-{interpreter}"
 

@@ -91,7 +91,10 @@ def _digest(package: str, class_name: str, build_args: dict, binding: bool) -> t
     """The sources an FMU ships (place, file) and a digest of everything that makes it (sources, binary,
     arguments)."""
     sources = _python_sources(package, package.rsplit(".", 1)[-1]) + _python_sources(COMMON, "fmu_common")
-    identity = (class_name, sorted(build_args.items()), binding, sys.executable, sys.version_info[:2])
+    # the interpreter by its real path: python, python3 and python3.11 are one interpreter, and processes that
+    # name it differently must not rebuild each other's FMUs in a shared folder
+    identity = (class_name, sorted(build_args.items()), binding, os.path.realpath(sys.executable),
+                sys.version_info[:2])
     digest = hashlib.sha256(repr(identity).encode()
                             + b"".join(place.encode() + f.read_bytes() for place, f in sources)
                             + b"".join(f.name.encode() + f.read_bytes() for f in binary_sources()))

@@ -132,13 +132,14 @@ def matched_comparison(out_dir: Path, fmu_dir: Path, trials: int = 40, workers: 
                         check = future.result()
                         row[key] = check["stable"]
                         row[f"{key}_tail_max_abs_e"] = check["tail_max_abs_e"]
-                else:
-                    row.update({key: False for key in RERUNS})
+                else:  # no winner to rerun
+                    row.update({key: None for key in RERUNS})
                 rows.append(row)
                 echo(f"  {name:>17}: " + (f"IAE {row['IAE']:.4g} at TV {row['tv_u_per_s']:.3g} ({row['gains']}); "
                                           if best is not None else "nothing within the budget; ")
                      + f"{row['within_budget']}/{row['trials']} within budget; "
-                     + ", ".join(f"{k[7:]} {'stable' if row[k] else 'NOT stable'}" for k in RERUNS))
+                     + ", ".join(f"{k[7:]} " + ("-" if row[k] is None else "stable" if row[k] else "NOT stable")
+                                 for k in RERUNS))
         table = pd.DataFrame(rows)
         write_csv_atomically(table, out_dir / "matched.csv")
         if montecarlo_samples and 0.0 in levels:

@@ -146,3 +146,20 @@ def test_a_failed_build_leaves_no_fmu_behind(tmp_path, monkeypatch):
     with pytest.raises(BuildError, match="C compiler|compiling"):
         build_plant(tmp_path)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_one_interpreter_under_two_names_shares_its_builds(tmp_path, monkeypatch):
+    """python, python3 and python3.11 are one interpreter: the same build digest and the same cache folder,
+    so processes started by different names never rebuild each other's FMUs."""
+    import os
+    import sys
+
+    from hosmc.api import default_fmu_dir
+    from hosmc.fmu_build import _digest
+
+    alias = tmp_path / "python-alias"
+    os.symlink(os.path.realpath(sys.executable), alias)
+    monkeypatch.delenv("HOSMC_FMU_DIR", raising=False)
+    before = (_digest("hosmc.plant_fmu", "CartPole", {}, True)[1], default_fmu_dir())
+    monkeypatch.setattr(sys, "executable", str(alias))
+    assert (_digest("hosmc.plant_fmu", "CartPole", {}, True)[1], default_fmu_dir()) == before
