@@ -47,7 +47,7 @@ def measure(steps: int, neurons_per_dim: int, fmu_dir) -> dict[str, dict]:
         for k in range(steps):
             slave.set_real(vrs, inputs(k))
             start = time.perf_counter()
-            slave.do_step(k * H, H)
+            slave.step(k * H, H)
             ours.append(time.perf_counter() - start)
         fmu: FMU2Slave = slave._fmu
         for k in range(steps, 2 * steps):

@@ -8,13 +8,12 @@ table gives the median over the rounds. Rows: the in-process loop (the limit: no
 exported SSP in libcosim (Jacobi), and bare pairs of trivial FMUs in our master: a plain pythonfmu slave
 (every call through the binary's Python adapter) and a HosmcSlave (through the binary's direct binding: our
 floor). The ablation rows undo one speed-up each, on the every-output run: the compiled per-step calls
-(HOSMC_NATIVE_CALLS=0: ctypes), the binary's direct binding (both FMUs built with binding=False, the
+(benchmarks/ctypes_calls.py, passed as calls_kind), the binary's direct binding (both FMUs built with binding=False, the
 HOSMC_NO_BINDING build: every call through the adapter), the frozen heap (the Execution's freeze_gc=False), and all three.
 """
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
 import time
 from dataclasses import replace
@@ -30,27 +29,12 @@ from hosmc.scenario import load_scenario
 from hosmc.slave import Slave
 
 from .common import build_fmus, table
+from .ctypes_calls import CtypesBinding
 
 
-def undone(run, env: dict[str, str] | None = None):
-    """`run` with speed-ups switched off by environment switches (read at each instantiation)."""
-    def variant():
-        saved = {k: os.environ.get(k) for k in env or {}}
-        os.environ.update(env or {})
-        try:
-            run()
-        finally:
-            for key, value in saved.items():
-                if value is None:
-                    del os.environ[key]
-                else:
-                    os.environ[key] = value
-    return variant
-
-
-def thawed(scenario, fmu_dir: Path) -> None:
+def thawed(scenario, fmu_dir: Path, calls_kind=None) -> None:
     """The scenario run with the heap left unfrozen (the Execution's freeze_gc=False)."""
-    prepared = prepare_run(scenario, fmu_dir)
+    prepared = prepare_run(scenario, fmu_dir, calls_kind=calls_kind)
     prepared.execution.freeze_gc = False
     run_prepared(prepared)
 
@@ -89,12 +73,11 @@ def main() -> None:
         "trivial pythonfmu pair, fmpy master": lambda: trivial_pair(trivial, args.horizon, h),
         "trivial pair, HosmcSlave (direct binding)": lambda: trivial_pair(trivial_slots, args.horizon, h),
     }
-    full = variants["fmpy master, Gauss-Seidel, all outputs"]
     variants.update({
-        "  ablation: ctypes calls": undone(full, {"HOSMC_NATIVE_CALLS": "0"}),
+        "  ablation: ctypes calls": lambda: run_scenario(scenario, fmu_dir, calls_kind=CtypesBinding),
         "  ablation: no direct binding": lambda: run_scenario(no_binding, fmu_dir),
         "  ablation: heap not frozen": lambda: thawed(scenario, fmu_dir),
-        "  ablation: all three undone": undone(lambda: thawed(no_binding, fmu_dir), {"HOSMC_NATIVE_CALLS": "0"}),
+        "  ablation: all three undone": lambda: thawed(no_binding, fmu_dir, CtypesBinding),
     })
     try:
         from hosmc.cosim_engine import run_libcosim

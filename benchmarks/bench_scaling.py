@@ -43,7 +43,7 @@ def do_step_us(fmu: Path, n: int, params: dict, steps: int = 3000) -> tuple[floa
                 u = [0.1 * math.cos(3 * k * H)] + [0.0] * (2 * n)
                 slave.set_real(vrs, u)
                 start = time.perf_counter()
-                slave.do_step(k * H, H)
+                slave.step(k * H, H)
                 fmi.append(time.perf_counter() - start)
             for k in range(block * 500, (block + 1) * 500):
                 u = [0.1 * math.cos(3 * k * H)] + [0.0] * (2 * n)

@@ -37,8 +37,8 @@ def main() -> None:
             t = k * h
             slave.set_real(vrs, [0.1 * math.cos(t), -0.1 * math.sin(t), 0.05 * math.sin(t), 0.05 * math.cos(t),
                                  -0.05 * math.sin(t)])
-            slave.do_step(t, h)
-            return slave.read_outputs()
+            slave.step(t, h)
+            return slave.read()
 
         for k in range(10_000):  # warm-up: allocator pools and caches fill
             step(k)

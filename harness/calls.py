@@ -1,85 +1,33 @@
 """The per-step FMI calls of one instance: send(values), step(t, h), read(), and `time_s`.
 
-`binding(...)` gives the compiled hosmc._fmi_calls.Binding when it was built (`pip install` compiles
-harness/native/fmi_calls.c) and HOSMC_NATIVE_CALLS is not 0, else CtypesBinding, which does the same
-through ctypes. Both keep the GIL during the value calls and, for a Python FMU, during doStep (it takes
-the GIL anyway); a compiled FMU's doStep lets other Python threads run. Any status but fmi2OK calls
-on_error(function, status), which raises.
+One call path: the compiled hosmc._fmi_calls.Binding (`pip install` compiles harness/native/fmi_calls.c;
+the C compiler that builds the FMUs' binary is required anyway). It keeps the GIL during the value calls
+and, for a Python FMU, during doStep (it takes the GIL anyway); a compiled FMU's doStep lets other Python
+threads run. Any status but fmi2OK calls on_error(function, status), which raises. A Slave may be given
+another class with the same constructor (the benchmarks' ctypes ablation, benchmarks/ctypes_calls.py).
 """
 from __future__ import annotations
 
-import os
-from ctypes import CFUNCTYPE, PYFUNCTYPE, c_double, c_int, c_size_t, c_uint, c_void_p, cast
+from ctypes import c_void_p, cast
 from typing import Callable, Sequence
-
-try:
-    from . import _fmi_calls
-except ImportError:  # not compiled (no C compiler at install): the ctypes path serves
-    _fmi_calls = None
 
 FUNCTIONS = ("fmi2SetReal", "fmi2GetReal", "fmi2GetBoolean", "fmi2DoStep")
 
 
-def native_available() -> bool:
-    """Whether bindings are the compiled ones (HOSMC_NATIVE_CALLS=0 asks for ctypes)."""
-    return _fmi_calls is not None and os.environ.get("HOSMC_NATIVE_CALLS", "1") != "0"
-
-
-class CtypesBinding:
-    """What hosmc._fmi_calls.Binding does, through ctypes (about 8 us a step slower on the benchmark loop)."""
-
-    def __init__(self, functions: Sequence[int], component: int, inputs: Sequence[int],
-                 real_outputs: Sequence[int], boolean_outputs: Sequence[int], release_gil: bool,
-                 on_error: Callable[[str, int], None]):
-        unconverted = PYFUNCTYPE(c_int)  # no argument conversion: the arguments below are ctypes already
-        self._set_real, self._get_real, self._get_boolean = (unconverted(a) for a in functions[:3])
-        prototype = CFUNCTYPE if release_gil else PYFUNCTYPE
-        self._do_step = prototype(c_int, c_void_p, c_double, c_double, c_int)(functions[3])
-        self._component, self._on_error, self.time_s = c_void_p(component), on_error, 0.0
-        self._n_in = len(inputs)
-        self._in = ((c_uint * self._n_in)(*inputs), c_size_t(self._n_in), (c_double * self._n_in)())
-        self._reals = ((c_uint * len(real_outputs))(*real_outputs), c_size_t(len(real_outputs)),
-                       (c_double * len(real_outputs))())
-        self._bools = ((c_uint * len(boolean_outputs))(*boolean_outputs), c_size_t(len(boolean_outputs)),
-                       (c_int * len(boolean_outputs))())
-
-    def send(self, values: Sequence[float]) -> None:
-        if len(values) != self._n_in:
-            raise ValueError(f"{self._n_in} value references but {len(values)} values")
-        if self._n_in:
-            vrs, size, array = self._in
-            array[:] = values
-            status = self._set_real(self._component, vrs, size, array)
-            if status:
-                self._on_error("fmi2SetReal", status)
-
-    def step(self, t: float, h: float) -> None:
-        self.time_s = t
-        status = self._do_step(self._component, t, h, 1)
-        if status:
-            self._on_error("fmi2DoStep", status)
-
-    def read(self) -> tuple[float, ...]:
-        values = []
-        vrs, size, array = self._reals
-        if len(array):
-            status = self._get_real(self._component, vrs, size, array)
-            if status:
-                self._on_error("fmi2GetReal", status)
-            values = array[:]
-        vrs, size, flags = self._bools
-        if len(flags):
-            status = self._get_boolean(self._component, vrs, size, flags)
-            if status:
-                self._on_error("fmi2GetBoolean", status)
-            values += [1.0 if b else 0.0 for b in flags]
-        return tuple(values)
+def compiled():
+    """The compiled Binding class; ImportError saying what to do when the install could not build it."""
+    try:
+        from ._fmi_calls import Binding
+    except ImportError as err:
+        raise ImportError("hosmc._fmi_calls is not built: reinstall with a C compiler and the Python headers "
+                          f"(pip install -e .), which building the FMUs needs anyway ({err})") from None
+    return Binding
 
 
 def binding(dll, component: int, inputs: Sequence[int], real_outputs: Sequence[int],
-            boolean_outputs: Sequence[int], release_gil: bool, on_error: Callable[[str, int], None]):
-    """The per-step calls of the instance `component` of the library `dll` (an fmpy FMU's)."""
+            boolean_outputs: Sequence[int], release_gil: bool, on_error: Callable[[str, int], None], kind=None):
+    """The per-step calls of the instance `component` of the library `dll` (an fmpy FMU's); `kind` is the
+    binding class (default: the compiled one)."""
     functions = tuple(cast(getattr(dll, name), c_void_p).value for name in FUNCTIONS)
-    kind = _fmi_calls.Binding if native_available() else CtypesBinding
-    return kind(functions, component, list(inputs), list(real_outputs), list(boolean_outputs), release_gil,
-                on_error)
+    return (kind or compiled())(functions, component, list(inputs), list(real_outputs), list(boolean_outputs),
+                                release_gil, on_error)

@@ -5,8 +5,8 @@ transfers and steps, observers are told (`step_complete`). A failing FMU call or
 the rows recorded so far are kept in the RunResult, with the reason it stopped.
 
 A slave (hosmc.slave.Slave, or a stand-in for unit tests) offers `instantiate`, `input_sender(vrs)`,
-`step(t, h)`, `read()` (its outputs, in the order of `outputs`), `set_value`, `release` and `close`;
-the per-step ones are bound once per run, so a step calls them without any lookup.
+`per_step_calls()` (its step(t, h) and read(), its outputs in the order of `outputs`), `set_value`,
+`release` and `close`; the per-step calls are bound once per run, so a step calls them without any lookup.
 """
 from __future__ import annotations
 
@@ -282,7 +282,8 @@ class Execution:
         self._offset = [[0.0] * len(values) for values in self._start_values]
         self._offsets_set.clear()
         self._senders = [slave.input_sender(vrs) for slave, vrs in zip(self.slaves, self._input_vrs)]
-        self._steps, self._reads = [s.step for s in self.slaves], [s.read for s in self.slaves]
+        bound = [slave.per_step_calls() for slave in self.slaves]
+        self._steps, self._reads = [step for step, _ in bound], [read for _, read in bound]
         self._step_h = [self.step_size_s * d for d in self.decimation]
         for si in range(len(self.slaves)):
             self.refresh(si)

@@ -108,13 +108,13 @@ def extracted(path: Path) -> Path:
 
 
 def build_execution(scenario: Scenario, paths: dict[str, Path], progress: bool = False,
-                    slave_cache: dict | None = None, sink=None):
+                    slave_cache: dict | None = None, sink=None, calls_kind=None):
     """The Execution, the per-instance parameters and the Recorder that a scenario describes.
     With `slave_cache`, instances are taken from it (and put in it) to be reused across runs; with `sink`
     (results.CsvStream) the rows are streamed to it."""
     def load(spec):
         try:
-            return Slave(spec.name, paths[spec.name], extracted(paths[spec.name]))
+            return Slave(spec.name, paths[spec.name], extracted(paths[spec.name]), calls_kind)
         except ScenarioError:
             raise
         except Exception as err:  # a broken archive or model description: named, not a traceback
@@ -220,11 +220,12 @@ class PreparedRun:
 
 
 def prepare_run(scenario: Scenario, fmu_dir: Path, progress: bool = False, timing: bool = False,
-                pacer=None, slave_cache: dict | None = None, sink=None) -> PreparedRun:
+                pacer=None, slave_cache: dict | None = None, sink=None, calls_kind=None) -> PreparedRun:
     """Everything up to the first FMU call: the FMUs located (and built), their model descriptions read and
-    every reference of the scenario checked against them (ScenarioError naming the key). No FMU code has run."""
+    every reference of the scenario checked against them (ScenarioError naming the key). No FMU code has run.
+    `calls_kind`: the per-step binding class of every Slave (default: the compiled one)."""
     execution, parameters, recorder = build_execution(scenario, fmu_paths(scenario, fmu_dir), progress, slave_cache,
-                                                      sink)
+                                                      sink, calls_kind)
     execution.timing = timing or pacer is not None
     if pacer is not None:
         execution.add_observer(pacer)
@@ -247,8 +248,8 @@ def run_prepared(prepared: PreparedRun) -> RunResult:
 
 
 def run_scenario(scenario: Scenario, fmu_dir: Path, progress: bool = False, timing: bool = False,
-                 pacer=None, slave_cache: dict | None = None, sink=None) -> RunResult:
+                 pacer=None, slave_cache: dict | None = None, sink=None, calls_kind=None) -> RunResult:
     """Run a scenario in the fmpy master; a failure midway is in the result, with the rows recorded so far.
     `pacer` (a RealTimePacer) paces the steps to the wall clock; `timing` keeps every doStep's duration;
     with `sink` (results.CsvStream) every row goes to it and the result's frame is empty."""
-    return run_prepared(prepare_run(scenario, fmu_dir, progress, timing, pacer, slave_cache, sink))
+    return run_prepared(prepare_run(scenario, fmu_dir, progress, timing, pacer, slave_cache, sink, calls_kind))

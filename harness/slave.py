@@ -27,8 +27,9 @@ _STATUS = ["ok", "warning", "discard", "error", "fatal", "pending"]
 class Slave:
     """An FMU instance with name-based access; `outputs` are all its Real and Boolean outputs."""
 
-    def __init__(self, name: str, fmu: str | Path, unzip_dir: str | Path | None = None):
+    def __init__(self, name: str, fmu: str | Path, unzip_dir: str | Path | None = None, calls_kind=None):
         self.name = name
+        self.calls_kind = calls_kind  # the per-step binding class (hosmc.calls; None: the compiled one)
         self.fmu_path = Path(fmu)
         self.model = read_model_description(str(fmu))
         if self.model.coSimulation is None:
@@ -137,10 +138,9 @@ class Slave:
         python_fmu = (self.model.generationTool or "").startswith("PythonFMU")
         fmu = self._fmu
         self._bind = lambda inputs, reals=(), bools=(): calls.binding(
-            fmu.dll, fmu.component, inputs, reals, bools, not python_fmu, self._raise)
+            fmu.dll, fmu.component, inputs, reals, bools, not python_fmu, self._raise, self.calls_kind)
         self._main = self._bind((), self._out_real_vrs, self._out_bool_vrs)
         self._main.time_s = self._start_s
-        self.step, self.read = self._main.step, self._main.read  # what the Execution calls every step
 
     def _raise(self, function: str, status: int) -> None:
         """The SimulationError of a failed call, with the FMU's last messages as its detail."""
@@ -171,11 +171,22 @@ class Slave:
             self._raise_unbound("fmi2SetReal")
         return self._bind(vrs).send
 
-    def step(self, t: float, h: float) -> None:  # replaced by the bound call once initialised
-        self._raise_unbound("fmi2DoStep")
+    def per_step_calls(self):
+        """(step(t, h), read()): the bound calls of the current instance, which the Execution's loop calls."""
+        if self._main is None:
+            self._raise_unbound("fmi2DoStep")
+        return self._main.step, self._main.read
 
-    def read(self) -> tuple[float, ...]:  # replaced by the bound call once initialised
-        self._raise_unbound("fmi2GetReal")
+    def step(self, t: float, h: float) -> None:
+        if self._main is None:
+            self._raise_unbound("fmi2DoStep")
+        self._main.step(t, h)
+
+    def read(self) -> tuple[float, ...]:
+        """Every output, Real ones first then Boolean ones (as 0.0 / 1.0), in the order of `outputs`."""
+        if self._main is None:
+            self._raise_unbound("fmi2GetReal")
+        return self._main.read()
 
     def _raise_unbound(self, function: str) -> None:
         raise SimulationError(self.name, function, "error", self.time_s, "the instance is not initialised "
@@ -183,16 +194,7 @@ class Slave:
 
     def _unbind(self) -> None:
         """Forget the per-step calls (they hold the component's address, which is about to go)."""
-        for name in ("step", "read"):
-            self.__dict__.pop(name, None)
         self._main, self._senders, self._bind = None, {}, None
-
-    def do_step(self, t: float, h: float) -> None:
-        self.step(t, h)
-
-    def read_outputs(self) -> tuple[float, ...]:
-        """Every output, Real ones first then Boolean ones (as 0.0 / 1.0), in the order of `outputs`."""
-        return self.read()
 
     def get_state(self):
         return self._call("fmi2GetFMUstate", self._fmu.getFMUstate)

@@ -44,10 +44,11 @@ def sine_reference(t: float, count: int, amplitude: float = 0.5) -> list[float]:
 class opened:
     """`with opened(fmu, params) as slave:` an initialised harness Slave, always closed afterwards."""
 
-    def __init__(self, fmu: Path, parameters: dict | None = None, name: str = "dut", stop_time_s: float = 10.0):
+    def __init__(self, fmu: Path, parameters: dict | None = None, name: str = "dut", stop_time_s: float = 10.0,
+                 calls_kind=None):
         from hosmc.slave import Slave
 
-        self.slave = Slave(name, fmu)
+        self.slave = Slave(name, fmu, calls_kind=calls_kind)
         self.parameters, self.stop = parameters or {}, stop_time_s
 
     def __enter__(self):

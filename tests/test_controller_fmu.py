@@ -35,8 +35,8 @@ def drive(slave, steps, start=0, n=2):
         t = k * H
         measured = ([0.1 * math.cos(3 * t), -0.3 * math.sin(3 * t)] + [0.0] * n)[:n]
         slave.set_real(vrs, measured + sine_reference(t, n + 1, 0.05))
-        slave.do_step(t, H)
-        rows.append(slave.read_outputs())
+        slave.step(t, H)
+        rows.append(slave.read())
     return rows
 
 
@@ -117,13 +117,13 @@ def test_non_finite_input_gives_fmi_error_naming_the_variable(controller_fmu, va
         saved = slave.get_state()
         slave.set_real([slave.vr(variable)], [bad])
         with pytest.raises(SimulationError) as err:
-            slave.do_step(10 * H, H)
+            slave.step(10 * H, H)
         assert err.value.status == "error" and err.value.function == "fmi2DoStep"
         assert variable in err.value.detail and str(bad) in err.value.detail
-        after = slave.read_outputs()  # allowed in the Error state, for diagnosis
+        after = slave.read()  # allowed in the Error state, for diagnosis
         assert after == good[-1] and all(math.isfinite(v) for v in after)  # last good output, never NaN
         with pytest.raises(SimulationError, match="not allowed in state Error"):
-            slave.do_step(10 * H, H)  # FMI 2.0: after an error the instance steps no more...
+            slave.step(10 * H, H)  # FMI 2.0: after an error the instance steps no more...
         slave.set_state(saved)  # ...until a state saved before is restored (or it is reset)
         resumed = drive(slave, 5, start=10)
     with opened(controller_fmu) as clean:

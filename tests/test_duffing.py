@@ -36,8 +36,8 @@ def test_the_fmu_agrees_with_solve_ivp(duffing_fmu):
         xs = []
         for k in range(steps):
             slave.set_real([slave.vr("F")], [force(k * h)])
-            slave.do_step(k * h, h)
-            xs.append(dict(zip(slave.outputs, slave.read_outputs()))["x"])
+            slave.step(k * h, h)
+            xs.append(dict(zip(slave.outputs, slave.read()))["x"])
     state, worst = [DEFAULTS["x_0_m"], DEFAULTS["v_0_m_s"]], 0.0
     for k in range(steps):
         held = force(k * h)
@@ -75,18 +75,18 @@ def test_invalid_parameter_is_an_fmi_error_naming_it(duffing_fmu, name, value, t
 
 def test_non_finite_input_is_an_fmi_error_and_keeps_the_state(duffing_fmu):
     with opened(duffing_fmu) as slave:
-        slave.do_step(0.0, 1e-3)
-        before = slave.read_outputs()
+        slave.step(0.0, 1e-3)
+        before = slave.read()
         slave.set_real([slave.vr("F_d")], [math.inf])
         with pytest.raises(SimulationError) as err:
-            slave.do_step(1e-3, 1e-3)
-        assert "F_d" in err.value.detail and slave.read_outputs() == before
+            slave.step(1e-3, 1e-3)
+        assert "F_d" in err.value.detail and slave.read() == before
 
 
 def test_fallen_follows_the_position_limit(duffing_fmu):
     with opened(duffing_fmu, {"position_limit_m": 0.1, "x_0_m": 0.2}) as slave:
-        slave.do_step(0.0, 1e-3)
-        assert dict(zip(slave.outputs, slave.read_outputs()))["fallen"] == 1.0
+        slave.step(0.0, 1e-3)
+        assert dict(zip(slave.outputs, slave.read()))["fallen"] == 1.0
 
 
 def test_the_shipped_tuned_gains_beat_the_default_ones_within_their_smoothness(fmu_dir):

@@ -54,14 +54,15 @@ class FakeSlave:
     def input_sender(self, vrs):
         return lambda values: self.set_real(vrs, values)
 
-    def do_step(self, t, h):
+    def step(self, t, h):
         self.steps.append((round(t, 12), round(h, 12)))
         self.value = t + h if self.kind == "clock" else self.held
 
-    def read_outputs(self):
+    def read(self):
         return [self.value]
 
-    step, read = do_step, read_outputs
+    def per_step_calls(self):
+        return self.step, self.read
 
     def set_value(self, name, value):
         self.params = {name: value}

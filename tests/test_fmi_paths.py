@@ -11,6 +11,7 @@ import pytest
 from fmpy.fmi2 import fmi2LastSuccessfulTime
 
 from hosmc import calls
+from benchmarks.ctypes_calls import CtypesBinding
 from hosmc.fmu_build import CONTROLLER_NAME, PLANT_NAME, build_package
 from hosmc.errors import SimulationError
 from hosmc.runner import run_scenario
@@ -63,12 +64,10 @@ def test_the_ablation_build_serves_no_binding(ablation_fmus, monkeypatch):
 
 
 @pytest.mark.parametrize("scenario", ["T1_arbfnn", "T4_pid"])
-def test_compiled_calls_give_the_numbers_of_ctypes(fmu_dir, monkeypatch, scenario):
-    assert calls.native_available(), "hosmc._fmi_calls was not built (pip install -e . compiles it)"
+def test_compiled_calls_give_the_numbers_of_ctypes(fmu_dir, scenario):
+    assert calls.compiled().__module__.endswith("_fmi_calls")  # the one call path is the compiled one
     fast = run_scenario(short(scenario), fmu_dir).frame
-    monkeypatch.setenv("HOSMC_NATIVE_CALLS", "0")
-    assert not calls.native_available()
-    slow = run_scenario(short(scenario), fmu_dir).frame
+    slow = run_scenario(short(scenario), fmu_dir, calls_kind=CtypesBinding).frame
     assert fast.equals(slow)
 
 
@@ -80,8 +79,8 @@ def test_inputs_and_outputs_never_enter_python_but_parameters_do(controller_fmu,
             original = getattr(python, method)
             monkeypatch.setattr(python, method, lambda *a, _m=method, _f=original: (seen.append(_m), _f(*a))[1])
         slave.set_real([slave.vr("x[1]"), slave.vr("yd[1]")], [0.2, 0.05])
-        slave.do_step(0.0, 0.001)
-        outputs = dict(zip(slave.outputs, slave.read_outputs()))
+        slave.step(0.0, 0.001)
+        outputs = dict(zip(slave.outputs, slave.read()))
         assert seen == []  # all three calls served by the binary from the buffers
         assert outputs["e"] == pytest.approx(0.15) and python._x[0] == 0.2
         slave.set_value("k_2", 140.0)  # a parameter: through pythonfmu, whole
@@ -99,29 +98,27 @@ def test_the_step_is_the_binarys_own_call_and_reports_the_last_successful_time(p
         monkeypatch.setattr(python, "do_step",
                             lambda t, h: (callers.append(sys._getframe(1).f_code.co_name), original(t, h))[1])
         for k in range(3):
-            slave.do_step(k * 0.01, 0.01)
+            slave.step(k * 0.01, 0.01)
         assert callers == ["_direct_step"] * 3  # not pythonfmu's own DoStep
         assert slave._fmu.getRealStatus(fmi2LastSuccessfulTime) == pytest.approx(0.03)
 
 
 def test_a_reset_binds_the_new_slaves_slots(controller_fmu):
     with opened(controller_fmu, name="reset") as slave:
-        fresh = slave.read_outputs()
+        fresh = slave.read()
         slave.set_real([slave.vr("x[1]")], [0.3])
-        slave.do_step(0.0, 0.001)
-        assert slave.read_outputs() != fresh
+        slave.step(0.0, 0.001)
+        assert slave.read() != fresh
         slave.release()
         slave.instantiate(0.0, 10.0, {})  # fmi2Reset: pythonfmu makes a new slave object
-        assert slave.read_outputs() == fresh
+        assert slave.read() == fresh
         slave.set_real([slave.vr("x[1]")], [0.3])
         assert python_slave("ArbfnnHosmc", "reset")._x[0] == 0.3  # the new object's slot, not the old one's
 
 
 @pytest.mark.parametrize("native", [True, False])
-def test_both_call_paths_refuse_wrong_input_counts_and_report_fmu_errors(controller_fmu, monkeypatch, native):
-    if not native:
-        monkeypatch.setenv("HOSMC_NATIVE_CALLS", "0")
-    with opened(controller_fmu, name="errors") as slave:
+def test_both_call_paths_refuse_wrong_input_counts_and_report_fmu_errors(controller_fmu, native):
+    with opened(controller_fmu, name="errors", calls_kind=None if native else CtypesBinding) as slave:
         send = slave.input_sender([slave.vr("x[1]"), slave.vr("x[2]")])
         with pytest.raises(ValueError, match="2 value references but 1 values"):
             send([0.1])
@@ -134,7 +131,7 @@ def test_both_call_paths_refuse_wrong_input_counts_and_report_fmu_errors(control
 
 def test_a_closed_instance_says_so_instead_of_calling_freed_memory(plant_fmu):
     with opened(plant_fmu, name="closed") as slave:
-        slave.do_step(0.0, 0.01)
-    for call in (lambda: slave.do_step(0.01, 0.01), slave.read_outputs, lambda: slave.set_real([0], [1.0])):
+        slave.step(0.0, 0.01)
+    for call in (lambda: slave.step(0.01, 0.01), slave.read, lambda: slave.set_real([0], [1.0])):
         with pytest.raises(SimulationError, match="not initialised"):
             call()

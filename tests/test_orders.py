@@ -32,8 +32,8 @@ def test_every_order_initializes_and_steps_with_its_defaults(orders, n):
         vrs = [slave.vr(f"x[{i + 1}]") for i in range(n)]
         for k in range(100):
             slave.set_real(vrs, [0.05 * math.cos(0.01 * k)] + [0.0] * (n - 1))
-            slave.do_step(k * 1e-3, 1e-3)
-            assert all(math.isfinite(v) for v in slave.read_outputs())
+            slave.step(k * 1e-3, 1e-3)
+            assert all(math.isfinite(v) for v in slave.read())
 
 
 @pytest.mark.integration

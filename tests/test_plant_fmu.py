@@ -25,10 +25,10 @@ def run_plant(slave, steps_s, parameters_sampled=True, start_s=0.0):
     t, thetas, times = start_s, [], []
     for h in steps_s:
         slave.set_real(vrs, list(inputs_at(t)))
-        slave.do_step(t, h)
+        slave.step(t, h)
         t += h
         times.append(t)
-        thetas.append(slave.read_outputs()[slave.outputs.index("theta")])
+        thetas.append(slave.read()[slave.outputs.index("theta")])
     return np.array(times), np.array(thetas)
 
 
@@ -98,8 +98,8 @@ def test_fmu_energy_through_fmpy(plant_fmu):
         e0 = energy((0, 0, 0.1, 0), p)
         worst = 0.0
         for k in range(10000):
-            slave.do_step(k * 1e-3, 1e-3)
-            out = dict(zip(slave.outputs, slave.read_outputs()))
+            slave.step(k * 1e-3, 1e-3)
+            out = dict(zip(slave.outputs, slave.read()))
             state = (out["x_cart"], out["v_cart"], out["theta"], out["omega"])
             worst = max(worst, abs(energy(state, p) - e0))
     assert worst / (2 * p.pole_mass_kg * p.gravity_m_s2 * p.half_length_m) < 1e-6
@@ -123,8 +123,8 @@ def test_fallen_flag(plant_fmu):
     with opened(plant_fmu, {"theta_0_rad": 0.3, "fall_limit_rad": 0.5}) as slave:
         flags = []
         for k in range(1000):
-            slave.do_step(k * 1e-3, 1e-3)
-            out = dict(zip(slave.outputs, slave.read_outputs()))
+            slave.step(k * 1e-3, 1e-3)
+            out = dict(zip(slave.outputs, slave.read()))
             flags.append((abs(out["theta"]) > 0.5, out["fallen"] == 1.0))
     assert all(a == b for a, b in flags) and any(a for a, _ in flags)
 
@@ -142,13 +142,13 @@ def test_invalid_parameter_is_an_fmi_error_naming_it(plant_fmu, name, value, tex
 @pytest.mark.parametrize("name,value", [("F", math.nan), ("tau_d", math.inf), ("F_d", -math.inf)])
 def test_non_finite_input_is_an_fmi_error_and_keeps_the_state(plant_fmu, name, value):
     with opened(plant_fmu) as slave:
-        slave.do_step(0.0, 1e-3)
-        before = slave.read_outputs()
+        slave.step(0.0, 1e-3)
+        before = slave.read()
         slave.set_real([slave.vr(name)], [value])
         with pytest.raises(SimulationError) as err:
-            slave.do_step(1e-3, 1e-3)
+            slave.step(1e-3, 1e-3)
         assert err.value.status == "error" and name in err.value.detail
-        assert slave.read_outputs() == before
+        assert slave.read() == before
 
 
 def test_a_state_that_becomes_non_finite_is_refused(plant_fmu):
@@ -156,6 +156,6 @@ def test_a_state_that_becomes_non_finite_is_refused(plant_fmu):
         slave.set_real([slave.vr("F")], [1e308])
         with pytest.raises(SimulationError) as err:
             for k in range(10):
-                slave.do_step(k * 1e-3, 1e-3)
+                slave.step(k * 1e-3, 1e-3)
         assert "became" in err.value.detail
-        assert all(math.isfinite(v) for v in slave.read_outputs())
+        assert all(math.isfinite(v) for v in slave.read())

@@ -34,7 +34,7 @@ def controller_parameters(draw):
 
 
 def finite_outputs(slave) -> bool:
-    return all(math.isfinite(v) for v in slave.read_outputs())
+    return all(math.isfinite(v) for v in slave.read())
 
 
 def names_a_variable(detail: str, names) -> bool:
@@ -54,7 +54,7 @@ def test_controller_never_emits_garbage(controller_fmu, params, steps):
             for values, h in steps:
                 slave.set_real(vrs, values)
                 try:
-                    slave.do_step(t, h)
+                    slave.step(t, h)
                     t += h
                 except SimulationError as err:
                     assert err.status == "error"
@@ -91,7 +91,7 @@ def test_plant_never_emits_garbage(plant_fmu, params, steps):
             for inputs, h in steps if not tiny_substep else steps[:2]:
                 slave.set_real(vrs, inputs)
                 try:
-                    slave.do_step(t, h)
+                    slave.step(t, h)
                     t += h
                 except SimulationError as err:
                     assert err.status == "error"
@@ -118,8 +118,8 @@ def test_state_restore_reproduces_the_saved_trajectory(controller_fmu, params, i
             rows = []
             for k, v in enumerate(values, start):
                 slave.set_real(vrs, v)
-                slave.do_step(k * h, h)
-                rows.append(slave.read_outputs())
+                slave.step(k * h, h)
+                rows.append(slave.read())
             return rows
 
         run(inputs[:split], 0)
@@ -133,25 +133,25 @@ def test_an_instance_that_failed_can_be_reset_and_reused(controller_fmu):
     with opened(controller_fmu, {"k_2": 60.0}) as slave:
         slave.set_real([slave.vr("x[1]")], [math.nan])
         try:
-            slave.do_step(0.0, 1e-3)
+            slave.step(0.0, 1e-3)
         except SimulationError:
             pass
         slave.release()  # the instance is kept; the next instantiate resets it (fmi2Reset): start values again
         slave.instantiate(0.0, 10.0, {})
         slave.set_real([slave.vr("x[1]")], [0.1])
-        slave.do_step(0.0, 1e-3)
-        after_reset = slave.read_outputs()
+        slave.step(0.0, 1e-3)
+        after_reset = slave.read()
     with opened(controller_fmu) as fresh:
         fresh.set_real([fresh.vr("x[1]")], [0.1])
-        fresh.do_step(0.0, 1e-3)
-        assert fresh.read_outputs() == after_reset
+        fresh.step(0.0, 1e-3)
+        assert fresh.read() == after_reset
 
 
 def test_instances_are_independent(controller_fmu):
     def run(slave, k):
         slave.set_real([slave.vr("x[1]"), slave.vr("x[2]")], [0.1 * math.cos(k * 0.01), 0.02])
-        slave.do_step(k * 1e-3, 1e-3)
-        return slave.read_outputs()
+        slave.step(k * 1e-3, 1e-3)
+        return slave.read()
 
     with opened(controller_fmu, {"k_2": 60.0}, name="a") as a, opened(controller_fmu, {"k_2": 240.0}, name="b") as b:
         interleaved_a, interleaved_b = [], []
@@ -177,6 +177,6 @@ def test_a_crafted_serialized_state_is_refused_not_run(controller_fmu, tmp_path)
             except SimulationError as err:
                 assert err.status == "error" and "state refused" in err.detail
         slave.set_real([slave.vr("x[1]")], [0.1])
-        slave.do_step(0.0, 1e-3)  # still a working instance
+        slave.step(0.0, 1e-3)  # still a working instance
         assert finite_outputs(slave)
     assert not marker.exists()

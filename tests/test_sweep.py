@@ -2,7 +2,6 @@
 worker on loopback, instance reuse equal to fresh instances, failing runs recorded, bad sweep files."""
 from __future__ import annotations
 
-import math
 import socket
 import subprocess
 import sys

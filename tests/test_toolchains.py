@@ -60,8 +60,8 @@ def test_controller_fmu_steps_in_a_c_host_with_an_empty_environment(c_host, cont
         slave.set_real([slave.vr("x[1]"), slave.vr("x[2]")], [0.1, -0.2])
         in_fmpy = []
         for k in range(20):
-            slave.do_step(k * 1e-3, 1e-3)
-            in_fmpy.append(slave.read_outputs()[slave.outputs.index("u")])
+            slave.step(k * 1e-3, 1e-3)
+            in_fmpy.append(slave.read()[slave.outputs.index("u")])
     assert in_c == in_fmpy  # bit for bit: the same law, the same interpreter
 
 
@@ -92,6 +92,6 @@ def test_plant_fmu_from_the_fmpy_command_line_with_an_input_file(plant_fmu, tmp_
         for k in range(1000):
             t = k * 1e-3
             slave.set_real([slave.vr("F")], [2.0 if t >= 0.5 else 0.0])
-            slave.do_step(t, 1e-3)
-            thetas.append(slave.read_outputs()[slave.outputs.index("theta")])
+            slave.step(t, 1e-3)
+            thetas.append(slave.read()[slave.outputs.index("theta")])
     assert np.max(np.abs(result["theta"].to_numpy()[1:] - np.array(thetas))) < 1e-12

@@ -142,7 +142,7 @@ def test_a_scenario_without_the_controller_is_refused(tmp_path):
 def test_the_matched_comparison_gives_every_law_the_same_effort_and_budget(fmu_dir, tmp_path):
     from hosmc.matched import RERUNS, matched_comparison
 
-    table = matched_comparison(tmp_path, fmu_dir, trials=3, contenders=["ARBFNN-projection", "ESO-STA"],
+    matched_comparison(tmp_path, fmu_dir, trials=3, contenders=["ARBFNN-projection", "ESO-STA"],
                                levels=(0.0, 1e-3), montecarlo_samples=2, echo=lambda *a: None)
     recorded = pd.read_csv(tmp_path / "matched.csv")
     assert len(recorded) == 4 and set(recorded["noise_std_rad"]) == {0.0, 1e-3}
