@@ -10,8 +10,10 @@ from pythonfmu import DefaultExperiment, Fmi2Causality
 from pythonfmu.enums import Fmi2Status
 
 from ..fmu_common.slave import HosmcSlave, fill, flag_slots, packer, real_slots
-from .laws import ControllerError, ControlOutput, make_controller
+from .laws import ControllerError, ControlOutput, load_all, make_controller
 from .parameters import R_MAX, default_values, parameter_specs, validate
+
+load_all()  # every law imported while the FMU's folder exists (laws/__init__.py says why)
 
 LONG_STEP_S = 0.1  # a sampling period beyond which the law is warned about once (its stability needs k_r g h < 2)
 _ZERO_OUTPUT = ControlOutput(0.0, 0.0, 0.0, (0.0,) * R_MAX, 0.0, 0.0, 0.0, 0.0, False)

@@ -5,7 +5,9 @@ Both step slave i at base step k only when k is a multiple of its decimation d_i
   step have just produced (controller first: the plant sees u(t_k) over [t_k, t_k + h], no delay).
 - Jacobi: every slave is fed with the outputs at t_k, then all step (one communication step of delay on
   every connection).
-The Execution calls `start` once per run, then `step` at every base step.
+The Execution calls `start(execution)` once per run (the algorithm takes the members it steps, in its
+order), then `step(k, t)` at every base step; each member due is handed its inputs (`transfer`), stepped
+(`advance`) and read (`refresh`), as libcosim's fixed-step algorithm does with its simulators.
 """
 from __future__ import annotations
 
@@ -17,37 +19,37 @@ class GaussSeidel:
 
     def __init__(self, order: Sequence[str] | None = None):
         self.order = list(order) if order else None
-        self._plan: list[tuple[int, int]] = []
+        self._plan: list = []
 
     def start(self, execution) -> None:
-        """Called once per run, before the first step: the order and decimations, resolved."""
-        self._plan = [(index, execution.decimation[index]) for index in execution.step_order(self.order)]
+        """Called once per run, before the first step: the members in stepping order."""
+        self._plan = execution.ordered(self.order)
 
-    def step(self, execution, k: int, t: float) -> None:
-        for index, every in self._plan:
-            if every == 1 or k % every == 0:
-                execution.transfer(index)
-                execution.advance(index, t)
-                execution.refresh(index)
+    def step(self, k: int, t: float) -> None:
+        for member in self._plan:
+            if member.decimation == 1 or k % member.decimation == 0:
+                member.transfer()
+                member.advance(t)
+                member.refresh()
 
 
 class Jacobi:
     name = "jacobi"
 
     def __init__(self):
-        self._every: list[tuple[int, int]] = []
+        self._members: list = []
 
     def start(self, execution) -> None:
-        self._every = list(enumerate(execution.decimation))
+        self._members = execution.ordered(None)
 
-    def step(self, execution, k: int, t: float) -> None:
-        due = [index for index, every in self._every if every == 1 or k % every == 0]
-        for index in due:  # all inputs from the outputs at t_k, before anyone steps
-            execution.transfer(index)
-        for index in due:
-            execution.advance(index, t)
-        for index in due:
-            execution.refresh(index)
+    def step(self, k: int, t: float) -> None:
+        due = [m for m in self._members if m.decimation == 1 or k % m.decimation == 0]
+        for member in due:  # all inputs from the outputs at t_k, before anyone steps
+            member.transfer()
+        for member in due:
+            member.advance(t)
+        for member in due:
+            member.refresh()
 
 
 ALGORITHMS = {"gauss-seidel": GaussSeidel, "jacobi": Jacobi}

@@ -21,6 +21,7 @@ from typing import Sequence
 import pandas as pd
 
 from .errors import SimulationError
+from .member import Member
 
 def whole_steps(horizon_s: float, step_size_s: float) -> int | None:
     """The number of steps of step_size_s in horizon_s, or None when it is not a positive whole number (to
@@ -98,6 +99,9 @@ class RunResult:
 
 
 class Execution:
+    """Owns the clock, the members (one per slave: member.py), the connections, the observers and the
+    manipulators. The algorithm owns the stepping order (algorithms.py)."""
+
     def __init__(self, slaves: Sequence, connections: Sequence[Connection], algorithm, step_size_s: float,
                  start_time_s: float = 0.0, decimation: dict[str, int] | None = None, name: str = "run",
                  record: Sequence[str] | None = None, freeze_gc: bool = True):
@@ -108,32 +112,23 @@ class Execution:
         self.recorder = None  # the observer whose rows become the RunResult's frame (add_recorder)
         self.record = None if record is None else set(record)  # outputs to read besides the connected ones
         self.slaves = list(slaves)
-        self.index = {s.name: i for i, s in enumerate(self.slaves)}
+        self.members = [Member(s, (decimation or {}).get(s.name, 1)) for s in self.slaves]
+        self.by_name = {m.name: m for m in self.members}
         self.connections = list(connections)
         self.algorithm = algorithm
         self.step_size_s = step_size_s
         self.start_time_s = self.stop_time_s = start_time_s
-        self.decimation = [int((decimation or {}).get(s.name, 1)) for s in self.slaves]
         self.observers: list = []
         self.manipulators: list = []
         self.time_s = start_time_s
         self.timing = False  # when True, every doStep's wall time is kept per instance (real-time reports)
-        self.step_times_s: dict[str, list[float]] = {s.name: [] for s in self.slaves}
-        self._inputs: list[list[str]] = [[] for _ in self.slaves]  # driven input names per slave
-        self._input_vrs: list[list[int]] = [[] for _ in self.slaves]
-        self._sources: list[list[tuple[int, int] | None]] = [[] for _ in self.slaves]
-        self._start_values: list[list[float]] = [[] for _ in self.slaves]  # of the driven inputs
-        self._base: list[list[float]] = [[] for _ in self.slaves]  # value of unconnected inputs
-        self._offset: list[list[float]] = [[] for _ in self.slaves]
-        self._applied: list[tuple] = [() for _ in self.slaves]  # tuples: replaced, never changed
-        self._slot: dict[str, tuple[int, int]] = {}
-        self._outputs: list[tuple] = [() for _ in self.slaves]  # tuples: replaced, never changed
-        self._offsets_set: list[tuple[int, int]] = []  # slots given an offset this step (reset at the next)
-        self._senders: list = []  # per slave: send(values) for its driven inputs (bound at each run)
-        self._steps: list = []  # per slave: its step(t, h) and read(), bound at each run
-        self._reads: list = []
-        self._step_h: list[float] = []
+        self._slot: dict[str, tuple[Member, int]] = {}  # a driven input by its qualified name
+        self._offsets_set: list[tuple[Member, int]] = []  # inputs given an offset this step (reset at the next)
         self._wired = False
+
+    @property
+    def step_times_s(self) -> dict[str, list[float]]:
+        return {m.name: m.step_times_s for m in self.members}
 
     # --- wiring ------------------------------------------------------------------------------------
     def add_observer(self, observer) -> None:
@@ -149,29 +144,24 @@ class Execution:
     def add_manipulator(self, manipulator) -> None:
         self.manipulators.append(manipulator)
 
-    def _resolve(self, qualified: str):
+    def _resolve(self, qualified: str) -> tuple[Member, str]:
         instance, variable = split_name(qualified)
-        if instance not in self.index:
-            raise KeyError(f"{qualified!r}: no instance named {instance!r} (have {sorted(self.index)})")
-        return self.index[instance], variable
+        if instance not in self.by_name:
+            raise KeyError(f"{qualified!r}: no instance named {instance!r} (have {sorted(self.by_name)})")
+        return self.by_name[instance], variable
 
-    def _drive(self, qualified: str, source: tuple[int, int] | None = None) -> None:
-        si, variable = self._resolve(qualified)
-        slave = self.slaves[si]
-        if not slave.is_input(variable):
-            raise KeyError(f"{qualified!r} is not an input of {slave.name!r}")
+    def _drive(self, qualified: str, source: tuple[Member, int] | None = None) -> None:
+        member, variable = self._resolve(qualified)
+        if not member.slave.is_input(variable):
+            raise KeyError(f"{qualified!r} is not an input of {member.name!r}")
         if qualified in self._slot:
             if source is not None:
                 _, j = self._slot[qualified]
-                if self._sources[si][j] is not None:
+                if member.sources[j] is not None:
                     raise KeyError(f"{qualified!r} is the target of two connections")
-                self._sources[si][j] = source
+                member.sources[j] = source
             return
-        self._slot[qualified] = (si, len(self._inputs[si]))
-        self._inputs[si].append(variable)
-        self._input_vrs[si].append(slave.vr(variable))
-        self._sources[si].append(source)
-        self._start_values[si].append(float(slave.variable(variable).start or 0.0))
+        self._slot[qualified] = (member, member.drive(variable, source))
 
     def wire(self) -> None:
         """Resolve connections and manipulator targets to value references (once; KeyError names the culprit)."""
@@ -179,71 +169,52 @@ class Execution:
             return
         self._wired = True
         if self.record is not None:  # read only what connections and the recorder need
-            needed: dict[int, set[str]] = {i: set() for i in range(len(self.slaves))}
+            needed: dict[str, set[str]] = {m.name: set() for m in self.members}
             for qualified in [c.source for c in self.connections] + sorted(self.record):
-                si, variable = self._resolve(qualified)
-                needed[si].add(variable)
-            for si, slave in enumerate(self.slaves):
-                slave.watch(needed[si])
+                member, variable = self._resolve(qualified)
+                needed[member.name].add(variable)
+            for member in self.members:
+                member.slave.watch(needed[member.name])
         for c in self.connections:
-            si, variable = self._resolve(c.source)
-            slave = self.slaves[si]
-            if variable not in slave.outputs:
-                raise KeyError(f"{c.source!r} is not an output of {slave.name!r}")
-            self._drive(c.target, (si, slave.outputs.index(variable)))
+            member, variable = self._resolve(c.source)
+            if variable not in member.slave.outputs:
+                raise KeyError(f"{c.source!r} is not an output of {member.name!r}")
+            self._drive(c.target, (member, member.slave.outputs.index(variable)))
         for m in self.manipulators:
             for target in m.targets:
                 self._drive(target)
 
     # --- what manipulators call ----------------------------------------------------------------------
     def set_input(self, qualified: str, value: float) -> None:
-        si, j = self._slot[qualified]
-        self._base[si][j] = value
+        member, j = self._slot[qualified]
+        member.base[j] = value
 
     def add_input(self, qualified: str, value: float) -> None:
         if value:  # adding zero changes nothing (and a disturbance is zero most of the time)
-            si, j = self._slot[qualified]
-            self._offset[si][j] += value
-            self._offsets_set.append((si, j))
+            member, j = self._slot[qualified]
+            member.offset[j] += value
+            self._offsets_set.append((member, j))
 
     def set_parameter(self, qualified: str, value) -> None:
-        si, variable = self._resolve(qualified)
-        self.slaves[si].set_value(variable, value)
+        member, variable = self._resolve(qualified)
+        member.slave.set_value(variable, value)
 
-    # --- what algorithms call ------------------------------------------------------------------------
-    def step_order(self, order: Sequence[str] | None) -> list[int]:
-        return [self.index[name] for name in order] if order else list(range(len(self.slaves)))
-
-    def transfer(self, si: int) -> None:
-        """Hand slave si its inputs: connected ones from the latest outputs, plus every offset."""
-        outputs = self._outputs
-        self._applied[si] = values = tuple([(outputs[source[0]][source[1]] if source is not None else base) + offset
-                                            for source, base, offset in zip(self._sources[si], self._base[si],
-                                                                            self._offset[si])])
-        self._senders[si](values)
-
-    def advance(self, si: int, t: float) -> None:
-        if self.timing:
-            start = time.perf_counter()
-            self._steps[si](t, self._step_h[si])
-            self.step_times_s[self.slaves[si].name].append(time.perf_counter() - start)
-        else:
-            self._steps[si](t, self._step_h[si])
-
-    def refresh(self, si: int) -> None:
-        self._outputs[si] = self._reads[si]()
+    # --- what algorithms ask -------------------------------------------------------------------------
+    def ordered(self, order: Sequence[str] | None) -> list[Member]:
+        """The members in the given order of instance names (all, in scenario order, when None)."""
+        return [self.by_name[name] for name in order] if order else list(self.members)
 
     # --- what observers read -------------------------------------------------------------------------
     def output_columns(self) -> list[str]:
         return [f"{s.name}.{o}" for s in self.slaves for o in s.outputs]
 
     def input_columns(self) -> list[str]:
-        return [f"{s.name}.{name}" for s, names in zip(self.slaves, self._inputs) for name in names]
+        return [f"{m.name}.{name}" for m in self.members for name in m.inputs]
 
     def snapshot(self) -> tuple[tuple, tuple]:
         """The latest outputs and applied inputs, per slave: tuples, so a recorder may keep them as they are
         (cheaper than copying every value at every step; and the collector soon stops scanning them)."""
-        return tuple(self._outputs), tuple(self._applied)
+        return tuple([m.outputs for m in self.members]), tuple([m.applied for m in self.members])
 
     # --- running -------------------------------------------------------------------------------------
     def run(self, stop_time_s: float, parameters: dict[str, dict] | None = None, keep_instances: bool = False
@@ -277,16 +248,10 @@ class Execution:
         for slave in self.slaves:
             self.time_s = self.start_time_s
             slave.instantiate(self.start_time_s, stop_time_s, parameters.get(slave.name, {}))
-        self._base = [list(values) for values in self._start_values]  # each run starts afresh
-        self._applied = [tuple(values) for values in self._start_values]
-        self._offset = [[0.0] * len(values) for values in self._start_values]
         self._offsets_set.clear()
-        self._senders = [slave.input_sender(vrs) for slave, vrs in zip(self.slaves, self._input_vrs)]
-        bound = [slave.per_step_calls() for slave in self.slaves]
-        self._steps, self._reads = [step for step, _ in bound], [read for _, read in bound]
-        self._step_h = [self.step_size_s * d for d in self.decimation]
-        for si in range(len(self.slaves)):
-            self.refresh(si)
+        for member in self.members:
+            member.timing = self.timing
+            member.begin(self.step_size_s)
         for hook in [m.simulation_initialized for m in self.manipulators] + \
                 [o.simulation_initialized for o in self.observers]:
             hook(self, self.start_time_s)  # manipulators may keep per-run state (a seed, a one-off change)
@@ -294,7 +259,7 @@ class Execution:
 
     def _loop(self, steps: int, interrupted: list) -> None:
         """The steps; everything the loop touches is bound to a local first (it runs 10^4 times a second)."""
-        t0, h, offsets_set, offset = self.start_time_s, self.step_size_s, self._offsets_set, self._offset
+        t0, h, offsets_set = self.start_time_s, self.step_size_s, self._offsets_set
         commencing = [m.step_commencing for m in self.manipulators]
         completed = [o.step_complete for o in self.observers]
         algorithm_step = self.algorithm.step
@@ -303,12 +268,12 @@ class Execution:
             if interrupted:
                 raise KeyboardInterrupt(f"interrupted (Ctrl-C) at t = {t:.6g} s")
             if offsets_set:
-                for si, j in offsets_set:
-                    offset[si][j] = 0.0
+                for member, j in offsets_set:
+                    member.offset[j] = 0.0
                 offsets_set.clear()
             for step_commencing in commencing:
                 step_commencing(self, t)
-            algorithm_step(self, k, t)
+            algorithm_step(k, t)
             self.steps_done = k + 1
             t_next = t0 + self.steps_done * h
             for step_complete in completed:

@@ -79,3 +79,23 @@ def test_set_takes_a_laws_name_on_the_command_line(fmu_dir, tmp_path):
                           "--stop-time", "0.5", "--out", str(tmp_path), "--fmu-dir", str(fmu_dir)],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "k_1" in bad.stderr and "Traceback" not in bad.stderr
+
+
+@pytest.mark.integration
+def test_every_law_runs_after_the_first_instances_folder_is_gone(controller_fmu):
+    """A host that removes an FMU's extracted folder keeps its modules cached: a law first used by a later
+    instance must not need that folder (the slave imports every law at load). In a fresh process."""
+    script = f"""
+import math
+from tests.conftest import opened
+with opened({str(controller_fmu)!r}, {{"law": 1}}, name="first") as s:
+    s.step(0.0, 0.001)
+for number in (2, 3, 4, 5, 6):
+    with opened({str(controller_fmu)!r}, {{"law": number, "r": 1}}, name=f"law{{number}}") as s:
+        s.step(0.0, 0.001)
+        assert all(math.isfinite(v) for v in s.read())
+print("ok")
+"""
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120,
+                          cwd=str(__import__("tests.conftest").conftest.ROOT))
+    assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr[-2000:]

@@ -9,10 +9,17 @@ from typing import Mapping
 
 from .registry import LAWS, law_class, law_number
 
-__all__ = ["LAWS", "law_number", "make_controller", "Controller", "ControllerError", "ControlOutput",
+__all__ = ["LAWS", "law_number", "load_all", "make_controller", "Controller", "ControllerError", "ControlOutput",
            "ArbfnnController", "DrosmcController", "PidController", "StaController", "QuasiContinuousController",
            "EsoStaController"]
 _BASE = ("Controller", "ControllerError", "ControlOutput", "Command")
+
+
+def load_all() -> None:
+    """Import every law now. Inside an FMU, modules are found in its extracted folder, which a host may
+    remove while the modules stay cached: a law imported later would not be found. The slave calls this."""
+    for law in LAWS:
+        law_class(law.number)
 
 
 def make_controller(n: int, values: Mapping[str, float] | None = None):
