@@ -69,9 +69,9 @@ class RealTimePacer:
     at t completes no earlier than t / factor after the start. A step that completes after its deadline is
     an overrun; `lateness_s` keeps how late each one was.
 
-    By default it waits by spinning, as a rig's real-time loop does: measured here, sleeping between steps
-    made the controller's doStep 3x slower at the median (a cold core after each sleep) and gave 43 overruns
-    in 3000 steps against 0 when spinning. `busy_wait=False` sleeps and spins only the last 0.2 ms.
+    By default it waits by spinning, as a rig's real-time loop does: sleeping between steps leaves a cold
+    core after each sleep, which slows the next doStep and makes overruns (README, "Hardware-in-the-loop
+    use"). `busy_wait=False` sleeps and spins only the last 0.2 ms.
     """
 
     def __init__(self, factor: float = 1.0, busy_wait: bool = True):

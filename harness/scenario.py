@@ -279,14 +279,36 @@ def default_metrics(connections: list[tuple[str, str]]) -> MetricsSpec:
 
 
 def parse_scenario(data: dict, file: str, base: Path) -> Scenario:
+    """A scenario from its TOML data: one reader per section, each refusing what it does not know by key."""
     top = _Section(file, "", data)
     name = top.take("name", str, Path(file).stem)
     description = top.take("description", str, "")
     table = top.take("table", int, None)
     label = top.take("label", str, name)
-
     system = top.section("system")
-    fmus_sec = system.section("fmus")
+    fmus = _read_fmus(system.section("fmus"), file, base)
+    names = {f.name for f in fmus}
+
+    def known_instance(qualified: str) -> str | None:
+        problem = _qualified(qualified)
+        if problem:
+            return problem
+        inst = qualified.partition(".")[0]
+        return None if inst in names else f"no instance {inst!r} in system.fmus (have {', '.join(sorted(names))})"
+
+    connections = _read_connections(system, file, known_instance)
+    system.done()
+    run = _read_run(top.section("run", None), file, names, known_instance)
+    reference, disturbances, noise, changes = _read_events(top.section("events", None), file, base, names,
+                                                           known_instance)
+    metrics = _read_metrics(top.section("metrics", None), connections, known_instance)
+    top.done()
+    return Scenario(file, name, description, table, label, tuple(fmus), tuple(connections), run, reference,
+                    tuple(disturbances), tuple(noise), tuple(changes), metrics)
+
+
+def _read_fmus(fmus_sec: _Section, file: str, base: Path) -> list[FmuSpec]:
+    """[system.fmus.NAME]: the instances, their FMU (built-in or a path), order n and parameter values."""
     fmus = []
     for inst in list(fmus_sec.data):
         sec = fmus_sec.section(inst)
@@ -303,8 +325,8 @@ def parse_scenario(data: dict, file: str, base: Path) -> Scenario:
             except (OSError, RuntimeError) as err:  # a symlink loop, say
                 raise ScenarioError(file, sec.key("fmu"), f"cannot be resolved: {err}") from None
         n = sec.take("n", int, None, check=lambda v: None if v >= 1 else "must be at least 1")
-        if n is not None and fmu != "ArbfnnHosmc":
-            raise ScenarioError(file, sec.key("n"), "only the built-in ArbfnnHosmc controller takes n")
+        if n is not None and fmu != CONTROLLER:
+            raise ScenarioError(file, sec.key("n"), f"only the built-in {CONTROLLER} controller takes n")
         params = sec.take("parameters", dict, {})
         for pname, pvalue in params.items():
             pvalue = params[pname] = parameter_value(fmu, pname, pvalue, file, f"{sec.key('parameters')}.{pname}")
@@ -318,99 +340,103 @@ def parse_scenario(data: dict, file: str, base: Path) -> Scenario:
     fmus_sec.done()
     if not fmus:
         raise ScenarioError(file, "system.fmus", "names no FMU")
-    names = {f.name for f in fmus}
+    return fmus
 
-    def known_instance(qualified: str) -> str | None:
-        problem = _qualified(qualified)
-        if problem:
-            return problem
-        inst = qualified.partition(".")[0]
-        return None if inst in names else f"no instance {inst!r} in system.fmus (have {', '.join(sorted(names))})"
 
+def _read_connections(system: _Section, file: str, known_instance) -> list[tuple[str, str]]:
+    """[[system.connections]]: from = "instance.output", to = "instance.input"."""
     connections = []
     for i, raw in enumerate(system.take("connections", list, [])):
         sec = _Section(file, f"system.connections[{i}]", raw)
         connections.append((sec.take("from", str, check=known_instance), sec.take("to", str, check=known_instance)))
         sec.done()
-    system.done()
+    return connections
 
-    run_sec = top.section("run", None)
-    run = RunSpec()
-    if run_sec is not None:
-        order = tuple(run_sec.take("order", list, []))
-        for i, inst in enumerate(order):
-            if not isinstance(inst, str):
-                raise ScenarioError(file, f"run.order[{i}]", f"must be an instance name, got {inst!r}")
-            if inst not in names:
-                raise ScenarioError(file, "run.order", f"no instance {inst!r} in system.fmus")
-        decimation = run_sec.take("decimation", dict, {})
-        for inst, d in decimation.items():
-            if inst not in names:
-                raise ScenarioError(file, f"run.decimation.{inst}", "no such instance in system.fmus")
-            _coerce(file, f"run.decimation.{inst}", d, int)
-            if d < 1:
-                raise ScenarioError(file, f"run.decimation.{inst}", "must be at least 1")
-        record = run_sec.take("record", list, None)
-        if record is not None:
-            for i, item in enumerate(record):
-                problem = known_instance(item) if isinstance(item, str) else f"must be a string, got {item!r}"
-                if problem:
-                    raise ScenarioError(file, f"run.record[{i}]", problem)
-            record = tuple(record)
-        run = RunSpec(run_sec.take("horizon_s", float, 10.0, check=_positive),
-                      run_sec.take("step_size_s", float, 0.001, check=_positive),
-                      run_sec.take("algorithm", str, "gauss-seidel", check=lambda a: None if a in ALGORITHMS else
-                                   f"must be one of {', '.join(ALGORITHMS)}"),
-                      order, dict(decimation), run_sec.take("start_time_s", float, 0.0), record)
-        run_sec.done()
-        if run.order and sorted(run.order) != sorted(names):
-            raise ScenarioError(file, "run.order", "must name every instance exactly once")
-        if whole_steps(run.horizon_s, run.step_size_s) is None:
-            raise ScenarioError(file, "run.horizon_s", f"{run.horizon_s} s is not a whole number of steps of "
-                                                       f"{run.step_size_s} s")
-        t0, h = run.start_time_s, run.step_size_s
-        if abs((t0 + h) - t0 - h) > 1e-6 * h or abs((t0 + run.horizon_s) - t0 - run.horizon_s) > 1e-6 * h:
-            raise ScenarioError(file, "run.start_time_s", f"at {t0!r} s a step of {h!r} s is below the resolution "
-                                                          "of the clock (double precision): choose a smaller start")
-        for inst, d in run.decimation.items():
-            if d * h > run.horizon_s:
-                raise ScenarioError(file, f"run.decimation.{inst}", f"{d} steps of {h!r} s is longer than the "
-                                                                    f"horizon of {run.horizon_s!r} s")
 
-    events = top.section("events", None)
+def _read_run(run_sec: _Section | None, file: str, names: set[str], known_instance) -> RunSpec:
+    """[run]: horizon, step, algorithm, order, decimation, start, recorded columns (defaults: RunSpec's)."""
+    if run_sec is None:
+        return RunSpec()
+    order = tuple(run_sec.take("order", list, []))
+    for i, inst in enumerate(order):
+        if not isinstance(inst, str):
+            raise ScenarioError(file, f"run.order[{i}]", f"must be an instance name, got {inst!r}")
+        if inst not in names:
+            raise ScenarioError(file, "run.order", f"no instance {inst!r} in system.fmus")
+    decimation = run_sec.take("decimation", dict, {})
+    for inst, d in decimation.items():
+        if inst not in names:
+            raise ScenarioError(file, f"run.decimation.{inst}", "no such instance in system.fmus")
+        _coerce(file, f"run.decimation.{inst}", d, int)
+        if d < 1:
+            raise ScenarioError(file, f"run.decimation.{inst}", "must be at least 1")
+    record = run_sec.take("record", list, None)
+    if record is not None:
+        for i, item in enumerate(record):
+            problem = known_instance(item) if isinstance(item, str) else f"must be a string, got {item!r}"
+            if problem:
+                raise ScenarioError(file, f"run.record[{i}]", problem)
+        record = tuple(record)
+    run = RunSpec(run_sec.take("horizon_s", float, RunSpec.horizon_s, check=_positive),
+                  run_sec.take("step_size_s", float, RunSpec.step_size_s, check=_positive),
+                  run_sec.take("algorithm", str, RunSpec.algorithm, check=lambda a: None if a in ALGORITHMS else
+                               f"must be one of {', '.join(ALGORITHMS)}"),
+                  order, dict(decimation), run_sec.take("start_time_s", float, RunSpec.start_time_s), record)
+    run_sec.done()
+    if run.order and sorted(run.order) != sorted(names):
+        raise ScenarioError(file, "run.order", "must name every instance exactly once")
+    if whole_steps(run.horizon_s, run.step_size_s) is None:
+        raise ScenarioError(file, "run.horizon_s", f"{run.horizon_s} s is not a whole number of steps of "
+                                                   f"{run.step_size_s} s")
+    t0, h = run.start_time_s, run.step_size_s
+    if abs((t0 + h) - t0 - h) > 1e-6 * h or abs((t0 + run.horizon_s) - t0 - run.horizon_s) > 1e-6 * h:
+        raise ScenarioError(file, "run.start_time_s", f"at {t0!r} s a step of {h!r} s is below the resolution "
+                                                      "of the clock (double precision): choose a smaller start")
+    for inst, d in run.decimation.items():
+        if d * h > run.horizon_s:
+            raise ScenarioError(file, f"run.decimation.{inst}", f"{d} steps of {h!r} s is longer than the "
+                                                                f"horizon of {run.horizon_s!r} s")
+    return run
+
+
+def _read_events(events: _Section | None, file: str, base: Path, names: set[str], known_instance) -> tuple:
+    """[events]: the reference, disturbances, sensor noise and parameter changes."""
     reference, disturbances, noise, changes = None, [], [], []
-    if events is not None:
-        ref_sec = events.section("reference", None)
-        if ref_sec is not None:
-            target = ref_sec.take("target", str, check=lambda v: None if v in names else
-                                  f"no instance {v!r} in system.fmus")
-            reference = Reference(target, _signal(ref_sec, base))
-            ref_sec.done()
-        for i, raw in enumerate(events.take("disturbances", list, [])):
-            sec = _Section(file, f"events.disturbances[{i}]", raw)
-            target = sec.take("target", str, check=known_instance)
-            disturbances.append(Disturbance(target, _signal(sec, base)))
-            sec.done()
-        for i, raw in enumerate(events.take("noise", list, [])):
-            sec = _Section(file, f"events.noise[{i}]", raw)
-            noise.append(Noise(sec.take("target", str, check=known_instance),
-                               sec.take("std", float, check=_non_negative),
-                               sec.take("seed", int, check=lambda v: None if v >= 0 else "must not be negative")))
-            sec.done()
-        for i, raw in enumerate(events.take("parameter_changes", list, [])):
-            sec = _Section(file, f"events.parameter_changes[{i}]", raw)
-            changes.append(ParameterChangeSpec(sec.take("target", str, check=known_instance),
-                                               sec.take("time_s", float), sec.take("value", float)))
-            sec.done()
-        events.done()
+    if events is None:
+        return reference, disturbances, noise, changes
+    ref_sec = events.section("reference", None)
+    if ref_sec is not None:
+        target = ref_sec.take("target", str, check=lambda v: None if v in names else
+                              f"no instance {v!r} in system.fmus")
+        reference = Reference(target, _signal(ref_sec, base))
+        ref_sec.done()
+    for i, raw in enumerate(events.take("disturbances", list, [])):
+        sec = _Section(file, f"events.disturbances[{i}]", raw)
+        target = sec.take("target", str, check=known_instance)
+        disturbances.append(Disturbance(target, _signal(sec, base)))
+        sec.done()
+    for i, raw in enumerate(events.take("noise", list, [])):
+        sec = _Section(file, f"events.noise[{i}]", raw)
+        noise.append(Noise(sec.take("target", str, check=known_instance),
+                           sec.take("std", float, check=_non_negative),
+                           sec.take("seed", int, check=lambda v: None if v >= 0 else "must not be negative")))
+        sec.done()
+    for i, raw in enumerate(events.take("parameter_changes", list, [])):
+        sec = _Section(file, f"events.parameter_changes[{i}]", raw)
+        changes.append(ParameterChangeSpec(sec.take("target", str, check=known_instance),
+                                           sec.take("time_s", float), sec.take("value", float)))
+        sec.done()
+    events.done()
+    return reference, disturbances, noise, changes
 
-    metrics_sec = top.section("metrics", None)
+
+def _read_metrics(metrics_sec: _Section | None, connections: list, known_instance) -> MetricsSpec:
+    """[metrics]: the columns the metrics use; without it, what the connections say (default_metrics)."""
     metrics = default_metrics(connections)
-    if metrics_sec is not None:
-        metrics = MetricsSpec(metrics_sec.take("output", str, metrics.output, check=known_instance),
-                              metrics_sec.take("control", str, metrics.control, check=known_instance),
-                              metrics_sec.take("settle_band", float, metrics.settle_band, check=_positive))
-        metrics_sec.done()
-    top.done()
-    return Scenario(file, name, description, table, label, tuple(fmus), tuple(connections), run, reference,
-                    tuple(disturbances), tuple(noise), tuple(changes), metrics)
+    if metrics_sec is None:
+        return metrics
+    metrics = MetricsSpec(metrics_sec.take("output", str, metrics.output, check=known_instance),
+                          metrics_sec.take("control", str, metrics.control, check=known_instance),
+                          metrics_sec.take("settle_band", float, metrics.settle_band, check=_positive))
+    metrics_sec.done()
+    return metrics

@@ -4,8 +4,8 @@
  * A Binding holds one instance's fmi2SetReal, fmi2GetReal, fmi2GetBoolean and fmi2DoStep (addresses that
  * fmpy resolved), its component, and the value references the master exchanges with it at every step.
  * send(values), step(t, h) and read() are each one C call from Python: no argument conversion by ctypes,
- * no libffi, no arrays to fill from Python. Measured on the benchmark loop, that is about 8 us a step
- * (README, "Where the speed comes from"). the install requires it (setup.py); benchmarks/ctypes_calls.py keeps the ctypes path for the ablation.
+ * no libffi, no arrays to fill from Python (the gain is in the README, "Where the speed comes from").
+ * The install requires it (setup.py); benchmarks/ctypes_calls.py keeps the ctypes path for the ablation.
  *
  * Any status but fmi2OK calls on_error(function name, status), which raises; its exception propagates.
  * The GIL is kept during the value calls (with the hosmc FMI front they never enter Python) and during
