@@ -20,7 +20,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from hosmc.algorithms import GaussSeidel
-from hosmc.fmu_build import CONTROLLER_NAME, PLANT_NAME, build_package
+from hosmc.fmu_build import CONTROLLER, PLANT_NAME, build_package
 from hosmc.execution import Connection, Execution
 from hosmc.inprocess import run_inprocess
 from hosmc.observers import Recorder
@@ -55,7 +55,7 @@ def main() -> None:
     trivial = build_package("benchmarks.trivial", "trivial_slave", "Trivial", fmu_dir / "Trivial.fmu")
     trivial_slots = build_package("benchmarks.trivial", "trivial_slots_slave", "TrivialSlots",
                                   fmu_dir / "TrivialSlots.fmu")
-    unbound = {CONTROLLER_NAME: build_package("hosmc.fmu_src", "arbfnn_hosmc_slave", CONTROLLER_NAME,
+    unbound = {CONTROLLER: build_package("hosmc.fmu_src", "arbfnn_hosmc_slave", CONTROLLER,
                                               fmu_dir / "unbound" / "ArbfnnHosmc.fmu", {"n": 2}, binding=False),
                PLANT_NAME: build_package("hosmc.plant_fmu", "cart_pole_slave", PLANT_NAME,
                                          fmu_dir / "unbound" / "CartPole.fmu", binding=False)}

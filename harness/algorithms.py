@@ -36,7 +36,7 @@ class GaussSeidel:
 class Jacobi:
     name = "jacobi"
 
-    def __init__(self):
+    def __init__(self, order: Sequence[str] | None = None):  # every member is fed before any steps: no order
         self._members: list = []
 
     def start(self, execution) -> None:

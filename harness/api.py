@@ -80,8 +80,8 @@ def build(out_dir: str | Path | None = None, n: int = 2) -> tuple[Path, Path]:
     """The controller FMU for system order n and the plant FMU in out_dir (default: the API's FMU folder),
     built there unless they are current. The layout is the runner's: n = 2 at the top, other n in nN/, so
     one folder holds every order."""
-    from .fmu_build import CONTROLLER_NAME, PLANT_NAME
+    from .fmu_build import CONTROLLER, PLANT_NAME
     from .runner import builtin_fmu_path
 
     folder = Path(out_dir) if out_dir is not None else default_fmu_dir()
-    return builtin_fmu_path(folder, CONTROLLER_NAME, n), builtin_fmu_path(folder, PLANT_NAME, None)
+    return builtin_fmu_path(folder, CONTROLLER, n), builtin_fmu_path(folder, PLANT_NAME, None)

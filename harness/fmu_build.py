@@ -32,7 +32,7 @@ from xml.dom.minidom import parseString
 import fmpy
 from pythonfmu import FmuBuilder
 
-from .builtins import BUILTIN_FMUS, CONTROLLER as CONTROLLER_NAME, PLANTS
+from .builtins import BUILTIN_FMUS, CONTROLLER, PLANTS
 from .errors import BuildError  # noqa: F401 (raised here; importers take it from either place)
 
 PLANT_NAME = "CartPole"  # the benchmark's plant
@@ -65,7 +65,7 @@ def build_controller(out_dir: Path, n: int = 2) -> Path:
     """DIR/ArbfnnHosmc.fmu for system order n (n fixes the number of x and yd ports)."""
     if n < 1:
         raise BuildError(f"the system order n must be at least 1, got {n}")
-    return build_package(*_SOURCES[CONTROLLER_NAME], Path(out_dir) / f"{CONTROLLER_NAME}.fmu", {"n": n})
+    return build_package(*_SOURCES[CONTROLLER], Path(out_dir) / f"{CONTROLLER}.fmu", {"n": n})
 
 
 def build_plant(out_dir: Path, name: str = PLANT_NAME) -> Path:
@@ -118,7 +118,7 @@ def is_current(fmu: Path, n: int | None = None) -> bool:
     if identifier not in _SOURCES:
         return False
     package, _, class_name = _SOURCES[identifier]
-    return is_built(fmu, package, class_name, {"n": n or 2} if identifier == CONTROLLER_NAME else {})
+    return is_built(fmu, package, class_name, {"n": n or 2} if identifier == CONTROLLER else {})
 
 
 def signal_fmu(fmu_dir: Path, outputs: int) -> Path:

@@ -4,7 +4,16 @@ from __future__ import annotations
 import sys
 import time
 from itertools import chain
-from typing import Callable, Mapping
+from typing import Callable, Mapping, Protocol
+
+
+class Observer(Protocol):
+    """What the Execution tells an observer: a run starts (after initialization, at t_0), a step ended at t.
+    The recorder among them is passed with `Execution.add_recorder`; it also gives `to_pandas()`."""
+
+    def simulation_initialized(self, execution, t: float) -> None: ...
+
+    def step_complete(self, execution, t: float) -> None: ...
 
 import numpy as np
 import pandas as pd

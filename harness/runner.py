@@ -8,9 +8,9 @@ import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from .algorithms import GaussSeidel, Jacobi
+from .algorithms import ALGORITHMS
 from .builtins import BUILTIN_FMUS
-from .fmu_build import CONTROLLER_NAME, build_controller, build_plant, is_current
+from .fmu_build import CONTROLLER, build_controller, build_plant, is_current
 from .errors import ScenarioError
 from .execution import Connection, Execution, RunResult
 from .manipulators import InputSignal, ParameterChange, ReferenceGenerator, SensorNoise
@@ -42,9 +42,9 @@ def controller_order(fmu: Path) -> int | None:
 def builtin_fmu_path(fmu_dir: Path, name: str, n: int | None) -> Path:
     """Where a built-in FMU lives in fmu_dir (built there on first use, rebuilt when its sources changed)."""
     fmu_dir = Path(fmu_dir)
-    if name == CONTROLLER_NAME:
+    if name == CONTROLLER:
         n = n or 2
-        path = fmu_dir / f"{CONTROLLER_NAME}.fmu" if n == 2 else fmu_dir / f"n{n}" / f"{CONTROLLER_NAME}.fmu"
+        path = fmu_dir / f"{CONTROLLER}.fmu" if n == 2 else fmu_dir / f"n{n}" / f"{CONTROLLER}.fmu"
         built_for = controller_order(path) if path.exists() else None
         if built_for is not None and built_for != n:  # never replaced by a build for another order
             raise ScenarioError(str(path), "n", f"this controller FMU is built for n = {built_for} and the scenario "
@@ -131,7 +131,7 @@ def build_execution(scenario: Scenario, paths: dict[str, Path], progress: bool =
 
     slaves = [slave(spec) for spec in scenario.fmus]
     run = scenario.run
-    algorithm = GaussSeidel(run.order) if run.algorithm == "gauss-seidel" else Jacobi()
+    algorithm = ALGORITHMS[run.algorithm](run.order)
     execution = Execution(slaves, [Connection(s, t) for s, t in scenario.connections], algorithm,
                           run.step_size_s, run.start_time_s, run.decimation, name=scenario.name,
                           record=None if run.record is None else set(run.record) | {scenario.metrics.output,

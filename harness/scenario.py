@@ -11,7 +11,8 @@ import math
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from types import MappingProxyType
+from typing import Any, Mapping
 
 from .algorithms import ALGORITHMS
 from .builtins import BUILTIN_FMUS, CONTROLLER
@@ -28,7 +29,13 @@ class FmuSpec:
     name: str
     fmu: str  # a built-in name, or a path to a .fmu (absolute once loaded)
     n: int | None = None  # system order for the built-in controller
-    parameters: dict = field(default_factory=dict)
+    parameters: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self):  # immutable: a change is a new spec (dataclasses.replace, with_parameter)
+        object.__setattr__(self, "parameters", MappingProxyType(dict(self.parameters)))
+
+    def __reduce__(self):  # a read-only mapping does not pickle: send a plain copy
+        return (FmuSpec, (self.name, self.fmu, self.n, dict(self.parameters)))
 
 
 @dataclass(frozen=True)
@@ -37,9 +44,17 @@ class RunSpec:
     step_size_s: float = 0.001
     algorithm: str = "gauss-seidel"
     order: tuple = ()
-    decimation: dict = field(default_factory=dict)
+    decimation: Mapping[str, int] = field(default_factory=dict)
     start_time_s: float = 0.0
     record: tuple | None = None  # outputs to record (None: every output of every instance)
+
+    def __post_init__(self):
+        object.__setattr__(self, "decimation", MappingProxyType(dict(self.decimation)))
+        object.__setattr__(self, "order", tuple(self.order))
+
+    def __reduce__(self):
+        return (RunSpec, (self.horizon_s, self.step_size_s, self.algorithm, self.order, dict(self.decimation),
+                          self.start_time_s, self.record))
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ from fmpy.fmi2 import fmi2LastSuccessfulTime
 
 from hosmc import calls
 from benchmarks.ctypes_calls import CtypesBinding
-from hosmc.fmu_build import CONTROLLER_NAME, PLANT_NAME, build_package
+from hosmc.fmu_build import CONTROLLER, PLANT_NAME, build_package
 from hosmc.errors import SimulationError
 from hosmc.runner import run_scenario
 from hosmc.scenario import load_scenario
@@ -37,7 +37,7 @@ def python_slave(class_name: str, instance_name: str):
 def ablation_fmus(tmp_path_factory) -> dict[str, str]:
     """Both FMUs built without the direct binding (HOSMC_NO_BINDING): every call through the adapter."""
     out = tmp_path_factory.mktemp("ablation")
-    return {CONTROLLER_NAME: str(build_package("hosmc.fmu_src", "arbfnn_hosmc_slave", CONTROLLER_NAME,
+    return {CONTROLLER: str(build_package("hosmc.fmu_src", "arbfnn_hosmc_slave", CONTROLLER,
                                                out / "ArbfnnHosmc.fmu", {"n": 2}, binding=False)),
             PLANT_NAME: str(build_package("hosmc.plant_fmu", "cart_pole_slave", PLANT_NAME, out / "CartPole.fmu",
                                           binding=False))}
@@ -54,7 +54,7 @@ def test_the_direct_binding_gives_the_numbers_of_the_adapters_calls(fmu_dir, abl
 
 
 def test_the_ablation_build_serves_no_binding(ablation_fmus, monkeypatch):
-    with opened(ablation_fmus[CONTROLLER_NAME], name="ablation") as slave:
+    with opened(ablation_fmus[CONTROLLER], name="ablation") as slave:
         python = python_slave("ArbfnnHosmc", "ablation")
         seen = []
         original = python.set_real
