@@ -24,6 +24,8 @@ class ParamSpec:
     max: Optional[float] = None
     min_exclusive: bool = False  # the value must be strictly above min
     tunable: bool = True  # structural parameters are fixed: FMI 2.0 refuses them after initialization
+    items: tuple = ()  # an integer with named values: ((name, value, description), ...): an FMI Enumeration
+    type_name: Optional[str] = None  # the Enumeration's type in the model description
 
 
 @dataclass(frozen=True)

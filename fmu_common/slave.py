@@ -89,7 +89,8 @@ class HosmcSlave(Fmi2Slave):
         variability = Fmi2Variability.tunable if spec.tunable else Fmi2Variability.fixed
         self.register_variable(kind(spec.name, causality=Fmi2Causality.parameter, variability=variability,
                                     description=spec.description, getter=getter, setter=setter))
-        self.variable_meta[spec.name] = {"unit": spec.unit, "min": spec.min, "max": spec.max}
+        self.variable_meta[spec.name] = {"unit": spec.unit, "min": spec.min, "max": spec.max, "items": spec.items,
+                                         "type_name": spec.type_name}
         self._specs[spec.name] = spec
 
     def check_parameter(self, name: str, value: float) -> str | None:

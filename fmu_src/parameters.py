@@ -32,7 +32,8 @@ def parameter_specs(n: int) -> list[ParamSpec]:
     P = ParamSpec
     specs = [
         P("law", LAW_ARBFNN, registry.description(), kind="integer", min=min(registry.BY_NUMBER),
-          max=max(registry.BY_NUMBER), tunable=False),
+          max=max(registry.BY_NUMBER), tunable=False, type_name="Law",
+          items=tuple((law.name, law.number, law.summary) for law in registry.LAWS)),
         P("r", 2, f"Sliding order r of the surface filter (eq. 4), 1..{R_MAX}", kind="integer", min=1, max=R_MAX,
           tunable=False),
         P("surface_variant", SURFACE_PAPER,

@@ -224,7 +224,9 @@ def _cmd_export_ssp(args) -> int:
     if left:
         print(f"note: the SSP cannot carry {', '.join(left)} of {scenario.path}: an SSP tool runs the system without "
               "them", file=sys.stderr)
-    print(write_ssp(scenario, fmu_paths(scenario, fmu_dir), out, fmu_dir))
+    # the controller as the build whose law is an Integer: libcosim, the SSP tool this is tested with, drops
+    # FMI 2.0 Enumeration variables
+    print(write_ssp(scenario, fmu_paths(scenario, fmu_dir, enumerations=False), out, fmu_dir))
     return 0
 
 

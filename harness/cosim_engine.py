@@ -46,7 +46,7 @@ def run_libcosim(scenario: Scenario, fmu_dir: Path, record: tuple[str, ...] = ()
     with tempfile.TemporaryDirectory(prefix="hosmc_ssp_") as tmp:
         # the self-contained package (the reference and disturbances inside, the step size in its annotation),
         # run as any SSP tool would: from the folder alone
-        paths = fmu_paths(scenario, fmu_dir)
+        paths = fmu_paths(scenario, fmu_dir, enumerations=False)  # libcosim drops FMI 2.0 Enumerations
         signals = signal_components(scenario, paths)
         ssp = write_ssp(scenario, paths, Path(tmp) / "system", fmu_dir, signals)
         execution = CosimExecution.from_ssp_file(str(ssp))

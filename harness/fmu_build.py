@@ -61,11 +61,13 @@ def binary_sources() -> list[Path]:
     return sorted((_folder(COMMON) / "binary").glob("*.[ch]"))
 
 
-def build_controller(out_dir: Path, n: int = 2) -> Path:
-    """DIR/ArbfnnHosmc.fmu for system order n (n fixes the number of x and yd ports)."""
+def build_controller(out_dir: Path, n: int = 2, enumerations: bool = True) -> Path:
+    """DIR/ArbfnnHosmc.fmu for system order n (n fixes the number of x and yd ports). `enumerations=False`
+    declares `law` an Integer instead of an Enumeration (for libcosim, which drops FMI 2.0 Enumerations)."""
     if n < 1:
         raise BuildError(f"the system order n must be at least 1, got {n}")
-    return build_package(*_SOURCES[CONTROLLER], Path(out_dir) / f"{CONTROLLER}.fmu", {"n": n})
+    return build_package(*_SOURCES[CONTROLLER], Path(out_dir) / f"{CONTROLLER}.fmu", {"n": n},
+                         enumerations=enumerations)
 
 
 def build_plant(out_dir: Path, name: str = PLANT_NAME) -> Path:
@@ -87,38 +89,39 @@ def _python_sources(package: str, into: str) -> list[tuple[str, Path]]:
             if "__pycache__" not in f.parts]
 
 
-def _digest(package: str, class_name: str, build_args: dict, binding: bool) -> tuple[list[tuple[str, Path]], str]:
+def _digest(package: str, class_name: str, build_args: dict, binding: bool,
+            enumerations: bool = True) -> tuple[list[tuple[str, Path]], str]:
     """The sources an FMU ships (place, file) and a digest of everything that makes it (sources, binary,
     arguments)."""
     sources = _python_sources(package, package.rsplit(".", 1)[-1]) + _python_sources(COMMON, "fmu_common")
     # the interpreter by its real path: python, python3 and python3.11 are one interpreter, and processes that
     # name it differently must not rebuild each other's FMUs in a shared folder
     identity = (class_name, sorted(build_args.items()), binding, os.path.realpath(sys.executable),
-                sys.version_info[:2])
+                sys.version_info[:2], *(() if enumerations else ("integer enumerations",)))
     digest = hashlib.sha256(repr(identity).encode()
                             + b"".join(place.encode() + f.read_bytes() for place, f in sources)
                             + b"".join(f.name.encode() + f.read_bytes() for f in binary_sources()))
     return sources, digest.hexdigest()[:10]
 
 
-def is_built(fmu: Path, package: str, class_name: str, build_args: dict) -> bool:
+def is_built(fmu: Path, package: str, class_name: str, build_args: dict, enumerations: bool = True) -> bool:
     """Whether `fmu` was built from the sources as they are now, with these arguments (its entry module names
     the digest)."""
     try:
         with zipfile.ZipFile(fmu) as archive:
-            return f"resources/{class_name}_{_digest(package, class_name, build_args, True)[1]}.py" \
-                in archive.namelist()
+            digest = _digest(package, class_name, build_args, True, enumerations)[1]
+            return f"resources/{class_name}_{digest}.py" in archive.namelist()
     except (OSError, zipfile.BadZipFile):
         return False
 
 
-def is_current(fmu: Path, n: int | None = None) -> bool:
+def is_current(fmu: Path, n: int | None = None, enumerations: bool = True) -> bool:
     """Whether a built-in FMU was built from the sources as they are now."""
     identifier = fmu.name[:-len(".fmu")]
     if identifier not in _SOURCES:
         return False
     package, _, class_name = _SOURCES[identifier]
-    return is_built(fmu, package, class_name, {"n": n or 2} if identifier == CONTROLLER else {})
+    return is_built(fmu, package, class_name, {"n": n or 2} if identifier == CONTROLLER else {}, enumerations)
 
 
 def signal_fmu(fmu_dir: Path, outputs: int) -> Path:
@@ -145,7 +148,7 @@ class {cls}(_Slave):
 
 
 def build_package(package: str, slave_module: str, class_name: str, dest: Path, build_args: dict | None = None,
-                  binding: bool = True) -> Path:
+                  binding: bool = True, enumerations: bool = True) -> Path:
     """Build dest (an .fmu) from the HosmcSlave or plain pythonfmu slave `class_name` in the module
     `slave_module` of the importable package `package`; build_args are passed to the class (such as n).
     binding=False builds the binary without the direct binding (every call through Python, for comparisons).
@@ -153,7 +156,7 @@ def build_package(package: str, slave_module: str, class_name: str, dest: Path, 
     The FMU is written under a temporary name and renamed, so a failed build never leaves an FMU behind."""
     build_args = dict(build_args or {})
     dest = Path(dest)
-    sources, digest = _digest(package, class_name, build_args, binding)
+    sources, digest = _digest(package, class_name, build_args, binding, enumerations)
     identifier = class_name
     parent, entry = f"hosmc_{identifier.lower()}_{digest}", f"{identifier}_{digest}"
     own_package = package.rsplit(".", 1)[-1]
@@ -186,7 +189,7 @@ def build_package(package: str, slave_module: str, class_name: str, dest: Path, 
             forget_staged_modules()
         slave = getattr(importlib.import_module(f"{package}.{slave_module}"), class_name)(
             instance_name="metadata", **build_args)
-        guid = complete_model_description(built, getattr(slave, "variable_meta", {}))
+        guid = complete_model_description(built, getattr(slave, "variable_meta", {}), enumerations)
         install_binary(built, identifier, entry, guid, binding)
         partial = dest.with_name(f".{dest.name}.{os.getpid()}.partial")
         shutil.copyfile(built, partial)
@@ -239,17 +242,23 @@ def install_binary(fmu: Path, identifier: str, entry: str, guid: str, binding: b
     _write_zip(fmu, entries)
 
 
-def complete_model_description(fmu: Path, meta: dict[str, dict]) -> str:
-    """Rewrite modelDescription.xml inside `fmu` with units, ranges, UnitDefinitions and InitialUnknowns;
+def complete_model_description(fmu: Path, meta: dict[str, dict], enumerations: bool = True) -> str:
+    """Rewrite modelDescription.xml inside `fmu` with units, ranges, UnitDefinitions, TypeDefinitions (the
+    integers with named values as Enumerations, unless `enumerations` is False) and InitialUnknowns;
     returns the FMU's GUID."""
     with zipfile.ZipFile(fmu) as archive:
         entries = {info.filename: archive.read(info) for info in archive.infolist()}
     root = ET.fromstring(entries["modelDescription.xml"])
     used = set()
     outputs = []
+    types: dict[str, tuple] = {}
     for index, var in enumerate(root.find("ModelVariables"), start=1):
         info = meta.get(var.get("name"), {})
         typed = var[0]
+        if enumerations and info.get("items") and typed.tag == "Integer":  # set with fmi2SetInteger all the same
+            typed.tag = "Enumeration"
+            typed.set("declaredType", info["type_name"])
+            types[info["type_name"]] = info["items"]
         if info.get("unit"):
             typed.set("unit", info["unit"])
             used.add(info["unit"])
@@ -264,6 +273,15 @@ def complete_model_description(fmu: Path, meta: dict[str, dict]) -> str:
             unit = ET.SubElement(definitions, "Unit", name=name)
             ET.SubElement(unit, "BaseUnit", {k: str(v) for k, v in UNITS[name].items()})
         root.insert(list(root).index(root.find("CoSimulation")) + 1, definitions)
+    if types:  # FMI 2.0 order: CoSimulation, UnitDefinitions, TypeDefinitions, LogCategories, ...
+        after = root.find("UnitDefinitions") if root.find("UnitDefinitions") is not None else root.find("CoSimulation")
+        type_definitions = ET.Element("TypeDefinitions")
+        for type_name, items in types.items():
+            simple = ET.SubElement(type_definitions, "SimpleType", name=type_name)
+            enumeration = ET.SubElement(simple, "Enumeration")
+            for item_name, value, description in items:
+                ET.SubElement(enumeration, "Item", name=item_name, value=str(value), description=description)
+        root.insert(list(root).index(after) + 1, type_definitions)
     structure = root.find("ModelStructure")
     for child in list(structure):
         structure.remove(child)

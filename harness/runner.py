@@ -39,20 +39,23 @@ def controller_order(fmu: Path) -> int | None:
     return n or None
 
 
-def builtin_fmu_path(fmu_dir: Path, name: str, n: int | None) -> Path:
-    """Where a built-in FMU lives in fmu_dir (built there on first use, rebuilt when its sources changed)."""
+def builtin_fmu_path(fmu_dir: Path, name: str, n: int | None, enumerations: bool = True) -> Path:
+    """Where a built-in FMU lives in fmu_dir (built there on first use, rebuilt when its sources changed).
+    The controller for n = 2 is at the top, other orders in nN/; `enumerations=False` (libcosim, which drops
+    FMI 2.0 Enumerations) is the build whose `law` is an Integer, in integer_law/."""
     fmu_dir = Path(fmu_dir)
     if name == CONTROLLER:
         n = n or 2
-        path = fmu_dir / f"{CONTROLLER}.fmu" if n == 2 else fmu_dir / f"n{n}" / f"{CONTROLLER}.fmu"
+        folder = fmu_dir if enumerations else fmu_dir / "integer_law"
+        path = folder / f"{CONTROLLER}.fmu" if n == 2 else folder / f"n{n}" / f"{CONTROLLER}.fmu"
         built_for = controller_order(path) if path.exists() else None
         if built_for is not None and built_for != n:  # never replaced by a build for another order
             raise ScenarioError(str(path), "n", f"this controller FMU is built for n = {built_for} and the scenario "
                                 f"needs n = {n}: it is not rebuilt over (use another --fmu-dir, or `hosmc build "
                                 f"--n {n}` there)")
-        if not is_current(path, n):
+        if not is_current(path, n, enumerations):
             say(f"building {path} (n = {n}; once, until its sources change)")
-            build_controller(path.parent, n)
+            build_controller(path.parent, n, enumerations)
         return path
     path = fmu_dir / f"{name}.fmu"
     if not is_current(path):
@@ -68,15 +71,17 @@ def _type_problem(declared: str, value) -> str | None:
         return None if isinstance(value, bool) else f"must be true or false, got {value!r}"
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         return f"must be a number, got {value!r}"
-    if declared == "Integer" and not isinstance(value, int):
+    if declared in ("Integer", "Enumeration") and not isinstance(value, int):
         return f"must be an integer, got {value!r}"
     return None
 
 
-def fmu_paths(scenario: Scenario, fmu_dir: Path) -> dict[str, Path]:
+def fmu_paths(scenario: Scenario, fmu_dir: Path, enumerations: bool = True) -> dict[str, Path]:
+    """The FMU of every instance (built-in ones built when not current); `enumerations=False`: the builds
+    for libcosim (builtin_fmu_path)."""
     paths = {}
     for spec in scenario.fmus:
-        path = builtin_fmu_path(fmu_dir, spec.fmu, spec.n) if spec.fmu in BUILTIN_FMUS \
+        path = builtin_fmu_path(fmu_dir, spec.fmu, spec.n, enumerations) if spec.fmu in BUILTIN_FMUS \
             else Path(spec.fmu)
         key = f"system.fmus.{spec.name}.fmu"
         if not path.exists():

@@ -152,9 +152,9 @@ class Slave:
     def set_value(self, name: str, value) -> None:
         """Set one variable by name, with the setter its type needs."""
         var = self.variable(name)
-        setter = {"Real": self._fmu.setReal, "Integer": self._fmu.setInteger, "Boolean": self._fmu.setBoolean,
-                  "String": self._fmu.setString}[var.type]
-        if var.type == "Integer":
+        setter = {"Real": self._fmu.setReal, "Integer": self._fmu.setInteger, "Enumeration": self._fmu.setInteger,
+                  "Boolean": self._fmu.setBoolean, "String": self._fmu.setString}[var.type]
+        if var.type in ("Integer", "Enumeration"):
             value = int(value)
         self._call(f"fmi2Set{var.type}({name})", setter, [var.valueReference], [value])
 

@@ -78,6 +78,9 @@ def _component(elements, name: str, source: str, md, parameters: dict) -> None:
     by_name = {v.name: v for v in md.modelVariables}
     for v in md.modelVariables:
         if v.causality in ("input", "output", "parameter"):
+            if v.type not in _TYPES:  # libcosim, the SSP tool this export is tested with, drops Enumerations
+                raise ScenarioError(source, v.name, f"an FMI {v.type} variable has no place in this SSP export: "
+                                    "export the FMU built with integers (fmu_paths(..., enumerations=False))")
             c = ET.SubElement(connectors, _q("ssd", "Connector"), name=v.name, kind=v.causality)
             typed = ET.SubElement(c, _q("ssc", _TYPES[v.type]))
             if v.type == "Real" and v.unit:

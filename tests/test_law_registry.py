@@ -27,13 +27,25 @@ def test_every_law_is_one_module_and_one_row():
     assert [law.number for law in LAWS] == list(range(1, len(LAWS) + 1))
 
 
-def test_the_law_parameter_is_generated_from_the_registry(controller_fmu):
+def test_the_law_parameter_is_generated_from_the_registry(controller_fmu, tmp_path):
+    """An FMI Enumeration (type Law, one item per registry row) in the default build, an Integer in the build
+    for libcosim; both pass fmpy's validation."""
+    from fmpy.validation import validate_fmu
+
+    from hosmc.runner import builtin_fmu_path
+
     spec = next(s for s in parameter_specs(2) if s.name == "law")
     assert (spec.min, spec.max) == (1, len(LAWS))
-    variable = next(v for v in read_model_description(str(controller_fmu)).modelVariables if v.name == "law")
-    assert variable.max == str(len(LAWS)) or int(variable.max) == len(LAWS)
+    md = read_model_description(str(controller_fmu))
+    variable = next(v for v in md.modelVariables if v.name == "law")
+    assert variable.type == "Enumeration" and int(variable.max) == len(LAWS)
+    law_type = next(t for t in md.typeDefinitions if t.name == "Law")
+    assert [(i.name, int(i.value)) for i in law_type.items] == [(law.name, law.number) for law in LAWS]
     for law in LAWS:
         assert f"{law.number} = {law.name}" in variable.description
+    integer = builtin_fmu_path(tmp_path, "ArbfnnHosmc", 2, enumerations=False)
+    assert integer.parent.name == "integer_law" and validate_fmu(str(integer)) == [] == validate_fmu(str(controller_fmu))
+    assert next(v for v in read_model_description(str(integer)).modelVariables if v.name == "law").type == "Integer"
 
 
 def test_names_are_case_insensitive_and_unknown_ones_list_the_choices():

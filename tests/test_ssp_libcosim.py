@@ -25,7 +25,7 @@ def jacobi(name: str):
 
 def test_export_is_a_valid_ssp_with_parameters_and_fmus(fmu_dir, tmp_path):
     scenario = load_scenario("T1_arbfnn")
-    ssp = write_ssp(scenario, fmu_paths(scenario, fmu_dir), tmp_path / "t1.ssp")
+    ssp = write_ssp(scenario, fmu_paths(scenario, fmu_dir, enumerations=False), tmp_path / "t1.ssp")
     names = zipfile.ZipFile(ssp).namelist()
     assert {"SystemStructure.ssd", "resources/controller.fmu", "resources/plant.fmu"} <= set(names)
     ssd = read_ssd(str(ssp), validate=True)  # checked against the SSP 1.0 schema
@@ -101,7 +101,7 @@ def test_the_exported_ssp_alone_reproduces_hosmc_run_in_libcosim(fmu_dir, tmp_pa
 
     base = load_scenario("T2_arbfnn")  # a sine reference and a step disturbance
     scenario = replace(base, run=replace(base.run, algorithm="jacobi", horizon_s=6.0))
-    folder = write_ssp(scenario, fmu_paths(scenario, fmu_dir), tmp_path / "t2", fmu_dir)
+    folder = write_ssp(scenario, fmu_paths(scenario, fmu_dir, enumerations=False), tmp_path / "t2", fmu_dir)
     ssd = (folder / "SystemStructure.ssd").read_text()
     assert 'baseStepSize="0.001"' in ssd and 'unit="rad"' in ssd and 'startElement="reference"' in ssd
     assert {p.name for p in (folder / "resources").iterdir()} == {"controller.fmu", "plant.fmu", "reference.fmu",
