@@ -23,6 +23,7 @@ SURFACE_PAPER, SURFACE_ZETA = 0, 1
 LEAKAGE_NONE, LEAKAGE_SIGMA, LEAKAGE_E = 0, 1, 2
 G_RESCALE, G_PROJECT, G_CLIP = 0, 1, 2  # g_projection (projection.py)
 REACHING_LINEAR, REACHING_TWISTING = 0, 1  # reaching_law of the ARBFNN law
+ESTIMATOR_INTEGRAL, ESTIMATOR_ESO = 0, 1  # uncertainty_estimator of the ARBFNN law
 
 
 def parameter_specs(n: int) -> list[ParamSpec]:
@@ -76,6 +77,13 @@ def parameter_specs(n: int) -> list[ParamSpec]:
         P("reaching_law", REACHING_LINEAR, "Reaching term of the ARBFNN law: 0 = k_r drive (paper), 1 = super-twisting "
           "on the drive, k_r |drive|^(1/2) sign(drive) + v, v' = sta_beta sign(drive) (not in the paper)",
           kind="integer", min=0, max=1, tunable=False),
+        P("composite_gain", 0.0, "Composite adaptation gain kappa of the ARBFNN law: the weights and varsigma_hat "
+          "also follow the prediction error of y^(n) (0 = off, the paper's law)", min=0.0),
+        P("composite_filter_s", 0.02, "Time constant of composite adaptation's filters", unit="s", min=0.0,
+          min_exclusive=True),
+        P("uncertainty_estimator", ESTIMATOR_INTEGRAL, "Lumped-uncertainty estimate of the ARBFNN law: 0 = "
+          "varsigma_hat, d/dt = drive / gamma_delta (paper), 1 = an ESO (bandwidth eso_bandwidth) estimating what "
+          "the network leaves of y^(n)", kind="integer", min=0, max=1, tunable=False),
         P("leakage_gain", 0.01, "Leakage gain (1/s for sigma-modification)", min=0.0),
         P("sta_beta", 50.0, "Super-twisting integral gain (laws 4, 6): v' = -sta_beta sign(drive); k_r is its "
           "root gain: -k_r sqrt(abs(drive)) sign(drive) + v", min=0.0),

@@ -26,7 +26,8 @@ NOISE_LEVELS_RAD = (0.0, 1e-3)  # std of the noise on theta; omega's is ten time
 RERUNS = {"stable_30s_1ms": (30.0, 0.001), "stable_30s_2ms": (30.0, 0.002)}
 STABLE_ERROR_RAD = 0.01
 PAPER_LAW = "ARBFNN-CROSMC"
-NEURO_ADAPTIVE = ("ARBFNN-CROSMC", "ARBFNN-projection", "ARBFNN-zeta", "ARBFNN-twisting")
+NEURO_ADAPTIVE = ("ARBFNN-CROSMC", "ARBFNN-projection", "ARBFNN-zeta", "ARBFNN-twisting", "ARBFNN-composite",
+                  "ARBFNN-ESO")
 # name: (Table 1 scenario it starts from, parameters set on its controller, parameters to tune or None = the
 # law's default space). The starting gains are trial 0 of each search.
 CONTENDERS = {
@@ -37,6 +38,8 @@ CONTENDERS = {
     "ARBFNN-zeta": ("T1_arbfnn", {"g_projection": 1, "surface_variant": 1, "zeta_pole": 5.0},
                     ["surface_pole", "k_2", "zeta_pole", "gamma_f", "gamma_delta"]),
     "ARBFNN-twisting": ("T1_arbfnn", {"g_projection": 1, "reaching_law": 1, "k_2": 5.0, "sta_beta": 20.0}, None),
+    "ARBFNN-composite": ("T1_arbfnn", {"g_projection": 1, "composite_gain": 10.0}, None),
+    "ARBFNN-ESO": ("T1_arbfnn", {"g_projection": 1, "uncertainty_estimator": 1, "eso_bandwidth": 20.0}, None),
     "STA": ("T1_arbfnn", {"law": "STA", "r": 1, "lambda_0": 5.0, "lambda_I": 0.0, "k_1": 15.0, "sta_beta": 300.0},
             None),
     "QC-HOSM": ("T1_arbfnn", {"law": "QC-HOSM", "qc_alpha": 150.0}, None),

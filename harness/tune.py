@@ -21,6 +21,7 @@ import time
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Mapping
 
 import pandas as pd
 
@@ -38,13 +39,22 @@ INFEASIBLE = 1e12  # the value and constraint violation told for a trial that fe
 SURFACE = {"surface_pole": (0.2, 20.0)}
 
 
-def law_space(law: int, r: int, twisting_reach: bool = False) -> dict[str, tuple[float, float]]:
-    """The default search space of a law (parameter: (low, high), every one log-scaled); `twisting_reach`:
-    the ARBFNN law with its super-twisting reaching term (reaching_law = 1)."""
+def law_space(law: int, r: int, values: Mapping[str, float] | None = None) -> dict[str, tuple[float, float]]:
+    """The default search space of a law (parameter: (low, high), every one log-scaled). `values` (the
+    controller's parameters) add the knobs of the ARBFNN law's variants that are switched on."""
+    v = values or {}
     twisting = {f"k_{r}": (0.1, 500.0), "sta_beta": (0.1, 5000.0)}
-    reaching = {**{f"k_{i}": (1.0, 5000.0) for i in range(1, r + 1)}, **(twisting if twisting_reach else {})}
+    reaching = {f"k_{i}": (1.0, 5000.0) for i in range(1, r + 1)}
+    arbfnn = {**SURFACE, **reaching, "gamma_f": (0.01, 10.0), "gamma_delta": (0.005, 10.0)}
+    if v.get("reaching_law", 0) == 1:
+        arbfnn.update(twisting)
+    if v.get("composite_gain", 0.0) > 0:
+        arbfnn["composite_gain"] = (0.01, 1000.0)
+    if v.get("uncertainty_estimator", 0) == 1:  # the ESO replaces varsigma_hat: its bandwidth instead of gamma_delta
+        del arbfnn["gamma_delta"]
+        arbfnn["eso_bandwidth"] = (5.0, 1000.0)
     spaces = {
-        LAW_ARBFNN: {**SURFACE, **reaching, "gamma_f": (0.01, 10.0), "gamma_delta": (0.005, 10.0)},
+        LAW_ARBFNN: arbfnn,
         LAW_DROSMC: {**SURFACE, **reaching},
         LAW_PID: {"kp": (0.1, 5000.0), "ki": (0.01, 2000.0), "kd": (0.1, 2000.0)},
         LAW_STA: {**SURFACE, **twisting},
@@ -88,7 +98,7 @@ def setup(scenario_path: str | Path, params: list[str] | None = None) -> TuneSet
     scenario = load_scenario(scenario_path)
     instance, n = controller_instance(scenario)
     values = {**default_values(n), **scenario.fmu(instance).parameters}
-    space = law_space(int(values["law"]), int(values["r"]), int(values["reaching_law"]) == 1)
+    space = law_space(int(values["law"]), int(values["r"]), values)
     specs = {s.name: s for s in parameter_specs(n)}
     if params:
         chosen = {}

@@ -149,3 +149,70 @@ def test_a_bad_reaching_law_is_refused_by_name():
     with pytest.raises(ControllerError) as err:
         make_controller(2, settings(2, 2, reaching_law=2))
     assert err.value.variable == "reaching_law"
+
+
+# --- composite adaptation and the ESO-assisted estimate of the ARBFNN law ----------------------------------------
+def perturbed(x):
+    import math
+
+    return 0.3 * math.sin(x[0]) + 0.2
+
+
+@pytest.mark.parametrize("extra", [dict(composite_gain=10.0), dict(composite_gain=10.0, g_projection=G_PROJECT),
+                                   dict(uncertainty_estimator=1, eso_bandwidth=20.0)])
+def test_the_variants_track_a_perturbed_plant(extra):
+    n = 2
+    c = make_controller(n, settings(n, 2, **extra))
+    outs = closed_loop(c, n, 15.0, f=perturbed, g=lambda x: 1.0 + 0.2 * np.cos(x[0]))
+    errors = np.abs([o.e for o in outs])
+    assert errors[-1500:].max() < 0.05 * errors[0] and all(np.isfinite([o.u for o in outs]))
+    assert (len(c.composite) == 2) == ("composite_gain" in extra) and (len(c.observer) == n + 1) == ("eso_bandwidth" in extra)
+
+
+def test_composite_adaptation_learns_the_plant_better():
+    """On a plant the network represents, the prediction error drives the weights: after the same run the
+    network predicts the plant's f better with composite adaptation than without."""
+    n = 2
+    rng = np.random.default_rng(3)
+    probe = make_controller(n, settings(n, 2))
+    w_f_star = rng.normal(0.0, 0.5, probe.rbf.size)
+    f = lambda x: float(w_f_star @ probe.rbf.activations(x))  # noqa: E731
+    errors = {}
+    for kappa in (0.0, 50.0):
+        c = make_controller(n, settings(n, 2, composite_gain=kappa))
+        closed_loop(c, n, 10.0, f=f, g=lambda x: 1.0)
+        grid = [[a, b] for a in np.linspace(-0.5, 0.5, 5) for b in np.linspace(-0.5, 0.5, 5)]
+        errors[kappa] = np.mean([abs(f(x) - float(c.w_f @ c.rbf.activations(x))) for x in grid])
+    assert errors[50.0] < errors[0.0]
+
+
+def test_the_eso_estimates_what_the_network_leaves():
+    n = 2
+    c = make_controller(n, settings(n, 2, uncertainty_estimator=1, eso_bandwidth=40.0, gamma_f=1e6, gamma_g=1e6))
+    closed_loop(c, n, 6.0, f=lambda x: 0.7, g=lambda x: 1.0, reference=lambda t: [0.0, 0.0, 0.0])
+    f_hat = float(c.w_f @ c.rbf.activations([0.0, 0.0]))  # near 0: the network adapts slowly here
+    assert c.observer[n] == pytest.approx(0.7 - f_hat, abs=0.03)  # d = f - f_hat with g = g_hat = 1
+
+
+def test_the_variants_states_round_trip():
+    n = 2
+    extra = dict(composite_gain=10.0, uncertainty_estimator=1, eso_bandwidth=20.0)
+    a = make_controller(n, settings(n, 2, **extra))
+    closed_loop(a, n, 1.0)
+    state = a.get_state()
+    assert len(state["composite"]) == 2 and len(state["observer"]) == n + 1
+    b = make_controller(n, settings(n, 2, **extra))
+    b.set_state(state)
+    for k in range(100):
+        x, yd = [0.1, 0.05 * k / 100], [0.0, 0.0, 0.0]
+        assert a.step(x, yd, 1e-3) == b.step(x, yd, 1e-3)
+    with pytest.raises(ControllerError):
+        b.set_state({**state, "observer": [0.0]})
+
+
+@pytest.mark.parametrize("name,value", [("composite_filter_s", 0.0), ("composite_gain", -1.0),
+                                        ("uncertainty_estimator", 2)])
+def test_bad_variant_parameters_are_refused_by_name(name, value):
+    with pytest.raises(ControllerError) as err:
+        make_controller(2, settings(2, 2, **{name: value}))
+    assert err.value.variable == name
