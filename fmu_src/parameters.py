@@ -156,6 +156,9 @@ def validate(values: Mapping[str, float], n: int) -> list[ParameterProblem]:
         lo, hi = get(f"rbf_lo[{i}]"), get(f"rbf_hi[{i}]")
         if lo > hi:
             problems.append(ParameterProblem(f"rbf_lo[{i}]", lo, f"must not exceed rbf_hi[{i}] = {hi!r}"))
+    overflowing = _overflow_problems(get, n)
+    if overflowing:  # the checks below compute those powers
+        return problems + overflowing
     lambdas, lambda_i = surface_coefficients({**{s.name: s.default for s in specs.values()}, **values}, n)
     unstable = unstable_roots([1.0, *reversed(lambdas), lambda_i])
     if unstable and get("surface_pole") == 0:
@@ -171,6 +174,24 @@ def validate(values: Mapping[str, float], n: int) -> list[ParameterProblem]:
         problems.append(ParameterProblem(names[0], get(names[0]), f"the surface filter polynomial p^{r - 1} + ... "
                                          f"with {', '.join(f'{k} = {get(k)!r}' for k in names)} is not Hurwitz: roots "
                                          f"{_roots_text(unstable)}"))
+    return problems
+
+
+def _overflow_problems(get, n: int) -> list[ParameterProblem]:
+    """The parameters whose powers the laws compute and that overflow a double: refused by name, not met as
+    an arithmetic error at initialization. Only where the chosen law uses them."""
+    uses_eso = get("law") == LAW_ESO_STA or (get("law") == LAW_ARBFNN and get("uncertainty_estimator") == 1)
+    powers = [("eps", 2), ("surface_pole", n), ("zeta_pole", max(int(get("r")) - 1, 1))]
+    powers += [("eso_bandwidth", n + 1)] if uses_eso else []
+    problems = []
+    for name, power in powers:
+        try:
+            ok = math.isfinite(float(get(name)) ** power)
+        except OverflowError:
+            ok = False
+        if not ok:
+            problems.append(ParameterProblem(name, get(name), f"too large: the law computes its power {power}, "
+                                             "which overflows a double"))
     return problems
 
 

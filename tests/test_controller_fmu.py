@@ -220,3 +220,24 @@ def test_building_after_loading_the_same_fmu_in_process(tmp_path, controller_fmu
         drive(slave, 2)
         rebuilt = build_controller(tmp_path, n=2)
     assert validate_fmu(str(rebuilt)) == []
+
+
+@pytest.mark.parametrize("params,name", [({"eps": 1e308}, "eps"), ({"surface_pole": 1e200}, "surface_pole"),
+                                         ({"law": 6, "eso_bandwidth": 1e200}, "eso_bandwidth")])
+def test_a_parameter_whose_power_overflows_is_refused_by_name(controller_fmu, params, name):
+    """Found by hypothesis: eps = 1e308 overflowed eps^2 at initialization with an OverflowError's text."""
+    from hosmc.errors import SimulationError
+    from tests.conftest import opened
+
+    with pytest.raises(SimulationError) as err:
+        with opened(controller_fmu, params):
+            pass
+    assert f"parameter {name} = " in err.value.detail and "overflows" in err.value.detail
+
+
+def test_a_huge_value_of_an_unused_parameter_is_no_error(controller_fmu):
+    from tests.conftest import opened
+
+    with opened(controller_fmu, {"eso_bandwidth": 1e308}) as slave:  # the default law has no observer
+        slave.step(0.0, 0.001)
+        assert all(math.isfinite(v) for v in slave.read())

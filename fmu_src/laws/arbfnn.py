@@ -58,8 +58,9 @@ class ArbfnnController(Controller):
         self.twisting, self.sta_beta = int(v["reaching_law"]) == REACHING_TWISTING, v["sta_beta"]
         self.kappa, self.tau = v["composite_gain"], v["composite_filter_s"]
         self.eso = int(v["uncertainty_estimator"]) == ESTIMATOR_ESO
-        w = v["eso_bandwidth"]
-        self.eso_gains = [math.comb(self.n + 1, i) * w ** i for i in range(1, self.n + 2)]
+        if self.eso:  # the gains of the observer only when it is used (eso_bandwidth is checked for it only)
+            w = v["eso_bandwidth"]
+            self.eso_gains = [math.comb(self.n + 1, i) * w ** i for i in range(1, self.n + 2)]
         if not hasattr(self, "rbf"):  # the layout is structural: fixed after the first setup
             inputs = int(v["rbf_inputs"])
             self.rbf = RbfLayer([v[f"rbf_lo[{i}]"] for i in range(1, inputs + 1)],
