@@ -16,8 +16,9 @@ def width_from_ranges(lo: Sequence[float], hi: Sequence[float]) -> float:
 class RbfLayer:
     """psi_l(x) = exp(-||x - c_l||^2 / sigma^2) over the first `inputs` state components.
 
-    The paper gives no layout; broad Gaussians (width at least the operating range) worked for the pendulum
-    and the layout barely mattered (docs/control-laws.md item 6), hence a plain grid with one shared width.
+    The paper gives no layout; broad Gaussians (width at least the operating range) work for the pendulum,
+    hence a plain grid with one shared width. The width does matter through how g_hat is kept in bounds
+    (fmu_src/README.md, "How g_hat is kept in bounds").
     """
 
     def __init__(self, lo: Sequence[float], hi: Sequence[float], per_dim: int, width: float):
