@@ -85,10 +85,12 @@ def stability(path: str, horizon_s: float, step_s: float, fmu_dir: str, budget: 
     scenario = with_changes(load_scenario(path), stop_time=horizon_s, step_size=step_s)
     result = run_scenario(scenario, Path(fmu_dir))
     frame = result.frame
-    fell = bool(frame["plant.fallen"].any()) if "plant.fallen" in frame else False
+    fallen = [c for c in frame if c.endswith(".fallen")]
+    fell = bool(frame[fallen].to_numpy().any()) if fallen else False
     last = frame[frame["time"] >= frame["time"].iloc[-1] - 5.0]
-    e = (last["plant.theta"] - last["reference.y_d"]).abs().max()
-    u = last["controller.u"].to_numpy()
+    m = scenario.metrics
+    e = (last[m.output] - (last["reference.y_d"] if "reference.y_d" in last else 0.0)).abs().max()
+    u = last[m.control].to_numpy()
     tv = float(np.abs(np.diff(u)).sum() / 5.0)
     stable = bool(result.completed and not fell and e <= STABLE_ERROR_RAD and tv <= 2.0 * budget)
     return {"stable": stable, "tail_max_abs_e": float(e), "tail_tv_u_per_s": tv, "completed": result.completed}

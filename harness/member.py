@@ -2,6 +2,8 @@
 handed, its latest outputs and its bound per-step calls. The algorithms step members; nothing else does."""
 from __future__ import annotations
 
+from time import perf_counter
+
 
 class Member:
     """A slave in an Execution. Inputs are the ones the master drives (connection targets and manipulator
@@ -54,8 +56,6 @@ class Member:
 
     def advance(self, t: float) -> None:
         if self.timing:
-            from time import perf_counter
-
             start = perf_counter()
             self.step(t, self.step_h)
             self.step_times_s.append(perf_counter() - start)

@@ -151,8 +151,8 @@ class ArbfnnController(Controller):
         return tuple(new)
 
     def _adapted_check(self, adapted: ArbfnnStates) -> float:
-        return float(adapted.weights.sum()) + adapted.varsigma_hat + adapted.v_twist + sum(adapted.composite) + \
-            sum(adapted.observer)
+        total = float(adapted.weights.sum()) + adapted.varsigma_hat + adapted.v_twist
+        return total + sum(adapted.composite) + sum(adapted.observer) if self.kappa or self.eso else total
 
     def _commit(self, adapted: ArbfnnStates) -> None:
         self.weights, self.varsigma_hat, self.v_twist, self.composite, self.observer = adapted
