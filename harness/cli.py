@@ -412,7 +412,7 @@ def make_parser() -> argparse.ArgumentParser:
     _add_progress(p)
     p.set_defaults(func=_cmd_sweep)
 
-    p = sub.add_parser("compare", help="every law on T1-T4, and a matched-smoothness gain search",
+    p = sub.add_parser("compare", help="every law on T1-T4, and the matched comparison (every law tuned alike)",
                        formatter_class=formatter, epilog="example:\n  hosmc compare --out compare --workers 2")
     p.add_argument("--out", help="folder for compare.csv, tradeoff.png, matched.csv (and the journals)")
     p.add_argument("--resume", metavar="DIR", help="continue the comparison in DIR: only the runs not journalled")

@@ -1,4 +1,4 @@
-"""`hosmc compare`: every law of the controller FMU on T1-T4, and a matched-smoothness comparison.
+"""`hosmc compare`: every law of the controller FMU on T1-T4, and the matched comparison (matched.py).
 
 The paper compares its ARBFNN law with a PID and a switching SMC only. Here the strong, widely used
 alternatives join: the super-twisting algorithm (STA), Levant's quasi-continuous controller (QC-HOSM) and
