@@ -146,8 +146,15 @@ def validate(values: Mapping[str, float], n: int) -> list[ParameterProblem]:
         problems.append(ParameterProblem("nominal_model", get("nominal_model"),
                                          f"the cart-pole model needs n = 2, this FMU has n = {n}"))
     if get("nominal_model") == NOMINAL_CARTPOLE and n == 2:
-        g_prior = nominal_model_from_values({**{s.name: s.default for s in specs.values()}, **values}).g0_prior
-        if not get("g_min") <= g_prior <= get("g_max"):
+        try:
+            g_prior = nominal_model_from_values({**{s.name: s.default for s in specs.values()}, **values}).g0_prior
+        except ArithmeticError:  # masses or length so small that the model's terms underflow to zero
+            g_prior = math.nan
+        if not math.isfinite(g_prior):
+            names = ("nom_cart_mass_kg", "nom_pole_mass_kg", "nom_half_length_m")
+            problems.append(ParameterProblem("nom_half_length_m", get("nom_half_length_m"), "the nominal g_n(0) "
+                                             "cannot be computed from " + ", ".join(f"{k} = {get(k)!r}" for k in names)))
+        elif not get("g_min") <= g_prior <= get("g_max"):
             problems.append(ParameterProblem("g_min", get("g_min"), f"the nominal g_n(0) = {g_prior:.4g} must lie "
                                              f"within [g_min, g_max] = [{get('g_min')!r}, {get('g_max')!r}]"))
     elif not get("g_min") <= get("g_0") <= get("g_max"):

@@ -241,3 +241,14 @@ def test_a_huge_value_of_an_unused_parameter_is_no_error(controller_fmu):
     with opened(controller_fmu, {"eso_bandwidth": 1e308}) as slave:  # the default law has no observer
         slave.step(0.0, 0.001)
         assert all(math.isfinite(v) for v in slave.read())
+
+
+def test_a_nominal_model_that_cannot_be_computed_is_refused_by_name(controller_fmu):
+    """Found by fuzzing the law in process: a half-length of 5e-324 made g_n(0) a division by zero."""
+    from hosmc.errors import SimulationError
+    from tests.conftest import opened
+
+    with pytest.raises(SimulationError) as err:
+        with opened(controller_fmu, {"nom_pole_mass_kg": 5.0, "nom_half_length_m": 5e-324}):
+            pass
+    assert "parameter nom_half_length_m = " in err.value.detail and "cannot be computed" in err.value.detail

@@ -19,7 +19,12 @@ NASTY = st.sampled_from([math.nan, math.inf, -math.inf, 1e308, -1e308, 1e-308, 5
 VALUE = st.one_of(st.floats(-10, 10), NASTY)
 CONTROLLER_INPUTS = ["x[1]", "x[2]", "yd[1]", "yd[2]", "yd[3]"]
 TUNED = [s for s in parameter_specs(2) if s.name in ("r", "k_1", "k_2", "gamma_f", "g_min", "g_max", "u_max",
-                                                       "lambda_0", "alpha_0", "rbf_per_dim", "law", "eps")]
+                                                       "lambda_0", "alpha_0", "rbf_per_dim", "law", "eps",
+                                                       # the variants: each changes the law's hot path
+                                                       "g_projection", "reaching_law", "composite_gain",
+                                                       "composite_filter_s", "uncertainty_estimator",
+                                                       "eso_bandwidth", "surface_pole", "surface_variant",
+                                                       "zeta_pole", "sta_beta")]
 
 
 @st.composite
@@ -180,3 +185,39 @@ def test_a_crafted_serialized_state_is_refused_not_run(controller_fmu, tmp_path)
         slave.step(0.0, 1e-3)  # still a working instance
         assert finite_outputs(slave)
     assert not marker.exists()
+
+
+ANY_SPEC = [s for s in parameter_specs(2) if s.tunable or s.kind == "integer"]
+
+
+@st.composite
+def any_parameters(draw):
+    params = {}
+    for spec in draw(st.lists(st.sampled_from(ANY_SPEC), max_size=6, unique_by=lambda s: s.name)):
+        params[spec.name] = draw(st.integers(-2, 7)) if spec.kind == "integer" else \
+            draw(st.one_of(st.floats(-5, 500), NASTY))
+    return params
+
+
+@settings(max_examples=300, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck))
+@given(params=any_parameters(),
+       steps=st.lists(st.tuples(st.lists(VALUE, min_size=5, max_size=5), st.floats(1e-6, 0.05)), max_size=8))
+def test_the_law_in_process_refuses_by_name_or_runs_finite(params, steps):
+    """Every parameter, nasty values included, in process (fast, so many cases): the law is built exactly
+    when validation finds no problem, and a step gives finite outputs or a ControllerError."""
+    from hosmc.fmu_src import ControllerError, default_values, make_controller
+
+    problems = validate({**default_values(2), **params}, 2)
+    try:
+        controller = make_controller(2, params)
+    except ControllerError as err:
+        assert problems and err.variable == problems[0].name
+        return
+    assert not problems
+    for values, h in steps:
+        try:
+            out = controller.step(values[:2], values[2:], h)
+        except ControllerError:
+            continue
+        assert all(math.isfinite(v) for v in (out.u, out.e, out.sigma, out.drive, out.f_hat, out.g_hat,
+                                               out.varsigma_hat))
