@@ -291,16 +291,11 @@ def _cmd_tune(args) -> int:
           f" [{start['status']}]")
     if best is not None:
         print(f"best (trial {int(best['trial'])}): {args.objective} {best['objective']:.5g} at TV(u)/s "
-              f"{best['tv_u_per_s']:.4g}: " + ", ".join(f"{k} = {best[k]:.4g}" for k in table.columns
-                                                       if k not in _TRIAL_COLUMNS))
+              f"{best['tv_u_per_s']:.4g}: " + ", ".join(f"{k} = {best[k]:.4g}" for k in table.attrs["space"]))
     out = Path(args.out)
     print(f"wrote {out / 'trials.csv'}, {out / 'best.toml'}" + ("" if args.no_plots else
                                                               f", {out / 'convergence.png'}, {out / 'response.png'}"))
     return 0 if best is not None else 2
-
-
-_TRIAL_COLUMNS = {"trial", "status", "objective", "fell", "error", "wall_time_s", "IAE", "ITAE", "ISE", "tv_u_per_s",
-                  "rms_du_dt", "max_abs_u", "overshoot", "settling_time_s"}
 
 
 def _cmd_reproduce(args) -> int:

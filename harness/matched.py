@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from .compare import NEW_LAWS, VARIANTS
 from .results import write_csv_atomically
 from .scenario import BUILTIN_DIR, load_scenario, read_toml
 from .toml_writer import dumps
@@ -30,21 +31,22 @@ NEURO_ADAPTIVE = ("ARBFNN-CROSMC", "ARBFNN-projection", "ARBFNN-zeta", "ARBFNN-t
                   "ARBFNN-ESO")
 # name: (Table 1 scenario it starts from, parameters set on its controller, parameters to tune or None = the
 # law's default space). The starting gains are trial 0 of each search.
+def _own(settings: dict) -> dict:
+    """compare.py's "controller.X" settings as the controller's own parameters."""
+    return {key.split(".", 1)[1]: value for key, value in settings.items()}
+
+
 CONTENDERS = {
     "PID": ("T1_pid", {}, None),
     "DROSMC": ("T1_drsmc", {}, None),
     "ARBFNN-CROSMC": ("T1_arbfnn", {}, None),
     "ARBFNN-projection": ("T1_arbfnn", {"g_projection": 1}, None),
-    "ARBFNN-zeta": ("T1_arbfnn", {"g_projection": 1, "surface_variant": 1, "zeta_pole": 5.0},
+    "ARBFNN-zeta": ("T1_arbfnn", {"g_projection": 1, **_own(VARIANTS["ARBFNN-zeta"])},
                     ["surface_pole", "k_2", "zeta_pole", "gamma_f", "gamma_delta"]),
     "ARBFNN-twisting": ("T1_arbfnn", {"g_projection": 1, "reaching_law": 1, "k_2": 5.0, "sta_beta": 20.0}, None),
     "ARBFNN-composite": ("T1_arbfnn", {"g_projection": 1, "composite_gain": 10.0}, None),
     "ARBFNN-ESO": ("T1_arbfnn", {"g_projection": 1, "uncertainty_estimator": 1, "eso_bandwidth": 20.0}, None),
-    "STA": ("T1_arbfnn", {"law": "STA", "r": 1, "lambda_0": 5.0, "lambda_I": 0.0, "k_1": 15.0, "sta_beta": 300.0},
-            None),
-    "QC-HOSM": ("T1_arbfnn", {"law": "QC-HOSM", "qc_alpha": 150.0}, None),
-    "ESO-STA": ("T1_arbfnn", {"law": "ESO-STA", "r": 1, "lambda_0": 5.0, "lambda_I": 0.0, "k_1": 5.0,
-                              "sta_beta": 20.0, "eso_bandwidth": 100.0}, None),
+    **{name: ("T1_arbfnn", _own(settings), None) for name, settings in NEW_LAWS.items()},  # STA, QC-HOSM, ESO-STA
 }
 
 
@@ -77,10 +79,9 @@ def _metrics_of(path: Path, fmu_dir: Path) -> dict:
 
 def stability(path: str, horizon_s: float, step_s: float, fmu_dir: str, budget: float) -> dict:
     """Rerun a scenario over horizon_s at step_s; judge its last 5 s (runs on a Dask worker)."""
-    import numpy as np
-
     from .api import with_changes
     from .runner import run_scenario
+    from .scoring import total_variation_per_s
 
     scenario = with_changes(load_scenario(path), stop_time=horizon_s, step_size=step_s)
     result = run_scenario(scenario, Path(fmu_dir))
@@ -90,8 +91,7 @@ def stability(path: str, horizon_s: float, step_s: float, fmu_dir: str, budget: 
     last = frame[frame["time"] >= frame["time"].iloc[-1] - 5.0]
     m = scenario.metrics
     e = (last[m.output] - (last["reference.y_d"] if "reference.y_d" in last else 0.0)).abs().max()
-    u = last[m.control].to_numpy()
-    tv = float(np.abs(np.diff(u)).sum() / 5.0)
+    tv = total_variation_per_s(last["time"].to_numpy(), last[m.control].to_numpy())
     stable = bool(result.completed and not fell and e <= STABLE_ERROR_RAD and tv <= 2.0 * budget)
     return {"stable": stable, "tail_max_abs_e": float(e), "tail_tv_u_per_s": tv, "completed": result.completed}
 
@@ -102,7 +102,7 @@ def matched_comparison(out_dir: Path, fmu_dir: Path, trials: int = 40, workers: 
     """Tune every contender at every level with the same effort; write matched.csv (one row per law and level)
     and montecarlo.csv; return the matched table."""
     from .sweep import dask_client
-    from .tune import setup, tune
+    from .tune import tune
 
     out_dir = Path(out_dir)
     names = list(contenders or CONTENDERS)
@@ -118,17 +118,17 @@ def matched_comparison(out_dir: Path, fmu_dir: Path, trials: int = 40, workers: 
                 start = time.perf_counter()
                 table = tune(path, folder / name, fmu_dir, trials=trials, budget_tv=budget, params=params,
                              seed=seed, client=client, progress=progress, plots=False)
-                plan = setup(path, params)
+                space = table.attrs["space"]
                 ok = table[table["status"] == "ok"]
                 best = ok.loc[ok["objective"].idxmin()] if len(ok) else None
                 row = {"law": name, "noise_std_rad": level, "trials": len(table), "seed": seed,
-                       "search_space": "; ".join(f"{k} [{lo:.3g}, {hi:.3g}]" for k, (lo, hi) in plan.space.items()),
+                       "search_space": "; ".join(f"{k} [{lo:.3g}, {hi:.3g}]" for k, (lo, hi) in space.items()),
                        "budget_tv_u_per_s": budget, "within_budget": len(ok),
                        "best_trial": int(best["trial"]) if best is not None else -1,
                        **{m: (best[m] if best is not None else math.nan) for m in ("IAE", "ITAE", "ISE",
                                                                                     "tv_u_per_s")},
                        "gains": "-" if best is None else ("the starting gains (trial 0)" if best["trial"] == 0 else
-                                                          ", ".join(f"{k}={best[k]:.4g}" for k in plan.space)),
+                                                          ", ".join(f"{k}={best[k]:.4g}" for k in space)),
                        "search_wall_s": time.perf_counter() - start}
                 if best is not None:
                     futures = {key: client.submit(stability, str(folder / name / "best.toml"), h_s, step, str(fmu_dir),

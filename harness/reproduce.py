@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from .api import with_changes
+from .compare import VARIANTS
 from .scoring import compute_metrics
 from .paper import PAPER_METRICS, PAPER_TABLES
 from .runner import run_scenario
@@ -18,7 +20,7 @@ CHATTERING_RATIO_REQUIRED = 100.0
 TABLE_COLUMNS = ["table", "algorithm", "ITAE", "IAE", "ISE", "tv_u_per_s", "rms_du_dt", "max_abs_u", "overshoot",
                  "settling_time_s", "final_offset", "settled", "step_s", "horizon_s", "completed"]
 # shown beside the paper's law where it does not settle: the variant that does (fmu_src/README.md, zeta)
-SETTLING_VARIANT = ("ARBFNN-zeta", {"controller.surface_variant": 1, "controller.zeta_pole": 5.0})
+SETTLING_VARIANT = ("ARBFNN-zeta", VARIANTS["ARBFNN-zeta"])
 
 
 def run_table(table: int, fmu_dir: Path, progress=None) -> tuple[list[dict], dict]:
@@ -26,29 +28,28 @@ def run_table(table: int, fmu_dir: Path, progress=None) -> tuple[list[dict], dic
     rows, frames = [], {}
     for controller in CONTROLLERS:
         scenario = load_scenario(f"T{table}_{controller}")
-        result = run_scenario(scenario, fmu_dir)
+        row, frame = run_row(scenario, fmu_dir)
         if progress is not None:
             progress.update()
-        m = scenario.metrics
-        metrics = compute_metrics(result.frame, m.output, m.control, settle_band=m.settle_band) \
-            if len(result.frame) > 1 else {k: math.nan for k in TABLE_COLUMNS[2:10]}
-        rows.append({"table": table, "algorithm": scenario.label, **metrics, **settling(result.frame, m),
-                     "step_s": scenario.run.step_size_s, "horizon_s": scenario.run.horizon_s,
-                     "completed": result.completed})
-        frames[scenario.label] = (result.frame, m)
-        if not result.completed:
-            rows[-1]["error"] = str(result.failure)
+        rows.append({"table": table, "algorithm": scenario.label, **row})
+        frames[scenario.label] = (frame, scenario.metrics)
     return rows, frames
 
 
-def settling(frame: pd.DataFrame, m) -> dict:
-    """The error at the horizon (signed, in the output's unit), and whether the run ends inside the settling
-    band of the metrics (settle_band x max(|e(0)|, max |y_d|)) and stays there."""
-    if len(frame) < 2:
-        return {"final_offset": math.nan, "settled": False}
-    error = frame[m.output] - (frame["reference.y_d"] if "reference.y_d" in frame else 0.0)
-    settle = compute_metrics(frame, m.output, m.control, settle_band=m.settle_band)["settling_time_s"]
-    return {"final_offset": float(error.iloc[-1]), "settled": bool(math.isfinite(settle))}
+def run_row(scenario, fmu_dir: Path) -> tuple[dict, pd.DataFrame]:
+    """One run as a table row: every metric, the error at the horizon (signed, in the output's unit), whether
+    it ends inside the metrics' settling band and stays there, step, horizon, completed (and the error)."""
+    result = run_scenario(scenario, fmu_dir)
+    frame, m = result.frame, scenario.metrics
+    row = {"final_offset": math.nan, "settled": False, **{k: math.nan for k in TABLE_COLUMNS[2:10]}}
+    if len(frame) > 1:
+        row.update(compute_metrics(frame, m.output, m.control, settle_band=m.settle_band))
+        error = frame[m.output] - (frame["reference.y_d"] if "reference.y_d" in frame else 0.0)
+        row.update(final_offset=float(error.iloc[-1]), settled=bool(math.isfinite(row["settling_time_s"])))
+    row.update(step_s=scenario.run.step_size_s, horizon_s=scenario.run.horizon_s, completed=result.completed)
+    if not result.completed:
+        row["error"] = str(result.failure)
+    return row, frame
 
 
 def honest_lines(rows: list[dict]) -> list[str]:
@@ -77,18 +78,6 @@ def verdict(table: int, rows: list[dict]) -> list[str]:
     lines.append(f"  chattering: TV(u)/s {labels[1]} / {labels[2]} = {ratio:.3g} ({ok} the required >= "
                  f"{CHATTERING_RATIO_REQUIRED:g})")
     return lines
-
-
-def variant_row(table: int, changes: dict, fmu_dir: Path) -> dict:
-    """The paper's ARBFNN scenario of a table with parameter changes, as a table row."""
-    from .api import with_changes
-
-    scenario = with_changes(load_scenario(f"T{table}_arbfnn"), changes)
-    result = run_scenario(scenario, fmu_dir)
-    m = scenario.metrics
-    return {**compute_metrics(result.frame, m.output, m.control, settle_band=m.settle_band),
-            **settling(result.frame, m), "step_s": scenario.run.step_size_s, "horizon_s": scenario.run.horizon_s,
-            "completed": result.completed}
 
 
 def format_table(table: int, rows: list[dict]) -> str:
@@ -172,7 +161,7 @@ def reproduce(out_dir: Path, fmu_dir: Path | None = None, tables=(1, 2, 3, 4), p
             paper_law = rows[-1]
             if not paper_law["settled"]:
                 name, changes = SETTLING_VARIANT
-                variant = variant_row(table, changes, fmu_dir)
+                variant = run_row(with_changes(load_scenario(f"T{table}_arbfnn"), changes), fmu_dir)[0]
                 echo(f"  {name} ({', '.join(f'{k.split(chr(46))[1]} = {v:g}' for k, v in changes.items())}): final "
                      f"offset {variant['final_offset']:+.4g}, IAE {variant['IAE']:.4g}, TV(u)/s "
                      f"{variant['tv_u_per_s']:.4g}, " + ("settles" if variant["settled"] else "does not settle either")

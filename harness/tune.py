@@ -88,9 +88,8 @@ def equivalent_pole(values: dict, n: int) -> float:
         return float(values["surface_pole"])
     if values["lambda_I"] > 0:
         return float(values["lambda_I"]) ** (1.0 / n)
-    if n >= 2 and values["lambda_0"] > 0:
-        return (float(values["lambda_0"]) / math.comb(n, n - 1)) ** (1.0 / (n - 1)) if n > 2 else \
-            float(values["lambda_0"]) / 2.0
+    if n >= 2 and values["lambda_0"] > 0:  # lambda_0 = n p^(n-1)
+        return (float(values["lambda_0"]) / n) ** (1.0 / (n - 1))
     return SURFACE["surface_pole"][0]
 
 
@@ -145,7 +144,8 @@ def _study(seed: int, trials: int):
 def tune(scenario_path: str | Path, out_dir: Path, fmu_dir: Path, trials: int = 40, budget_tv: float | None = None,
          objective: str = "IAE", params: list[str] | None = None, workers: int = 2, scheduler: str | None = None,
          seed: int = 0, batch: int = 8, progress: bool = False, plots: bool = True, client=None) -> pd.DataFrame:
-    """Tune; writes out_dir/trials.csv, best.toml, convergence.png, response.png; returns the trials. A Dask
+    """Tune; writes out_dir/trials.csv, best.toml, convergence.png, response.png; returns the trials (their
+    `attrs["space"]`: the tuned parameters and ranges). A Dask
     `client` (sweep.dask_client) is used instead of a cluster of its own."""
     import contextlib
 
@@ -209,6 +209,7 @@ def tune(scenario_path: str | Path, out_dir: Path, fmu_dir: Path, trials: int = 
             if hasattr(shown, "set_postfix"):
                 shown.set_postfix({f"best {objective}": f"{best['objective']:.4g}" if best else "-"})
     table = pd.DataFrame(rows)
+    table.attrs["space"] = dict(plan.space)  # the tuned parameters and their ranges, for the table's readers
     best = _best(rows)
     wall = time.perf_counter() - start
     write_best(path, out_dir / "best.toml", plan, best, objective, budget, trials, seed, wall, str(scenario_path))
