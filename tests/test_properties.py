@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -199,6 +200,7 @@ def any_parameters(draw):
     return params
 
 
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # nasty values meet numpy (inf * 0): the step is refused
 @settings(max_examples=300, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck))
 @given(params=any_parameters(),
        steps=st.lists(st.tuples(st.lists(VALUE, min_size=5, max_size=5), st.floats(1e-6, 0.05)), max_size=8))
