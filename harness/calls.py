@@ -12,6 +12,7 @@ from ctypes import c_void_p, cast
 from typing import Callable, Sequence
 
 FUNCTIONS = ("fmi2SetReal", "fmi2GetReal", "fmi2GetBoolean", "fmi2DoStep")
+FUNCTIONS3 = ("fmi3SetFloat64", "fmi3GetFloat64", "fmi3GetBoolean", "fmi3DoStep")
 
 
 def compiled():
@@ -31,3 +32,13 @@ def binding(dll, component: int, inputs: Sequence[int], real_outputs: Sequence[i
     functions = tuple(cast(getattr(dll, name), c_void_p).value for name in FUNCTIONS)
     return (kind or compiled())(functions, component, list(inputs), list(real_outputs), list(boolean_outputs),
                                 release_gil, on_error)
+
+
+def binding3(dll, component: int, inputs: tuple, template: Sequence[float], real_outputs: tuple,
+             boolean_outputs: tuple, on_error: Callable[[str, int], None], kind=None):
+    """The FMI 3.0 per-step calls: each direction a plan (value references, values they move, position of each
+    exchanged value: fmi3_slave.plan); `template` the input values before the first send. A Python FMU keeps
+    the GIL during doStep (hosmc's FMI 3.0 FMUs are Python FMUs)."""
+    functions = tuple(cast(getattr(dll, name), c_void_p).value for name in FUNCTIONS3)
+    return (kind or compiled())(functions, component, inputs, real_outputs, boolean_outputs, False, on_error,
+                                fmi=3, template=list(template))

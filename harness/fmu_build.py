@@ -19,6 +19,7 @@ from __future__ import annotations
 import hashlib
 import importlib
 import os
+import platform
 import shutil
 import subprocess
 import sys
@@ -34,6 +35,7 @@ from pythonfmu import FmuBuilder
 
 from .builtins import BUILTIN_FMUS, CONTROLLER, PLANTS
 from .errors import BuildError  # noqa: F401 (raised here; importers take it from either place)
+from .fmi3_description import fmi3_description, time_value_reference
 
 PLANT_NAME = "CartPole"  # the benchmark's plant
 
@@ -61,25 +63,35 @@ def binary_sources() -> list[Path]:
     return sorted((_folder(COMMON) / "binary").glob("*.[ch]"))
 
 
-def build_controller(out_dir: Path, n: int = 2, enumerations: bool = True) -> Path:
-    """DIR/ArbfnnHosmc.fmu for system order n (n fixes the number of x and yd ports). `enumerations=False`
-    declares `law` an Integer instead of an Enumeration (for libcosim, which drops FMI 2.0 Enumerations)."""
+FMI_VERSIONS = (2, 3)
+
+
+def _check_fmi(fmi: int) -> int:
+    if fmi not in FMI_VERSIONS:
+        raise BuildError(f"FMI version {fmi!r} is not built: choose 2 or 3")
+    return fmi
+
+
+def build_controller(out_dir: Path, n: int = 2, enumerations: bool = True, fmi: int = 2) -> Path:
+    """DIR/ArbfnnHosmc.fmu for system order n (n fixes the number of x and yd ports) and FMI version `fmi`.
+    `enumerations=False` declares `law` an Integer instead of an Enumeration (for libcosim, which drops FMI
+    2.0 Enumerations)."""
     if n < 1:
         raise BuildError(f"the system order n must be at least 1, got {n}")
     return build_package(*_SOURCES[CONTROLLER], Path(out_dir) / f"{CONTROLLER}.fmu", {"n": n},
-                         enumerations=enumerations)
+                         enumerations=enumerations, fmi=_check_fmi(fmi))
 
 
-def build_plant(out_dir: Path, name: str = PLANT_NAME) -> Path:
-    """DIR/NAME.fmu for a built-in plant (default the benchmark's CartPole)."""
-    return build_package(*_SOURCES[name], Path(out_dir) / f"{name}.fmu", {})
+def build_plant(out_dir: Path, name: str = PLANT_NAME, fmi: int = 2) -> Path:
+    """DIR/NAME.fmu for a built-in plant (default the benchmark's CartPole) and FMI version `fmi`."""
+    return build_package(*_SOURCES[name], Path(out_dir) / f"{name}.fmu", {}, fmi=_check_fmi(fmi))
 
 
-def build_all(out_dir: Path, n: int = 2) -> tuple[Path, ...]:
-    """The controller for order n and every built-in plant in out_dir."""
+def build_all(out_dir: Path, n: int = 2, fmi: int = 2) -> tuple[Path, ...]:
+    """The controller for order n and every built-in plant in out_dir, as FMI `fmi` FMUs."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    return (build_controller(out_dir, n), *(build_plant(out_dir, name) for name in PLANTS))
+    return (build_controller(out_dir, n, fmi=fmi), *(build_plant(out_dir, name, fmi) for name in PLANTS))
 
 
 def _python_sources(package: str, into: str) -> list[tuple[str, Path]]:
@@ -90,38 +102,40 @@ def _python_sources(package: str, into: str) -> list[tuple[str, Path]]:
 
 
 def _digest(package: str, class_name: str, build_args: dict, binding: bool,
-            enumerations: bool = True) -> tuple[list[tuple[str, Path]], str]:
+            enumerations: bool = True, fmi: int = 2) -> tuple[list[tuple[str, Path]], str]:
     """The sources an FMU ships (place, file) and a digest of everything that makes it (sources, binary,
     arguments)."""
     sources = _python_sources(package, package.rsplit(".", 1)[-1]) + _python_sources(COMMON, "fmu_common")
     # the interpreter by its real path: python, python3 and python3.11 are one interpreter, and processes that
     # name it differently must not rebuild each other's FMUs in a shared folder
     identity = (class_name, sorted(build_args.items()), binding, os.path.realpath(sys.executable),
-                sys.version_info[:2], *(() if enumerations else ("integer enumerations",)))
+                sys.version_info[:2], *(() if enumerations else ("integer enumerations",)),
+                *(() if fmi == 2 else (f"FMI {fmi}",)))
     digest = hashlib.sha256(repr(identity).encode()
                             + b"".join(place.encode() + f.read_bytes() for place, f in sources)
                             + b"".join(f.name.encode() + f.read_bytes() for f in binary_sources()))
     return sources, digest.hexdigest()[:10]
 
 
-def is_built(fmu: Path, package: str, class_name: str, build_args: dict, enumerations: bool = True) -> bool:
+def is_built(fmu: Path, package: str, class_name: str, build_args: dict, enumerations: bool = True,
+             fmi: int = 2) -> bool:
     """Whether `fmu` was built from the sources as they are now, with these arguments (its entry module names
     the digest)."""
     try:
         with zipfile.ZipFile(fmu) as archive:
-            digest = _digest(package, class_name, build_args, True, enumerations)[1]
+            digest = _digest(package, class_name, build_args, True, enumerations, fmi)[1]
             return f"resources/{class_name}_{digest}.py" in archive.namelist()
     except (OSError, zipfile.BadZipFile):
         return False
 
 
-def is_current(fmu: Path, n: int | None = None, enumerations: bool = True) -> bool:
+def is_current(fmu: Path, n: int | None = None, enumerations: bool = True, fmi: int = 2) -> bool:
     """Whether a built-in FMU was built from the sources as they are now."""
     identifier = fmu.name[:-len(".fmu")]
     if identifier not in _SOURCES:
         return False
     package, _, class_name = _SOURCES[identifier]
-    return is_built(fmu, package, class_name, {"n": n or 2} if identifier == CONTROLLER else {}, enumerations)
+    return is_built(fmu, package, class_name, {"n": n or 2} if identifier == CONTROLLER else {}, enumerations, fmi)
 
 
 def signal_fmu(fmu_dir: Path, outputs: int) -> Path:
@@ -148,15 +162,16 @@ class {cls}(_Slave):
 
 
 def build_package(package: str, slave_module: str, class_name: str, dest: Path, build_args: dict | None = None,
-                  binding: bool = True, enumerations: bool = True) -> Path:
+                  binding: bool = True, enumerations: bool = True, fmi: int = 2) -> Path:
     """Build dest (an .fmu) from the HosmcSlave or plain pythonfmu slave `class_name` in the module
     `slave_module` of the importable package `package`; build_args are passed to the class (such as n).
     binding=False builds the binary without the direct binding (every call through Python, for comparisons).
+    fmi=3 writes an FMI 3.0 FMU: the same Python, the FMI 3.0 description (fmi3_description.py) and front.
 
     The FMU is written under a temporary name and renamed, so a failed build never leaves an FMU behind."""
     build_args = dict(build_args or {})
     dest = Path(dest)
-    sources, digest = _digest(package, class_name, build_args, binding, enumerations)
+    sources, digest = _digest(package, class_name, build_args, binding, enumerations, fmi)
     identifier = class_name
     parent, entry = f"hosmc_{identifier.lower()}_{digest}", f"{identifier}_{digest}"
     own_package = package.rsplit(".", 1)[-1]
@@ -190,7 +205,7 @@ def build_package(package: str, slave_module: str, class_name: str, dest: Path, 
         slave = getattr(importlib.import_module(f"{package}.{slave_module}"), class_name)(
             instance_name="metadata", **build_args)
         guid = complete_model_description(built, getattr(slave, "variable_meta", {}), enumerations)
-        install_binary(built, identifier, entry, guid, binding)
+        install_binary(built, identifier, entry, guid, binding, fmi)
         partial = dest.with_name(f".{dest.name}.{os.getpid()}.partial")
         shutil.copyfile(built, partial)
         os.replace(partial, dest)
@@ -206,20 +221,24 @@ def python_record() -> str:
             f"executable={sys.executable}\nversion={sys.version_info[0]}.{sys.version_info[1]}\n")
 
 
-def compile_binary(out: Path, identifier: str, entry: str, guid: str, binding: bool = True) -> Path:
-    """Compile fmu_common/binary/fmi2_binary.c for one FMU. It links no libpython (-Wl,--no-undefined
-    proves it): the Python C API is resolved at run time from the process."""
+def compile_binary(out: Path, identifier: str, entry: str, guid: str, binding: bool = True, fmi: int = 2,
+                   time_vr: int | None = None) -> Path:
+    """Compile the core (fmu_common/binary/hosmc_core.c) with the FMI 2.0 or 3.0 front for one FMU. It links
+    no libpython (-Wl,--no-undefined proves it): the Python C API is resolved at run time from the process;
+    only the front's fmi2* / fmi3* functions are exported (-fvisibility=hidden)."""
     compiler = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
     if compiler is None:
         raise BuildError("no C compiler (gcc or cc) on PATH: the FMU's binary cannot be built")
     include = sysconfig.get_paths()["include"]
     if not os.path.exists(os.path.join(include, "Python.h")):
         raise BuildError(f"no Python.h under {include}: install the Python development headers")
-    source = _folder(COMMON) / "binary" / "fmi2_binary.c"
-    cmd = [compiler, "-shared", "-fPIC", "-O2", "-Wall", "-o", str(out), str(source), f"-I{include}",
-           f"-I{Path(fmpy.__file__).parent / 'c-code'}", f"-I{source.parent}",
+    folder = _folder(COMMON) / "binary"
+    cmd = [compiler, "-shared", "-fPIC", "-O2", "-Wall", "-fvisibility=hidden", "-o", str(out),
+           str(folder / "hosmc_core.c"), str(folder / f"fmi{fmi}_binary.c"), f"-I{include}",
+           f"-I{Path(fmpy.__file__).parent / 'c-code'}", f"-I{folder}",
            f'-DHOSMC_MODEL_IDENTIFIER="{identifier}"', f'-DHOSMC_GUID="{guid}"', f'-DHOSMC_SLAVE_MODULE="{entry}"',
            f'-DHOSMC_SLAVE_CLASS="{identifier}"', *([] if binding else ["-DHOSMC_NO_BINDING=1"]),
+           *([] if time_vr is None else [f"-DHOSMC_TIME_VR={int(time_vr)}u"]),
            "-Wl,--no-undefined", "-ldl", "-lpthread", "-lm"]
     done = subprocess.run(cmd, capture_output=True, text=True)
     if done.returncode != 0:
@@ -227,17 +246,30 @@ def compile_binary(out: Path, identifier: str, entry: str, guid: str, binding: b
     return out
 
 
-def install_binary(fmu: Path, identifier: str, entry: str, guid: str, binding: bool = True) -> None:
-    """binaries/linux64/<id>.so becomes this project's binary; pythonfmu's binaries for other platforms go
-    (they have the defects this binary exists to fix), and the interpreter record goes into resources."""
+
+
+def binary_folder(fmi: int) -> str:
+    """binaries/<this>: FMI 2.0's platform name (linux64), or FMI 3.0's platform tuple (x86_64-linux)."""
+    machine = {"amd64": "x86_64", "arm64": "aarch64"}.get(platform.machine().lower(), platform.machine().lower())
+    return "linux64" if fmi == 2 else f"{machine}-linux"
+
+
+def install_binary(fmu: Path, identifier: str, entry: str, guid: str, binding: bool = True, fmi: int = 2) -> None:
+    """binaries/<platform>/<id>.so becomes this project's binary; pythonfmu's binaries for other platforms go
+    (they have the defects this binary exists to fix), and the interpreter record goes into resources. For
+    FMI 3.0 the model description is written anew (fmi3_description.py)."""
     if not sys.platform.startswith("linux"):
         raise BuildError("the hosmc FMU binary is built on Linux only (README: what works where)")
     with zipfile.ZipFile(fmu) as archive:
         entries = {info.filename: archive.read(info) for info in archive.infolist()
                    if not info.filename.startswith("binaries/")}
+    time_vr = None
+    if fmi == 3:
+        time_vr = time_value_reference(entries["modelDescription.xml"])
+        entries["modelDescription.xml"] = fmi3_description(entries["modelDescription.xml"])
     with tempfile.TemporaryDirectory(prefix="hosmc_binary_") as tmp:
-        entries[f"binaries/linux64/{identifier}.so"] = compile_binary(
-            Path(tmp) / "binary.so", identifier, entry, guid, binding).read_bytes()
+        entries[f"binaries/{binary_folder(fmi)}/{identifier}.so"] = compile_binary(
+            Path(tmp) / "binary.so", identifier, entry, guid, binding, fmi, time_vr).read_bytes()
     entries["resources/hosmc_python.txt"] = python_record().encode()
     _write_zip(fmu, entries)
 

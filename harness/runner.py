@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import atexit
+import re
 import shutil
 import tempfile
 import zipfile
@@ -17,7 +18,7 @@ from .manipulators import InputSignal, ParameterChange, ReferenceGenerator, Sens
 from .observers import ProgressDisplay, Recorder
 from .progress import say
 from .scenario import Scenario
-from .slave import Slave
+from .slave import open_slave
 from .unpack import safe_extract
 
 REFERENCE_COLUMN = "reference.y_d"
@@ -26,24 +27,33 @@ _cache_root: Path | None = None
 
 
 def controller_order(fmu: Path) -> int | None:
-    """The system order n a controller FMU was built for (its x[1..n] inputs), or None if it is not one."""
+    """The system order n a controller FMU was built for (its x[1..n] inputs, or FMI 3.0's array x[n]), or
+    None if it is not one."""
     from fmpy import read_model_description
 
     try:
-        names = {v.name for v in read_model_description(str(fmu)).modelVariables if v.causality == "input"}
+        inputs = [v for v in read_model_description(str(fmu)).modelVariables if v.causality == "input"]
     except Exception:  # not readable: the caller rebuilds it
         return None
+    array = next((v for v in inputs if v.name == "x" and v.dimensions), None)
+    if array is not None:
+        return int(array.dimensions[0].start)
+    names = {v.name for v in inputs}
     n = 0
     while f"x[{n + 1}]" in names:
         n += 1
     return n or None
 
 
-def builtin_fmu_path(fmu_dir: Path, name: str, n: int | None, enumerations: bool = True) -> Path:
+def builtin_fmu_path(fmu_dir: Path, name: str, n: int | None, enumerations: bool = True, fmi: int | None = None) -> Path:
     """Where a built-in FMU lives in fmu_dir (built there on first use, rebuilt when its sources changed).
     The controller for n = 2 is at the top, other orders in nN/; `enumerations=False` (libcosim, which drops
-    FMI 2.0 Enumerations) is the build whose `law` is an Integer, in integer_law/."""
+    FMI 2.0 Enumerations) is the build whose `law` is an Integer, in integer_law/; FMI 3.0 builds are in fmi3/
+    (the same layout below it)."""
     fmu_dir = Path(fmu_dir)
+    fmi = fmi or 2
+    if fmi == 3:
+        fmu_dir = fmu_dir / "fmi3"
     if name == CONTROLLER:
         n = n or 2
         folder = fmu_dir if enumerations else fmu_dir / "integer_law"
@@ -53,14 +63,14 @@ def builtin_fmu_path(fmu_dir: Path, name: str, n: int | None, enumerations: bool
             raise ScenarioError(str(path), "n", f"this controller FMU is built for n = {built_for} and the scenario "
                                 f"needs n = {n}: it is not rebuilt over (use another --fmu-dir, or `hosmc build "
                                 f"--n {n}` there)")
-        if not is_current(path, n, enumerations):
-            say(f"building {path} (n = {n}; once, until its sources change)")
-            build_controller(path.parent, n, enumerations)
+        if not is_current(path, n, enumerations, fmi):
+            say(f"building {path} (n = {n}, FMI {fmi}.0; once, until its sources change)")
+            build_controller(path.parent, n, enumerations, fmi)
         return path
     path = fmu_dir / f"{name}.fmu"
-    if not is_current(path):
-        say(f"building {path} (once, until its sources change)")
-        build_plant(fmu_dir, name)
+    if not is_current(path, fmi=fmi):
+        say(f"building {path} (FMI {fmi}.0; once, until its sources change)")
+        build_plant(fmu_dir, name, fmi)
     return path
 
 
@@ -81,15 +91,30 @@ def fmu_paths(scenario: Scenario, fmu_dir: Path, enumerations: bool = True) -> d
     for libcosim (builtin_fmu_path)."""
     paths = {}
     for spec in scenario.fmus:
-        path = builtin_fmu_path(fmu_dir, spec.fmu, spec.n, enumerations) if spec.fmu in BUILTIN_FMUS \
+        path = builtin_fmu_path(fmu_dir, spec.fmu, spec.n, enumerations, spec.fmi) if spec.fmu in BUILTIN_FMUS \
             else Path(spec.fmu)
         key = f"system.fmus.{spec.name}.fmu"
         if not path.exists():
             raise ScenarioError(scenario.path, key, f"no such file {path}")
         if not path.is_file() or not zipfile.is_zipfile(path):
             raise ScenarioError(scenario.path, key, f"{path} is not an FMU (not a zip archive, or a cut one)")
+        if spec.fmi is not None and spec.fmu not in BUILTIN_FMUS and fmi_version(path) != spec.fmi:
+            raise ScenarioError(scenario.path, f"system.fmus.{spec.name}.fmi", f"is {spec.fmi}, but {path.name} is "
+                                f"an FMI {fmi_version(path)} FMU (leave the key out to take the file as it is)")
         paths[spec.name] = path
     return paths
+
+
+def fmi_version(fmu: Path) -> int | None:
+    """The major FMI version an FMU's model description declares (None when it cannot be read)."""
+    try:
+        with zipfile.ZipFile(fmu) as archive:
+            head = archive.read("modelDescription.xml")[:4096].decode("utf-8", "replace")
+    except (OSError, KeyError, zipfile.BadZipFile):
+        return None
+
+    found = re.search(r'fmiVersion\s*=\s*"(\d+)', head)
+    return int(found.group(1)) if found else None
 
 
 def _remove_at_exit(folder: Path) -> None:
@@ -119,7 +144,7 @@ def build_execution(scenario: Scenario, paths: dict[str, Path], progress: bool =
     (results.CsvStream) the rows are streamed to it."""
     def load(spec):
         try:
-            return Slave(spec.name, paths[spec.name], extracted(paths[spec.name]), calls_kind)
+            return open_slave(spec.name, paths[spec.name], extracted(paths[spec.name]), calls_kind)
         except ScenarioError:
             raise
         except Exception as err:  # a broken archive or model description: named, not a traceback

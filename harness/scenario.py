@@ -30,12 +30,13 @@ class FmuSpec:
     fmu: str  # a built-in name, or a path to a .fmu (absolute once loaded)
     n: int | None = None  # system order for the built-in controller
     parameters: Mapping[str, Any] = field(default_factory=dict)
+    fmi: int | None = None  # FMI version: of the built-in's build (None: 2), or what a file must be (None: any)
 
     def __post_init__(self):  # immutable: a change is a new spec (dataclasses.replace, with_parameter)
         object.__setattr__(self, "parameters", MappingProxyType(dict(self.parameters)))
 
     def __reduce__(self):  # a read-only mapping does not pickle: send a plain copy
-        return (FmuSpec, (self.name, self.fmu, self.n, dict(self.parameters)))
+        return (FmuSpec, (self.name, self.fmu, self.n, dict(self.parameters), self.fmi))
 
 
 @dataclass(frozen=True)
@@ -323,7 +324,8 @@ def parse_scenario(data: dict, file: str, base: Path) -> Scenario:
 
 
 def _read_fmus(fmus_sec: _Section, file: str, base: Path) -> list[FmuSpec]:
-    """[system.fmus.NAME]: the instances, their FMU (built-in or a path), order n and parameter values."""
+    """[system.fmus.NAME]: the instances, their FMU (built-in or a path), order n, FMI version and parameter
+    values."""
     fmus = []
     for inst in list(fmus_sec.data):
         sec = fmus_sec.section(inst)
@@ -342,6 +344,7 @@ def _read_fmus(fmus_sec: _Section, file: str, base: Path) -> list[FmuSpec]:
         n = sec.take("n", int, None, check=lambda v: None if v >= 1 else "must be at least 1")
         if n is not None and fmu != CONTROLLER:
             raise ScenarioError(file, sec.key("n"), f"only the built-in {CONTROLLER} controller takes n")
+        fmi = sec.take("fmi", int, None, check=lambda v: None if v in (2, 3) else "must be 2 or 3 (the FMI version)")
         params = sec.take("parameters", dict, {})
         for pname, pvalue in params.items():
             pvalue = params[pname] = parameter_value(fmu, pname, pvalue, file, f"{sec.key('parameters')}.{pname}")
@@ -351,7 +354,7 @@ def _read_fmus(fmus_sec: _Section, file: str, base: Path) -> list[FmuSpec]:
             if isinstance(pvalue, float) and not math.isfinite(pvalue):
                 raise ScenarioError(file, f"{sec.key('parameters')}.{pname}", f"must be finite, got {pvalue!r}")
         sec.done()
-        fmus.append(FmuSpec(inst, fmu, n, dict(params)))
+        fmus.append(FmuSpec(inst, fmu, n, dict(params), fmi))
     fmus_sec.done()
     if not fmus:
         raise ScenarioError(file, "system.fmus", "names no FMU")

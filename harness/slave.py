@@ -1,4 +1,5 @@
-"""Slave: one FMI 2.0 co-simulation instance driven through fmpy's FMU2Slave.
+"""Slave: one FMI 2.0 co-simulation instance driven through fmpy's FMU2Slave (open_slave picks the FMI 3.0
+twin, fmi3_slave.Fmi3Slave, for an FMI 3.0 FMU).
 
 Value references are looked up by name from the model description; every failed call becomes a
 SimulationError naming the instance, the FMI function, the status and the simulation time, with the
@@ -24,22 +25,32 @@ from .unpack import safe_extract
 _STATUS = ["ok", "warning", "discard", "error", "fatal", "pending"]
 
 
+def open_slave(name: str, fmu: str | Path, unzip_dir: str | Path | None = None, calls_kind=None) -> "Slave":
+    """The instance class its model description asks for: a Slave for FMI 2.0, an Fmi3Slave for FMI 3.0."""
+    model = read_model_description(str(fmu))
+    if model.fmiVersion.startswith("3"):
+        from .fmi3_slave import Fmi3Slave
+
+        return Fmi3Slave(name, fmu, unzip_dir, calls_kind, model)
+    return Slave(name, fmu, unzip_dir, calls_kind, model)
+
+
 class Slave:
     """An FMU instance with name-based access; `outputs` are all its Real and Boolean outputs."""
 
-    def __init__(self, name: str, fmu: str | Path, unzip_dir: str | Path | None = None, calls_kind=None):
+    fmi = 2
+
+    def __init__(self, name: str, fmu: str | Path, unzip_dir: str | Path | None = None, calls_kind=None,
+                 model=None):
         self.name = name
         self.calls_kind = calls_kind  # the per-step binding class (hosmc.calls; None: the compiled one)
         self.fmu_path = Path(fmu)
-        self.model = read_model_description(str(fmu))
+        self.model = model if model is not None else read_model_description(str(fmu))
         if self.model.coSimulation is None:
             raise ScenarioError(str(fmu), name, "the FMU does not support co-simulation")
         self._own_dir = unzip_dir is None
         self.unzip_dir = Path(unzip_dir) if unzip_dir else safe_extract(self.fmu_path, Path(tempfile.mkdtemp()))
-        self.variables = {v.name: v for v in self.model.modelVariables}
-        self.real_outputs = [v.name for v in self.model.modelVariables if v.causality == "output" and v.type == "Real"]
-        self.bool_outputs = [v.name for v in self.model.modelVariables
-                             if v.causality == "output" and v.type == "Boolean"]
+        self._read_variables()
         self.watch(None)
         self.messages: list[str] = []
         self._start_s = 0.0
@@ -48,7 +59,16 @@ class Slave:
         self._bind = None  # makes the per-step calls of the current instance
         self._fmu: FMU2Slave | None = None
         self._initialized = False
-        self._failed = False  # the instance answered fmi2Error or worse: fmi2Terminate is not allowed then
+        self._failed = False  # the instance answered fmiError or worse: fmiTerminate is not allowed then
+        self._make_callbacks()
+
+    def _read_variables(self) -> None:
+        self.variables = {v.name: v for v in self.model.modelVariables}
+        self.real_outputs = [v.name for v in self.model.modelVariables if v.causality == "output" and v.type == "Real"]
+        self.bool_outputs = [v.name for v in self.model.modelVariables
+                             if v.causality == "output" and v.type == "Boolean"]
+
+    def _make_callbacks(self) -> None:
         self._callbacks = fmi2CallbackFunctions()
         self._callbacks.logger = fmi2CallbackLoggerTYPE(self._on_log)
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
