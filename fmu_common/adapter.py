@@ -37,6 +37,11 @@ def _message(status: int, text: str) -> tuple[int, str, str]:
     return (status, _CATEGORY[status], text)
 
 
+def _a(word: str) -> str:
+    """The word with its indefinite article (an Integer, a Real)."""
+    return f"{'an' if word[0] in 'AEIOUaeiou' else 'a'} {word}"
+
+
 def _refused(text: str) -> Result:
     return (REFUSED, None, (_message(ERROR, text),))
 
@@ -153,8 +158,8 @@ class Instance:
         type_name = self.kinds[kind][1]
         actual = self._type_name(var)
         if actual != type_name:
-            shown = "an Enumeration (Int64)" if actual == "Int64" else f"a {actual} variable"
-            return None, (f"{function}: {var.name} (value reference {vr}) is {shown}, not a {type_name}: "
+            shown = "an Enumeration (Int64)" if self.fmi == 3 and actual == "Int64" else f"{_a(actual)} variable"
+            return None, (f"{function}: {var.name} (value reference {vr}) is {shown}, not {_a(type_name)}: "
                           f"use fmi{self.fmi}Get{actual}/fmi{self.fmi}Set{actual}")
         return var, None
 

@@ -1,6 +1,7 @@
 """FMI 3.0 arrays from pythonfmu's scalars: a run of variables named base[1], base[2], ..., base[k], with
-consecutive value references and one type, causality and variability, is the array `base` of FMI 3.0 (value
-reference: that of base[1]). The model-description writer and the binary's adapter both read it from here,
+consecutive value references and one type, causality and variability, and no other variable named base[i],
+is the array `base` of FMI 3.0 (value reference: that of base[1]); other element names stay scalars (a
+structured name may name an element, FMI 3.0 section 2.4.7.5.1). The model-description writer and the binary's adapter both read it from here,
 so the file and the binary never disagree on what an array is."""
 from __future__ import annotations
 
@@ -15,6 +16,10 @@ def array_runs(variables: Iterable[tuple[int, str, tuple]]) -> dict[int, tuple[s
     where the signature is what the elements must share (type, causality, variability)."""
     rows = sorted(variables)
     names = {name for _, name, _ in rows}
+    elements: dict[str, int] = {}  # base: how many variables are named base[i]
+    for _, name, _ in rows:
+        if (match := _ELEMENT.match(name)) is not None:
+            elements[match["base"]] = elements.get(match["base"], 0) + 1
     runs: dict[int, tuple[str, int]] = {}
     i = 0
     while i < len(rows):
@@ -29,7 +34,8 @@ def array_runs(variables: Iterable[tuple[int, str, tuple]]) -> dict[int, tuple[s
             if next_vr != vr + k or next_name != f"{base}[{k + 1}]" or next_signature != signature:
                 break
             k += 1
-        runs[vr] = (base, k)
+        if k == elements[base]:  # every element of the base in the run: else they stay scalars
+            runs[vr] = (base, k)
         i += k
     return runs
 

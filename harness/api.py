@@ -76,12 +76,13 @@ def metrics(frame: pd.DataFrame, output: str = "plant.theta", control: str = "co
     return compute_metrics(frame, output, control, settle_band=settle_band)
 
 
-def build(out_dir: str | Path | None = None, n: int = 2) -> tuple[Path, Path]:
+def build(out_dir: str | Path | None = None, n: int = 2, fmi: int = 2) -> tuple[Path, Path]:
     """The controller FMU for system order n and the plant FMU in out_dir (default: the API's FMU folder),
-    built there unless they are current. The layout is the runner's: n = 2 at the top, other n in nN/, so
-    one folder holds every order."""
-    from .fmu_build import CONTROLLER, PLANT_NAME
+    built there unless they are current, as FMI `fmi` (2 or 3) FMUs. The layout is the runner's: n = 2 at the
+    top, other n in nN/, FMI 3.0 builds in fmi3/, so one folder holds every order and version."""
+    from .fmu_build import CONTROLLER, PLANT_NAME, check_fmi
     from .runner import builtin_fmu_path
 
     folder = Path(out_dir) if out_dir is not None else default_fmu_dir()
-    return builtin_fmu_path(folder, CONTROLLER, n), builtin_fmu_path(folder, PLANT_NAME, None)
+    fmi = check_fmi(fmi)
+    return builtin_fmu_path(folder, CONTROLLER, n, fmi=fmi), builtin_fmu_path(folder, PLANT_NAME, None, fmi=fmi)

@@ -35,10 +35,9 @@ def binding(dll, component: int, inputs: Sequence[int], real_outputs: Sequence[i
 
 
 def binding3(dll, component: int, inputs: tuple, template: Sequence[float], real_outputs: tuple,
-             boolean_outputs: tuple, on_error: Callable[[str, int], None], kind=None):
+             boolean_outputs: tuple, release_gil: bool, on_error: Callable[[str, int], None], kind=None):
     """The FMI 3.0 per-step calls: each direction a plan (value references, values they move, position of each
-    exchanged value: fmi3_slave.plan); `template` the input values before the first send. A Python FMU keeps
-    the GIL during doStep (hosmc's FMI 3.0 FMUs are Python FMUs)."""
+    exchanged value: fmi3_slave.plan); `template` the input values before the first send."""
     functions = tuple(cast(getattr(dll, name), c_void_p).value for name in FUNCTIONS3)
-    return (kind or compiled())(functions, component, inputs, real_outputs, boolean_outputs, False, on_error,
+    return (kind or compiled())(functions, component, inputs, real_outputs, boolean_outputs, release_gil, on_error,
                                 fmi=3, template=list(template))

@@ -32,7 +32,8 @@ def _cmd_build(args) -> int:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    makers = [lambda: build_controller(out, args.n), *(lambda name=name: build_plant(out, name) for name in PLANTS)]
+    makers = [lambda: build_controller(out, args.n, fmi=args.fmi),
+              *(lambda name=name: build_plant(out, name, args.fmi) for name in PLANTS)]
     with bar(len(makers), "build", args.progress, unit="FMU") as shown:
         paths = []
         for make in makers:
@@ -356,9 +357,11 @@ def make_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("build", help="build ArbfnnHosmc.fmu and the plant FMUs (CartPole.fmu, Duffing.fmu)",
                        formatter_class=formatter,
-                       epilog="example:\n  hosmc build --out fmus --n 2")
+                       epilog="examples:\n  hosmc build --out fmus --n 2\n  hosmc build --out fmus3 --fmi 3")
     p.add_argument("--out", required=True, help="folder to write the FMUs to")
     p.add_argument("--n", type=int, default=2, help="system order of the controller FMU (default 2)")
+    p.add_argument("--fmi", type=int, choices=(2, 3), default=2,
+                   help="FMI version of the FMUs: 2 (default) or 3 (README: which version for which tool)")
     _add_progress(p)
     p.set_defaults(func=_cmd_build)
 

@@ -130,12 +130,13 @@ class Fmi3Slave(Slave):
 
     def _bind_hot_path(self) -> None:
         fmu = self._fmu
+        python_fmu = "PythonFMU" in (self.model.generationTool or "")  # its doStep takes the GIL anyway
 
         def bind(inputs, reals=(), bools=()):
             ins = plan(inputs, self._lengths)
             template = fmu.getFloat64(ins[0], ins[1]) if ins[0] else []  # the undriven elements keep these
             return calls.binding3(fmu.dll, fmu.component, ins, template, plan(reals, self._lengths),
-                                  plan(bools, self._lengths), self._raise, self.calls_kind)
+                                  plan(bools, self._lengths), not python_fmu, self._raise, self.calls_kind)
 
         self._bind = bind
         self._main = self._bind((), self._out_real_vrs, self._out_bool_vrs)

@@ -66,7 +66,8 @@ def binary_sources() -> list[Path]:
 FMI_VERSIONS = (2, 3)
 
 
-def _check_fmi(fmi: int) -> int:
+def check_fmi(fmi: int) -> int:
+    """`fmi` when it is a version this project builds, else BuildError."""
     if fmi not in FMI_VERSIONS:
         raise BuildError(f"FMI version {fmi!r} is not built: choose 2 or 3")
     return fmi
@@ -79,12 +80,12 @@ def build_controller(out_dir: Path, n: int = 2, enumerations: bool = True, fmi: 
     if n < 1:
         raise BuildError(f"the system order n must be at least 1, got {n}")
     return build_package(*_SOURCES[CONTROLLER], Path(out_dir) / f"{CONTROLLER}.fmu", {"n": n},
-                         enumerations=enumerations, fmi=_check_fmi(fmi))
+                         enumerations=enumerations, fmi=check_fmi(fmi))
 
 
 def build_plant(out_dir: Path, name: str = PLANT_NAME, fmi: int = 2) -> Path:
     """DIR/NAME.fmu for a built-in plant (default the benchmark's CartPole) and FMI version `fmi`."""
-    return build_package(*_SOURCES[name], Path(out_dir) / f"{name}.fmu", {}, fmi=_check_fmi(fmi))
+    return build_package(*_SOURCES[name], Path(out_dir) / f"{name}.fmu", {}, fmi=check_fmi(fmi))
 
 
 def build_all(out_dir: Path, n: int = 2, fmi: int = 2) -> tuple[Path, ...]:

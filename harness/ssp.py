@@ -143,6 +143,10 @@ def write_ssp(scenario: Scenario, paths: dict[str, Path], out: Path, fmu_dir: Pa
         if not (spec.name.isidentifier() and spec.name.isascii()):
             raise ScenarioError(scenario.path, f"system.fmus.{spec.name}", "an instance name must be an identifier "
                                                                            "(it names a file of the package)")
+        if not read_model_description(str(paths[spec.name])).fmiVersion.startswith("2"):
+            raise ScenarioError(scenario.path, f"system.fmus.{spec.name}.fmi", "the SSP export (and the libcosim "
+                                "engine, which runs it) takes FMI 2.0 FMUs: SSP 1.0 describes FMI 2.0 components "
+                                "here; leave `fmi` out or set it to 2")
     if signals is None:
         signals = signal_components(scenario, paths) if fmu_dir is not None else []
     signal_paths = {name: signal_fmu(fmu_dir, len(targets)) for name, _, targets in signals}

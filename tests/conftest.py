@@ -27,6 +27,14 @@ def fmu_dir(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="session")
+def fmu3_dir(tmp_path_factory) -> Path:
+    """The same FMUs as FMI 3.0 co-simulation FMUs."""
+    out = tmp_path_factory.mktemp("fmus3")
+    build_all(out, n=2, fmi=3)
+    return out
+
+
+@pytest.fixture(scope="session")
 def controller_fmu(fmu_dir) -> Path:
     return fmu_dir / "ArbfnnHosmc.fmu"
 
@@ -46,9 +54,9 @@ class opened:
 
     def __init__(self, fmu: Path, parameters: dict | None = None, name: str = "dut", stop_time_s: float = 10.0,
                  calls_kind=None):
-        from hosmc.slave import Slave
+        from hosmc.slave import open_slave
 
-        self.slave = Slave(name, fmu, calls_kind=calls_kind)
+        self.slave = open_slave(name, fmu, calls_kind=calls_kind)  # FMI 2.0 or 3.0, as the FMU says
         self.parameters, self.stop = parameters or {}, stop_time_s
 
     def __enter__(self):

@@ -173,7 +173,7 @@ def test_wrong_types_and_unknown_references_are_errors_not_fatal(host, controlle
     lines, err = run(host, controller, *INIT, f"setr={controller.vr['law']},2", f"geti={controller.vr['k_2']}",
                      "getr=999999", f"setr={controller.vr['u']},1", "step=0,0.001", "free")
     assert statuses(lines) == [0, 0, 0, 3, 3, 3, 3, 0, 0]
-    assert "law (value reference" in err and "is a Integer variable, not a Real" in err
+    assert "law (value reference" in err and "is an Integer variable, not a Real" in err
     assert "no variable has value reference 999999" in err and "u (value reference" in err
 
 

@@ -958,12 +958,11 @@ int get_fmu_state_core(void *c, const char *function, void **s) {
     LEAVE(gil, status);
 }
 
-/* The machine state after a restore: the state's own for FMI 3.0 (it holds all that is needed to go on,
- * 2.2.6.1), a deserialized one's Step Mode; FMI 2.0 leaves Error and Step Failed for Step Complete. */
+/* The machine state after a restore. FMI 3.0: the one the state was taken in (an FMU state holds all that is
+ * needed to go on, 2.2.6.1), Step Mode for a deserialized one (its machine state is not serialized). FMI 2.0:
+ * Error and Step Failed become Step Complete, any other state stays. */
 static int restored_state(const Instance *inst, const FmuState *state) {
-    if (inst->front->version == 3)
-        return state->machine_state && state->machine_state != HOSMC_TERMINATED ? state->machine_state
-                                                                                 : HOSMC_STEP_COMPLETE;
+    if (inst->front->version == 3) return state->machine_state ? state->machine_state : HOSMC_STEP_COMPLETE;
     if (inst->state == HOSMC_ERROR || inst->state == HOSMC_STEP_FAILED) return HOSMC_STEP_COMPLETE;
     return inst->state;
 }

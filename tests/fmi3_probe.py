@@ -1,0 +1,104 @@
+"""The FMI 3.0 front's error paths, called through fmpy's FMU3Slave in a process of their own (a crash shows as
+a signal to the test that runs this). Prints one JSON object: for every case its status (or "NULL" for a
+failed instantiation) and the messages the FMU logged.
+
+usage: python tests/fmi3_probe.py CONTROLLER_FMU WORK_DIR
+"""
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import sys
+import zipfile
+from pathlib import Path
+
+from fmpy import read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi3 import FMU3Slave
+
+fmu, work = Path(sys.argv[1]), Path(sys.argv[2])
+md = read_model_description(str(fmu))
+vr = {v.name: v.valueReference for v in md.modelVariables}
+folder = work / "unpacked"
+zipfile.ZipFile(fmu).extractall(folder)
+messages: list[str] = []
+results: dict[str, object] = {}
+
+
+def log(env, status, category, message):
+    messages.append(f"[{status}] {message.decode()}")
+
+
+def instance(token=None, unzip=folder, **kwargs):
+    slave = FMU3Slave(guid=token or md.guid, unzipDirectory=str(unzip), modelIdentifier="ArbfnnHosmc",
+                      instanceName="probe")
+    slave.instantiate(loggingOn=False, logMessage=log, **kwargs)
+    return slave
+
+
+def case(name, call):
+    """Run call(); record its status (0 when it returned) and the messages logged meanwhile."""
+    del messages[:]
+    try:
+        value = call()
+        results[name] = {"status": 0, "value": value, "messages": list(messages)}
+    except FMICallException as err:
+        results[name] = {"status": err.status, "messages": list(messages)}
+    except Exception as err:  # a failed instantiation (NULL)
+        results[name] = {"status": "NULL", "error": str(err), "messages": list(messages)}
+
+
+case("wrong token", lambda: instance(token="{not-this-fmu}"))
+case("event mode asked", lambda: instance(eventModeUsed=True))
+literal = work / "a%20b"  # a folder whose name holds a percent sign: FMI 3.0 passes a path, taken as it is
+shutil.copytree(folder, literal)
+case("percent in the path", lambda: (instance(unzip=literal).freeInstance(), "ok")[1])
+empty = work / "no_module"
+shutil.copytree(folder, empty)
+for f in (empty / "resources").glob("ArbfnnHosmc_*.py"):
+    f.unlink()
+case("resources without the slave", lambda: instance(unzip=empty))
+
+s = instance()
+case("doStep before initialization", lambda: s.doStep(0.0, 1e-3))
+case("time in Instantiated", lambda: s.getFloat64([vr["time"]]))
+case("enterInitializationMode", lambda: s.enterInitializationMode(None, 0.25, 10.0))
+case("law as Int32", lambda: s.setInt32([vr["law"]], [2]))
+case("law as Int64", lambda: s.setInt64([vr["law"]], [2]))
+case("law read back", lambda: s.getInt64([vr["law"]]))
+case("r as Int64", lambda: s.setInt64([vr["r"]], [3]))
+case("exitInitializationMode", lambda: s.exitInitializationMode())
+case("x with one value", lambda: s.setFloat64([vr["x"]], [0.1]))
+case("x whole", lambda: s.setFloat64([vr["x"]], [0.1, -0.2]))
+case("x read back", lambda: s.getFloat64([vr["x"]], 2))
+case("x and u together", lambda: s.getFloat64([vr["x"], vr["u"]], 3))
+case("set time", lambda: s.setFloat64([vr["time"]], [1.0]))
+case("Float32", lambda: s.setFloat32([vr["u"]], [1.0]))
+case("a step", lambda: s.doStep(0.25, 1e-3))
+case("time after the step", lambda: s.getFloat64([vr["time"]]))
+state = s.getFMUState()
+case("NaN input", lambda: s.setFloat64([vr["x"]], [math.nan, 0.0]))
+case("step with NaN", lambda: s.doStep(0.251, 1e-3))
+case("step in Terminated", lambda: s.doStep(0.251, 1e-3))
+case("get in Terminated", lambda: s.getFloat64([vr["u"]]))
+case("restore after the error", lambda: s.setFMUState(state))
+case("input fixed", lambda: s.setFloat64([vr["x"]], [0.1, -0.2]))
+case("step after the restore", lambda: s.doStep(0.251, 1e-3))
+case("enter event mode", lambda: s.enterEventMode())
+case("terminate", lambda: s.terminate())
+case("step after terminate", lambda: s.doStep(0.252, 1e-3))
+case("reset", lambda: s.reset())
+case("get in Instantiated after reset", lambda: s.getInt64([vr["law"]]))
+s.freeInstance()
+
+s = instance()
+s.enterInitializationMode(None, 0.0, 10.0)
+case("law out of range", lambda: s.setInt64([vr["law"]], [99]))
+case("exit with law out of range", lambda: s.exitInitializationMode())
+case("model exchange", lambda: FMU3Slave(guid=md.guid, unzipDirectory=str(folder), modelIdentifier="ArbfnnHosmc",
+                                         instanceName="probe").fmi3InstantiateModelExchange(
+    b"probe", md.guid.encode(), (str(folder / "resources") + "/").encode(), False, False, None,
+    __import__("fmpy.fmi3", fromlist=["fmi3LogMessageCallback"]).fmi3LogMessageCallback(log)) or "NULL")
+s.freeInstance()
+print(json.dumps(results))
