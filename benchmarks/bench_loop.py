@@ -4,7 +4,8 @@
 
 Variants are run in interleaved rounds (ABCD ABCD ...) so that a noisy machine slows all alike; the
 table gives the median over the rounds. Rows: the in-process loop (the limit: no FMI), our fmpy master
-(Gauss-Seidel, every output recorded; and recording only theta, omega, u), our master in Jacobi, the
+(Gauss-Seidel, every output recorded; and recording only theta, omega, u), our master in Jacobi, both FMUs
+as FMI 3.0 builds (the same Python behind the FMI 3.0 front, arrays moved whole), the
 exported SSP in libcosim (Jacobi), and bare pairs of trivial FMUs in our master: a plain pythonfmu slave
 (every call through the binary's Python adapter) and a HosmcSlave (through the binary's direct binding: our
 floor). The ablation rows undo one speed-up each, on the every-output run: the compiled per-step calls
@@ -64,12 +65,14 @@ def main() -> None:
     no_binding = replace(scenario, fmus=tuple(replace(f, fmu=str(unbound[f.fmu])) for f in scenario.fmus))
     lean = replace(scenario, run=replace(scenario.run, record=("plant.theta", "plant.omega", "controller.u")))
     jacobi = replace(scenario, run=replace(scenario.run, algorithm="jacobi"))
+    fmi3 = replace(scenario, fmus=tuple(replace(f, fmi=3) for f in scenario.fmus))
     h = scenario.run.step_size_s
     variants = {
         "in-process loop (no FMI)": lambda: run_inprocess(scenario),
         "fmpy master, Gauss-Seidel, all outputs": lambda: run_scenario(scenario, fmu_dir),
         "fmpy master, Gauss-Seidel, theta/omega/u": lambda: run_scenario(lean, fmu_dir),
         "fmpy master, Jacobi, all outputs": lambda: run_scenario(jacobi, fmu_dir),
+        "fmpy master, Gauss-Seidel, FMI 3.0 FMUs": lambda: run_scenario(fmi3, fmu_dir),
         "trivial pythonfmu pair, fmpy master": lambda: trivial_pair(trivial, args.horizon, h),
         "trivial pair, HosmcSlave (direct binding)": lambda: trivial_pair(trivial_slots, args.horizon, h),
     }

@@ -38,6 +38,8 @@ def binding3(dll, component: int, inputs: tuple, template: Sequence[float], real
              boolean_outputs: tuple, release_gil: bool, on_error: Callable[[str, int], None], kind=None):
     """The FMI 3.0 per-step calls: each direction a plan (value references, values they move, position of each
     exchanged value: fmi3_slave.plan); `template` the input values before the first send."""
+    if kind is not None and kind is not compiled():
+        raise TypeError(f"{kind.__name__} drives FMI 2.0 instances only: FMI 3.0 takes the compiled Binding")
     functions = tuple(cast(getattr(dll, name), c_void_p).value for name in FUNCTIONS3)
     return (kind or compiled())(functions, component, inputs, real_outputs, boolean_outputs, release_gil, on_error,
                                 fmi=3, template=list(template))

@@ -88,6 +88,10 @@ class Fmi3Slave(Slave):
     """An FMI 3.0 instance with the Slave's interface (names, per-step calls, states, release and close)."""
 
     fmi = 3
+    STATE_CALLS = {"get": ("fmi3GetFMUState", "getFMUState"), "set": ("fmi3SetFMUState", "setFMUState"),
+                   "serialize": ("fmi3SerializeFMUState", "serializeFMUState"),
+                   "deserialize": ("fmi3DeserializeFMUState", "deserializeFMUState"),
+                   "free": ("fmi3FreeFMUState", "freeFMUState")}
 
     def _read_variables(self) -> None:
         self.variables = views(self.model)
@@ -155,19 +159,3 @@ class Fmi3Slave(Slave):
         if var.type in ("Integer", "Enumeration"):
             value = int(value)
         self._call(f"fmi3Set{kind}({name})", setter, [var.valueReference], [value])
-
-    def get_state(self):
-        return self._call("fmi3GetFMUState", self._fmu.getFMUState)
-
-    def set_state(self, state) -> None:
-        self._call("fmi3SetFMUState", self._fmu.setFMUState, state)
-
-    def serialize_state(self, state) -> bytes:
-        return bytes(self._call("fmi3SerializeFMUState", self._fmu.serializeFMUState, state))
-
-    def deserialize_state(self, data: bytes):
-        return self._call("fmi3DeserializeFMUState", self._fmu.deserializeFMUState, data)
-
-    def free_state(self, state) -> None:
-        self._call("fmi3FreeFMUState", self._fmu.freeFMUState, state)
-

@@ -216,20 +216,30 @@ class Slave:
         """Forget the per-step calls (they hold the component's address, which is about to go)."""
         self._main, self._senders, self._bind = None, {}, None
 
+    # the FMU-state calls: (FMI function for messages, fmpy method); Fmi3Slave has FMI 3.0's
+    STATE_CALLS = {"get": ("fmi2GetFMUstate", "getFMUstate"), "set": ("fmi2SetFMUstate", "setFMUstate"),
+                   "serialize": ("fmi2SerializeFMUstate", "serializeFMUstate"),
+                   "deserialize": ("fmi2DeSerializeFMUstate", "deSerializeFMUstate"),
+                   "free": ("fmi2FreeFMUstate", "freeFMUstate")}
+
+    def _state_call(self, what: str, *args):
+        function, method = self.STATE_CALLS[what]
+        return self._call(function, getattr(self._fmu, method), *args)
+
     def get_state(self):
-        return self._call("fmi2GetFMUstate", self._fmu.getFMUstate)
+        return self._state_call("get")
 
     def set_state(self, state) -> None:
-        self._call("fmi2SetFMUstate", self._fmu.setFMUstate, state)
+        self._state_call("set", state)
 
     def serialize_state(self, state) -> bytes:
-        return bytes(self._call("fmi2SerializeFMUstate", self._fmu.serializeFMUstate, state))
+        return bytes(self._state_call("serialize", state))
 
     def deserialize_state(self, data: bytes):
-        return self._call("fmi2DeSerializeFMUstate", self._fmu.deSerializeFMUstate, data)
+        return self._state_call("deserialize", data)
 
     def free_state(self, state) -> None:
-        self._call("fmi2FreeFMUstate", self._fmu.freeFMUstate, state)
+        self._state_call("free", state)
 
     def release(self) -> None:
         """End the run but keep the instance for the next one (see `instantiate`); never raises."""

@@ -221,7 +221,8 @@ static PyObject *Binding_send(Binding *self, PyObject *values) {
     PyObject *fast = PySequence_Fast(values, "send takes a sequence of floats");
     if (!fast) return NULL;
     if (PySequence_Fast_GET_SIZE(fast) != self->m_in) {
-        PyErr_Format(PyExc_ValueError, "%zd inputs but %zd values", self->m_in, PySequence_Fast_GET_SIZE(fast));
+        PyErr_Format(PyExc_ValueError, "%zd value references but %zd values", self->m_in,
+                     PySequence_Fast_GET_SIZE(fast));
         Py_DECREF(fast);
         return NULL;
     }
@@ -288,44 +289,31 @@ static PyObject *Binding_step(Binding *self, PyObject *const *args, Py_ssize_t n
 /* Every Real output, then every Boolean one as 0.0 / 1.0, in one tuple (a tuple of floats is soon left
  * alone by Python's cyclic collector, however many a recorder keeps; a list would be scanned again and again). */
 static PyObject *Binding_read(Binding *self, PyObject *unused) {
-    fmi2Status status;
-    if (self->fmi == 3) {
-        if (self->n_real) {
-            status = ((GetFloat64Fn *)self->get_real)(self->component, self->real_vrs, (size_t)self->n_real,
-                                                       self->real_values, (size_t)self->c_real);
-            if (status) return failed(self, "fmi3GetFloat64", status);
-        }
-        if (self->n_bool) {
-            status = ((GetBoolean3Fn *)self->get_boolean)(self->component, self->bool_vrs, (size_t)self->n_bool,
-                                                           self->bool3_values, (size_t)self->c_bool);
-            if (status) return failed(self, "fmi3GetBoolean", status);
-        }
-        PyObject *values = PyTuple_New(self->m_real + self->m_bool);
-        if (!values) return NULL;
-        for (Py_ssize_t i = 0; i < self->m_real + self->m_bool; i++) {
-            double v = i < self->m_real ? self->real_values[self->p_real[i]]
-                                        : (self->bool3_values[self->p_bool[i - self->m_real]] ? 1.0 : 0.0);
-            PyObject *value = PyFloat_FromDouble(v);
-            if (!value) {
-                Py_DECREF(values);
-                return NULL;
-            }
-            PyTuple_SET_ITEM(values, i, value);
-        }
-        return values;
-    }
+    int status;
     if (self->n_real) {
-        status = self->get_real(self->component, self->real_vrs, (size_t)self->n_real, self->real_values);
-        if (status) return failed(self, "fmi2GetReal", status);
+        status = self->fmi == 3 ? ((GetFloat64Fn *)self->get_real)(self->component, self->real_vrs, (size_t)self->n_real,
+                                                                    self->real_values, (size_t)self->c_real)
+                                : self->get_real(self->component, self->real_vrs, (size_t)self->n_real, self->real_values);
+        if (status) return failed(self, self->fmi == 3 ? "fmi3GetFloat64" : "fmi2GetReal", status);
     }
     if (self->n_bool) {
-        status = self->get_boolean(self->component, self->bool_vrs, (size_t)self->n_bool, self->bool_values);
-        if (status) return failed(self, "fmi2GetBoolean", status);
+        status = self->fmi == 3 ? ((GetBoolean3Fn *)self->get_boolean)(self->component, self->bool_vrs,
+                                                                        (size_t)self->n_bool, self->bool3_values,
+                                                                        (size_t)self->c_bool)
+                                : self->get_boolean(self->component, self->bool_vrs, (size_t)self->n_bool,
+                                                    self->bool_values);
+        if (status) return failed(self, self->fmi == 3 ? "fmi3GetBoolean" : "fmi2GetBoolean", status);
     }
-    PyObject *values = PyTuple_New(self->n_real + self->n_bool);
+    PyObject *values = PyTuple_New(self->m_real + self->m_bool);
     if (!values) return NULL;
-    for (Py_ssize_t i = 0; i < self->n_real + self->n_bool; i++) {
-        double v = i < self->n_real ? self->real_values[i] : (self->bool_values[i - self->n_real] ? 1.0 : 0.0);
+    for (Py_ssize_t i = 0; i < self->m_real + self->m_bool; i++) {
+        double v;
+        if (i < self->m_real) {
+            v = self->real_values[self->p_real ? self->p_real[i] : i];
+        } else {
+            Py_ssize_t j = self->p_bool ? self->p_bool[i - self->m_real] : i - self->m_real;
+            v = (self->fmi == 3 ? self->bool3_values[j] != 0 : self->bool_values[j] != 0) ? 1.0 : 0.0;
+        }
         PyObject *value = PyFloat_FromDouble(v);
         if (!value) {
             Py_DECREF(values);
