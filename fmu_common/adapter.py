@@ -219,7 +219,7 @@ class Instance:
         except (Exception, RecursionError) as err:  # a crafted or corrupted state: refused, nothing changed
             function = "fmi3DeserializeFMUState" if self.fmi == 3 else "fmi2DeSerializeFMUstate"
             return _refused(f"{self.name}: {function}: serialized state refused "
-                            f"({type(err).__name__}: {err}); the instance is unchanged")
+                            f"({type(err).__name__}: {err}); the slave is unchanged")
         return self.finish(OK, state)
 
 

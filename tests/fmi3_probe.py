@@ -6,6 +6,7 @@ usage: python tests/fmi3_probe.py CONTROLLER_FMU WORK_DIR
 """
 from __future__ import annotations
 
+import ctypes
 import json
 import math
 import shutil
@@ -15,7 +16,7 @@ from pathlib import Path
 
 from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi3 import FMU3Slave
+from fmpy.fmi3 import FMU3Slave, fmi3LogMessageCallback
 
 fmu, work = Path(sys.argv[1]), Path(sys.argv[2])
 md = read_model_description(str(fmu))
@@ -60,24 +61,56 @@ for f in (empty / "resources").glob("ArbfnnHosmc_*.py"):
     f.unlink()
 case("resources without the slave", lambda: instance(unzip=empty))
 
-s = instance()
-case("doStep before initialization", lambda: s.doStep(0.0, 1e-3))
+
+
+def fresh(stage: str) -> FMU3Slave:
+    """An instance in Instantiated, Initialization Mode or Step Mode (x set, one step taken)."""
+    slave = instance()
+    if stage != "instantiated":
+        slave.enterInitializationMode(None, 0.25, 10.0)
+    if stage == "step":
+        slave.exitInitializationMode()
+        slave.setFloat64([vr["x"]], [0.1, -0.2])
+        slave.doStep(0.25, 1e-3)
+    return slave
+
+
+def refused_then(name: str, stage: str, call) -> None:
+    """A refused call in a fresh instance, then what a step says (an fmi3Error leads to Terminated)."""
+    slave = fresh(stage)
+    case(name, lambda: call(slave))
+    case(f"{name}: then", lambda: slave.doStep(0.251, 1e-3))
+    slave.freeInstance()
+
+
+refused_then("doStep before initialization", "instantiated", lambda s: s.doStep(0.0, 1e-3))
+refused_then("law as Int32", "initialization", lambda s: s.setInt32([vr["law"]], [2]))
+refused_then("r as Int64", "initialization", lambda s: s.setInt64([vr["r"]], [3]))
+refused_then("x with one value", "step", lambda s: s.setFloat64([vr["x"]], [0.1]))
+refused_then("set time", "step", lambda s: s.setFloat64([vr["time"]], [1.0]))
+refused_then("Float32", "step", lambda s: s.setFloat32([vr["u"]], [1.0]))
+refused_then("enter event mode", "step", lambda s: s.enterEventMode())
+refused_then("crafted state", "step", lambda s: s.deserializeFMUState(b'{"params": 1e999}'))
+refused_then("fixed parameter while stepping", "step", lambda s: s.setInt64([vr["law"]], [2]))
+
+s = fresh("instantiated")
 case("time in Instantiated", lambda: s.getFloat64([vr["time"]]))
-case("enterInitializationMode", lambda: s.enterInitializationMode(None, 0.25, 10.0))
-case("law as Int32", lambda: s.setInt32([vr["law"]], [2]))
+case("law in Instantiated", lambda: s.getInt64([vr["law"]]))
+s.enterInitializationMode(None, 0.25, 10.0)
 case("law as Int64", lambda: s.setInt64([vr["law"]], [2]))
 case("law read back", lambda: s.getInt64([vr["law"]]))
-case("r as Int64", lambda: s.setInt64([vr["r"]], [3]))
 case("exitInitializationMode", lambda: s.exitInitializationMode())
-case("x with one value", lambda: s.setFloat64([vr["x"]], [0.1]))
 case("x whole", lambda: s.setFloat64([vr["x"]], [0.1, -0.2]))
 case("x read back", lambda: s.getFloat64([vr["x"]], 2))
 case("x and u together", lambda: s.getFloat64([vr["x"], vr["u"]], 3))
-case("set time", lambda: s.setFloat64([vr["time"]], [1.0]))
-case("Float32", lambda: s.setFloat32([vr["u"]], [1.0]))
 case("a step", lambda: s.doStep(0.25, 1e-3))
 case("time after the step", lambda: s.getFloat64([vr["time"]]))
 state = s.getFMUState()
+size = ctypes.c_size_t()
+s.fmi3SerializedFMUStateSize(s.component, state, ctypes.byref(size))
+short = (ctypes.c_uint8 * size.value)()
+case("serialize into a short buffer", lambda: s.fmi3SerializeFMUState(s.component, state, short, size.value - 1))
+case("restore after the short buffer", lambda: s.setFMUState(state))
 case("NaN input", lambda: s.setFloat64([vr["x"]], [math.nan, 0.0]))
 case("step with NaN", lambda: s.doStep(0.251, 1e-3))
 case("step in Terminated", lambda: s.doStep(0.251, 1e-3))
@@ -85,20 +118,22 @@ case("get in Terminated", lambda: s.getFloat64([vr["u"]]))
 case("restore after the error", lambda: s.setFMUState(state))
 case("input fixed", lambda: s.setFloat64([vr["x"]], [0.1, -0.2]))
 case("step after the restore", lambda: s.doStep(0.251, 1e-3))
-case("enter event mode", lambda: s.enterEventMode())
 case("terminate", lambda: s.terminate())
 case("step after terminate", lambda: s.doStep(0.252, 1e-3))
 case("reset", lambda: s.reset())
-case("get in Instantiated after reset", lambda: s.getInt64([vr["law"]]))
-s.freeInstance()
+case("law after reset", lambda: s.getInt64([vr["law"]]))
+component = s.component
+s.fmi3FreeInstance(component)  # the library stays loaded: the stale pointer is asked once more
+case("a freed instance", lambda: s.fmi3DoStep(component, 0.0, 1e-3, True, ctypes.byref(ctypes.c_bool()),
+                                              ctypes.byref(ctypes.c_bool()), ctypes.byref(ctypes.c_bool()),
+                                              ctypes.byref(ctypes.c_double())))
 
-s = instance()
-s.enterInitializationMode(None, 0.0, 10.0)
+s = fresh("initialization")
 case("law out of range", lambda: s.setInt64([vr["law"]], [99]))
 case("exit with law out of range", lambda: s.exitInitializationMode())
+s.freeInstance()
 case("model exchange", lambda: FMU3Slave(guid=md.guid, unzipDirectory=str(folder), modelIdentifier="ArbfnnHosmc",
                                          instanceName="probe").fmi3InstantiateModelExchange(
     b"probe", md.guid.encode(), (str(folder / "resources") + "/").encode(), False, False, None,
-    __import__("fmpy.fmi3", fromlist=["fmi3LogMessageCallback"]).fmi3LogMessageCallback(log)) or "NULL")
-s.freeInstance()
+    fmi3LogMessageCallback(log)) or "NULL")
 print(json.dumps(results))

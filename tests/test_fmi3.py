@@ -197,26 +197,36 @@ def test_the_fmi3_error_paths_in_a_process_of_their_own(fmu3_dir, tmp_path):
     refused("resources without the slave", "lacks the slave module")
     assert r["percent in the path"]["status"] == 0  # a path is taken as it is: a%20b is a folder's name
     assert r["model exchange"]["value"] == "NULL" and "co-simulation only" in r["model exchange"]["messages"][0]
-    refused("doStep before initialization", "fmi3DoStep is not allowed in state Instantiated")
-    assert r["time in Instantiated"]["value"] == [0.0]
-    refused("law as Int32", "law", "Enumeration", "fmi3SetInt64")
+    # each refusal names what is wrong, and leads to Terminated (FMI 3.0, 2.3.1: any fmi3Error does)
+    for case, words in [("doStep before initialization", ["fmi3DoStep is not allowed in state Instantiated"]),
+                        ("law as Int32", ["law", "Enumeration", "fmi3SetInt64"]),
+                        ("r as Int64", ["r (value reference", "fmi3SetInt32"]),
+                        ("x with one value", ["nValues is 1", "hold 2 values"]),
+                        ("set time", ["independent variable"]),
+                        ("Float32", ["no Float32 variables"]),
+                        ("enter event mode", ["no Event Mode"]),
+                        ("crafted state", ["1e999 is not finite"]),
+                        ("fixed parameter while stepping", ["law", "fixed parameter"])]:
+        refused(case, *words)
+        refused(f"{case}: then", "not allowed in state Terminated")
+    assert r["time in Instantiated"]["value"] == [0.0] and r["law in Instantiated"]["value"] == [1]
     assert r["law read back"]["value"] == [2]
-    refused("r as Int64", "r (value reference", "fmi3SetInt32")
-    refused("x with one value", "nValues is 1", "hold 2 values")
     assert r["x read back"]["value"] == [0.1, -0.2] and r["x and u together"]["value"][:2] == [0.1, -0.2]
-    refused("set time", "independent variable")
-    refused("Float32", "no Float32 variables")
     event, terminate, early, reached = r["a step"]["value"]
     assert (event, terminate, early) == (False, False, False) and reached == pytest.approx(0.251, abs=1e-15)
     assert r["time after the step"]["value"] == [reached]
+    refused("serialize into a short buffer", "nothing was written")
+    assert r["restore after the short buffer"]["status"] == 0
     refused("step with NaN", "x[1] = nan", "not finite")
-    refused("step in Terminated", "not allowed in state Terminated")  # an fmi3Error leads to Terminated
+    refused("step in Terminated", "not allowed in state Terminated")
     assert r["get in Terminated"]["status"] == 0
+    # the state restored: Step Mode again (the machine state it was taken in), and the run goes on
     assert r["restore after the error"]["status"] == 0 and r["step after the restore"]["status"] == 0
-    refused("enter event mode", "no Event Mode")
     assert r["terminate"]["status"] == 0
     refused("step after terminate", "Terminated")
-    assert r["reset"]["status"] == 0 and r["get in Instantiated after reset"]["value"] == [1]  # start values back
+    assert r["reset"]["status"] == 0 and r["law after reset"]["value"] == [1]  # start values back
+    assert r["a freed instance"]["status"] == 3  # an error (on stderr: the logger may be gone), not a crash
+    assert "fmi3DoStep called with a component pointer, not a live instance" in done.stderr
     refused("exit with law out of range", "law = 99")
 
 
@@ -273,3 +283,45 @@ def test_array_runs_and_plans():
     assert array_runs(rows) == {3: ("x", 2), 6: ("hi", 1)}  # lo's elements are apart, y's differ, k lacks [1]
     assert extents(rows) == (0, 0, 0, 2, 0, 1, 1, 1, 1, 1, 1, 1)
     assert plan([(3, 1), 8, (3, 0)], {3: 2}) == ([3, 8], 3, [1, 2, 0])
+
+
+def test_fmi3_instances_in_two_threads_equal_the_same_instances_one_after_the_other(fmu3_dir):
+    """Each thread creates, steps and frees its own instance (the core takes the GIL per call, whichever thread
+    calls): the outputs equal those of the same runs made one after the other."""
+    import threading
+
+    fmu = fmu3_dir / "ArbfnnHosmc.fmu"
+
+    def run(x0: float, out: dict) -> None:
+        with opened(fmu, name=f"t{x0}") as slave:
+            us = []
+            for k in range(200):
+                slave.set_real([slave.vr("x[1]"), slave.vr("x[2]")], [x0 * (1 - k / 400), -0.1])
+                slave.step(k * 1e-3, 1e-3)
+                us.append(slave.read()[slave.outputs.index("u")])
+            out[x0] = us
+
+    threaded: dict = {}
+    threads = [threading.Thread(target=run, args=(x0, threaded)) for x0 in (0.1, -0.2)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(120)
+    serial: dict = {}
+    for x0 in (0.1, -0.2):
+        run(x0, serial)
+    assert threaded == serial and threaded[0.1] != threaded[-0.2]
+
+
+def test_hosmc_build_fmi_3_writes_the_fmi3_fmus(tmp_path):
+    done = subprocess.run([sys.executable, "-m", "hosmc", "build", "--out", str(tmp_path), "--fmi", "3", "--n", "3"],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert sorted(Path(line).name for line in done.stdout.split()) == sorted(f"{name}.fmu" for name in FMUS)
+    for name in FMUS:
+        assert read_model_description(str(tmp_path / f"{name}.fmu")).fmiVersion == "3.0"
+    x = next(v for v in read_model_description(str(tmp_path / "ArbfnnHosmc.fmu")).modelVariables if v.name == "x")
+    assert x.dimensions[0].start == 3  # --n 3: the array has three elements
+    refused = subprocess.run([sys.executable, "-m", "hosmc", "build", "--out", str(tmp_path), "--fmi", "4"],
+                             capture_output=True, text=True, timeout=60)
+    assert refused.returncode == 2 and "--fmi" in refused.stderr

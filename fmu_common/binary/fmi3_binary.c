@@ -7,9 +7,10 @@
  *     front reads it. The instantiationToken must equal the model description's.
  *   - The states are Instantiated, Initialization Mode, Step Mode and Terminated: there is no Event Mode
  *     (hasEventMode = false; eventModeUsed = true is refused at instantiation, as the Reference FMUs do) and no
- *     Configuration Mode (no structural parameters). An fmi3Error moves the instance to Terminated (2.3.1),
- *     from where fmi3Get*, fmi3Reset, the FMU-state functions and fmi3FreeInstance remain; a restored FMU state
- *     brings back the state machine's state it was taken in.
+ *     Configuration Mode (no structural parameters). Every fmi3Error, a refused argument or call included,
+ *     moves the instance to Terminated (2.3.1; `finish`), from where fmi3Get*, fmi3Reset, the FMU-state
+ *     functions and fmi3FreeInstance remain; a restored FMU state brings back the state machine's state it
+ *     was taken in.
  *   - fmi3DoStep answers its flags: no event, no termination request, no early return, and lastSuccessfulTime
  *     the time reached (the step's start when it was refused). fmi3Discard leaves the instance in Step Mode
  *     ("in the same state as before the call").
@@ -51,12 +52,23 @@ static const Front FMI3 = {3, "fmi3", "FMI 3.0, sections 2.3 and 4.2",
                            "functions and fmi3FreeInstance are allowed",
                            HOSMC_TERMINATED, state_name};
 
+/* Every fmi3Error leads to Terminated, and fmi3Fatal to Fatal: "If any function called in super state FMU
+ * State Settable returns fmi3Error, the FMU enters state Terminated" (FMI 3.0, 2.3.1), a refused argument
+ * or an out-of-state call included (2.2.4: those must return fmi3Error), as the Reference FMUs do. From
+ * Terminated, an FMU state restored or fmi3Reset goes on. */
+static fmi3Status finish(fmi3Instance c, int status) {
+    if (status >= ST_ERROR) enter_error_state(c, status);
+    return (fmi3Status)status;
+}
+
+#define LEAVE3(gil, value) do { int r_ = (value); py.release(gil); return finish(c, r_); } while (0)
+
 /* ---- instances ---------------------------------------------------------------------------------- */
 
 const char *fmi3GetVersion(void) { return fmi3Version; }
 
 fmi3Status fmi3SetDebugLogging(fmi3Instance c, fmi3Boolean on, size_t n, const fmi3String categories[]) {
-    return (fmi3Status)set_debug_logging_core(c, "fmi3SetDebugLogging", on, n, categories);
+    return finish(c, set_debug_logging_core(c, "fmi3SetDebugLogging", on, n, categories));
 }
 
 fmi3Instance fmi3InstantiateCoSimulation(fmi3String name, fmi3String token, fmi3String resource_path,
@@ -125,11 +137,11 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean tol_defined, 
                                        fmi3Boolean stop_defined, fmi3Float64 stop) {
     int refused;
     Instance *inst = enter(c, "fmi3EnterInitializationMode", HOSMC_INSTANTIATED, NULL, &refused);
-    if (!inst) return (fmi3Status)refused;
+    if (!inst) return finish(c, refused);
     if (!isfinite(start) || (stop_defined && !(stop >= start)) || (tol_defined && !(tol > 0.0))) {
         say(inst, ST_ERROR, "%s: fmi3EnterInitializationMode: refused: startTime %g must be finite, stopTime %g (if "
             "defined) at least startTime, tolerance %g (if defined) positive", inst->name, start, stop, tol);
-        return fmi3Error;
+        return finish(c, fmi3Error);
     }
     PyGILState_STATE gil = py.ensure();
     inst->time = start;
@@ -140,27 +152,27 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean tol_defined, 
         int entered = invoke(inst, "enter_initialization_mode", NULL, NULL);
         status = entered > status ? entered : status;
     }
-    LEAVE(gil, settle(inst, status, HOSMC_INITIALIZATION_MODE));
+    LEAVE3(gil, settle(inst, status, HOSMC_INITIALIZATION_MODE));
 }
 
 fmi3Status fmi3ExitInitializationMode(fmi3Instance c) {
-    return (fmi3Status)transition(c, "fmi3ExitInitializationMode", HOSMC_INITIALIZATION_MODE,
-                                  "exit_initialization_mode", STEP_MODE);
+    return finish(c, transition(c, "fmi3ExitInitializationMode", HOSMC_INITIALIZATION_MODE,
+                                  "exit_initialization_mode", STEP_MODE));
 }
 
 fmi3Status fmi3Terminate(fmi3Instance c) {
-    return (fmi3Status)transition(c, "fmi3Terminate", STEP_MODE, "terminate", HOSMC_TERMINATED);
+    return finish(c, transition(c, "fmi3Terminate", STEP_MODE, "terminate", HOSMC_TERMINATED));
 }
 
-fmi3Status fmi3Reset(fmi3Instance c) { return (fmi3Status)reset_core(c, "fmi3Reset"); }
+fmi3Status fmi3Reset(fmi3Instance c) { return finish(c, reset_core(c, "fmi3Reset")); }
 
 /* A call of a mode this FMU does not have: an error naming why (in any state but Fatal). */
 static fmi3Status no_such_mode(fmi3Instance c, const char *function, const char *why) {
     int refused;
     Instance *inst = enter(c, function, ALL_BUT_FATAL, NULL, &refused);
-    if (!inst) return (fmi3Status)refused;
+    if (!inst) return finish(c, refused);
     say(inst, ST_ERROR, "%s: %s is not allowed: %s", inst->name, function, why);
-    return fmi3Error;
+    return finish(c, fmi3Error);
 }
 
 #define NO_EVENT_MODE "this FMU has no Event Mode (hasEventMode = false)"
@@ -282,7 +294,7 @@ static fmi3Status with_time(Instance *inst, fmi3Instance c, const char *function
     if (set || ctype != C_DOUBLE) {
         say(inst, ST_ERROR, "%s: %s: time (value reference %u) is the independent variable: it is read with "
             "fmi3GetFloat64 and never set", inst->name, function, (unsigned)HOSMC_TIME_VR);
-        return fmi3Error;
+        return finish(c, fmi3Error);
     }
     size_t at = 0;
     for (size_t i = 0; i < nvr; i++) {
@@ -300,7 +312,7 @@ static fmi3Status with_time(Instance *inst, fmi3Instance c, const char *function
     if (at != nvalues) {
         say(inst, ST_ERROR, "%s: %s: nValues is %zu, but the %zu value references hold %zu values", inst->name,
             function, nvalues, nvr, at);
-        return fmi3Error;
+        return finish(c, fmi3Error);
     }
     return fmi3OK;
 }
@@ -311,17 +323,17 @@ static fmi3Status values(fmi3Instance c, const char *function, int set, int kind
                          const fmi3ValueReference vr[], size_t nvr, const void *in, void *out, size_t nvalues) {
     int refused;
     Instance *inst = enter(c, function, set ? MAY_SET : MAY_GET, NULL, &refused);
-    if (!inst) return (fmi3Status)refused;
+    if (!inst) return finish(c, refused);
     if (nvr > 0 && (!vr || !(set ? in : out))) {
         say(inst, ST_ERROR, "%s: %s: NULL value reference or value array", inst->name, function);
-        return fmi3Error;
+        return finish(c, fmi3Error);
     }
     for (size_t i = 0; i < nvr; i++)
         if (vr[i] == HOSMC_TIME_VR)
             return with_time(inst, c, function, set, kind, ctype, bind_kind, vr, nvr, in, out, nvalues);
     unsigned local[64], *vrs = NULL;
     long n = expand(inst, function, vr, nvr, nvalues, local, sizeof local / sizeof *local, &vrs);
-    if (n < 0) return fmi3Error;
+    if (n < 0) return finish(c, fmi3Error);
     if (n == 0) return fmi3OK;
     int status = ST_OK;
     if (bind_kind >= 0 && bound(inst, vrs, (size_t)n, bind_kind, set)) {
@@ -337,7 +349,7 @@ static fmi3Status values(fmi3Instance c, const char *function, int set, int kind
         py.release(gil);
     }
     if (vrs != local && vrs != (unsigned *)vr) free(vrs);
-    return (fmi3Status)status;
+    return finish(c, status);
 }
 
 #define GETTER(NAME, TYPE, KIND, CTYPE, BIND)                                                                  \
@@ -366,11 +378,11 @@ static fmi3Status none_of(fmi3Instance c, const char *function, int set, const c
                           const fmi3ValueReference vr[], size_t nvr) {
     int refused;
     Instance *inst = enter(c, function, set ? MAY_SET : MAY_GET, NULL, &refused);
-    if (!inst) return (fmi3Status)refused;
+    if (!inst) return finish(c, refused);
     if (nvr == 0) return fmi3OK;
     say(inst, ST_ERROR, "%s: %s: value reference %u is not a %s variable: this FMU has no %s variables", inst->name,
         function, vr ? (unsigned)vr[0] : 0u, type, type);
-    return fmi3Error;
+    return finish(c, fmi3Error);
 }
 
 #define NONE_OF(NAME, TYPE)                                                                                    \
@@ -455,47 +467,47 @@ fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 h, fmi3Boolean 
     (void)no_prior;
     int refused;
     Instance *inst = enter(c, "fmi3DoStep", STEP_MODE, NULL, &refused);
-    if (!inst) return (fmi3Status)refused;
+    if (!inst) return finish(c, refused);
     if (!event_needed || !terminate || !early_return || !last_successful_time) {
         say(inst, ST_ERROR, "%s: fmi3DoStep: NULL pointer for eventHandlingNeeded, terminateSimulation, earlyReturn "
             "or lastSuccessfulTime (all four are outputs)", inst->name);
-        return fmi3Error;
+        return finish(c, fmi3Error);
     }
     *event_needed = fmi3False;
     *terminate = fmi3False;
     *early_return = fmi3False;
     *last_successful_time = t;
-    if (check_step(inst, "fmi3DoStep", t, h) != ST_OK) return fmi3Error;
+    if (check_step(inst, "fmi3DoStep", t, h) != ST_OK) return finish(c, fmi3Error);
     PyGILState_STATE gil = py.ensure();
     int status = step_core(inst, t, h);
     if (status <= ST_WARNING) *last_successful_time = inst->time;
-    LEAVE(gil, settle(inst, status, STEP_MODE)); /* fmi3Discard: still in Step Mode, as before the call */
+    LEAVE3(gil, settle(inst, status, STEP_MODE)); /* fmi3Discard: still in Step Mode, as before the call */
 }
 
 /* ---- FMU states (the core keeps them) ----------------------------------------------------------- */
 
 fmi3Status fmi3GetFMUState(fmi3Instance c, fmi3FMUState *s) {
-    return (fmi3Status)get_fmu_state_core(c, "fmi3GetFMUState", s);
+    return finish(c, get_fmu_state_core(c, "fmi3GetFMUState", s));
 }
 
 fmi3Status fmi3SetFMUState(fmi3Instance c, fmi3FMUState s) {
-    return (fmi3Status)set_fmu_state_core(c, "fmi3SetFMUState", s);
+    return finish(c, set_fmu_state_core(c, "fmi3SetFMUState", s));
 }
 
 fmi3Status fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *s) {
-    return (fmi3Status)free_fmu_state_core(c, "fmi3FreeFMUState", s);
+    return finish(c, free_fmu_state_core(c, "fmi3FreeFMUState", s));
 }
 
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance c, fmi3FMUState s, size_t *size) {
-    return (fmi3Status)serialized_size_core(c, "fmi3SerializedFMUStateSize", s, size);
+    return finish(c, serialized_size_core(c, "fmi3SerializedFMUStateSize", s, size));
 }
 
 fmi3Status fmi3SerializeFMUState(fmi3Instance c, fmi3FMUState s, fmi3Byte out[], size_t size) {
-    return (fmi3Status)serialize_core(c, "fmi3SerializeFMUState", s, out, size);
+    return finish(c, serialize_core(c, "fmi3SerializeFMUState", s, out, size));
 }
 
 fmi3Status fmi3DeserializeFMUState(fmi3Instance c, const fmi3Byte in[], size_t size, fmi3FMUState *s) {
-    return (fmi3Status)deserialize_core(c, "fmi3DeserializeFMUState", in, size, s);
+    return finish(c, deserialize_core(c, "fmi3DeserializeFMUState", in, size, s));
 }
 
 /* ---- what this FMU does not provide ------------------------------------------------------------- */
@@ -505,7 +517,7 @@ fmi3Status fmi3GetDirectionalDerivative(fmi3Instance c, const fmi3ValueReference
                                         size_t n_seed, fmi3Float64 sensitivity[], size_t n_sensitivity) {
     (void)unknowns, (void)n_unknowns, (void)knowns, (void)n_knowns, (void)seed, (void)n_seed, (void)sensitivity,
         (void)n_sensitivity;
-    return (fmi3Status)not_provided(c, "fmi3GetDirectionalDerivative", "providesDirectionalDerivatives is false");
+    return finish(c, not_provided(c, "fmi3GetDirectionalDerivative", "providesDirectionalDerivatives is false"));
 }
 
 fmi3Status fmi3GetAdjointDerivative(fmi3Instance c, const fmi3ValueReference unknowns[], size_t n_unknowns,
@@ -513,25 +525,25 @@ fmi3Status fmi3GetAdjointDerivative(fmi3Instance c, const fmi3ValueReference unk
                                     size_t n_seed, fmi3Float64 sensitivity[], size_t n_sensitivity) {
     (void)unknowns, (void)n_unknowns, (void)knowns, (void)n_knowns, (void)seed, (void)n_seed, (void)sensitivity,
         (void)n_sensitivity;
-    return (fmi3Status)not_provided(c, "fmi3GetAdjointDerivative", "providesAdjointDerivatives is false");
+    return finish(c, not_provided(c, "fmi3GetAdjointDerivative", "providesAdjointDerivatives is false"));
 }
 
 fmi3Status fmi3GetOutputDerivatives(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
                                     const fmi3Int32 orders[], fmi3Float64 v[], size_t nv) {
     (void)vr, (void)nvr, (void)orders, (void)v, (void)nv;
-    return (fmi3Status)not_provided(c, "fmi3GetOutputDerivatives", "maxOutputDerivativeOrder is 0");
+    return finish(c, not_provided(c, "fmi3GetOutputDerivatives", "maxOutputDerivativeOrder is 0"));
 }
 
 fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance c, fmi3ValueReference vr, size_t *n) {
     (void)vr, (void)n;
-    return (fmi3Status)not_provided(c, "fmi3GetNumberOfVariableDependencies",
-                                    "providesPerElementDependencies is false; the ModelStructure lists them");
+    return finish(c, not_provided(c, "fmi3GetNumberOfVariableDependencies",
+                                    "providesPerElementDependencies is false; the ModelStructure lists them"));
 }
 
 fmi3Status fmi3GetVariableDependencies(fmi3Instance c, fmi3ValueReference dependent, size_t element_dependent[],
                                        fmi3ValueReference independents[], size_t element_independents[],
                                        fmi3DependencyKind kinds[], size_t n) {
     (void)dependent, (void)element_dependent, (void)independents, (void)element_independents, (void)kinds, (void)n;
-    return (fmi3Status)not_provided(c, "fmi3GetVariableDependencies",
-                                    "providesPerElementDependencies is false; the ModelStructure lists them");
+    return finish(c, not_provided(c, "fmi3GetVariableDependencies",
+                                    "providesPerElementDependencies is false; the ModelStructure lists them"));
 }

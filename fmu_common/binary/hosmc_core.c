@@ -652,6 +652,13 @@ int resource_folder(const char *uri, char *out, size_t size, char *why, size_t w
     return check_resources(out, uri, why, why_size);
 }
 
+void enter_error_state(void *c, int status) {
+    pthread_mutex_lock(&global_lock);
+    Instance *inst = is_live((Instance *)c) ? (Instance *)c : NULL;
+    if (inst && inst->state != HOSMC_FATAL) inst->state = status >= ST_FATAL ? HOSMC_FATAL : inst->front->error_state;
+    pthread_mutex_unlock(&global_lock);
+}
+
 /* ---- resources and the slave module ------------------------------------------------------------- */
 
 int check_resources(const char *folder, const char *origin, char *why, size_t size) {
@@ -1058,7 +1065,7 @@ int deserialize_core(void *c, const char *function, const void *in, size_t size,
     if (!inst) return refused;
     if (!in || !s || size == 0 || size > HOSMC_MAX_STATE_BYTES) {
         say(inst, ST_ERROR, "%s: %s: refused a state of %zu bytes (it must be 1 to %u bytes, with non-NULL "
-            "pointers); the instance is unchanged", inst->name, function, size, HOSMC_MAX_STATE_BYTES);
+            "pointers); the slave is unchanged", inst->name, function, size, HOSMC_MAX_STATE_BYTES);
         return ST_ERROR;
     }
     gil = py.ensure();

@@ -142,6 +142,7 @@ Instance *open_instance_core(const Front *front, const Host *host, const char *n
 Instance *lookup(void *c, const char *function);
 Instance *enter(void *c, const char *function, int allowed, PyGILState_STATE *gil, int *status);
 int settle(Instance *inst, int status, int next_state);
+void enter_error_state(void *c, int status); /* a live instance to the front's error state (Fatal for fatal) */
 void free_instance_core(void *c, const char *function);
 #define LEAVE(gil, value) do { int r_ = (value); py.release(gil); return r_; } while (0)
 
