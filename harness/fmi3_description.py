@@ -23,7 +23,7 @@ _TYPES = {"Real": "Float64", "Integer": "Int32", "Enumeration": "Enumeration", "
 # display units FMI 3.0 tools offer beside the SI unit: (name, factor) with display = factor * value
 DISPLAY_UNITS = {"rad": ("deg", 57.29577951308232), "rad/s": ("deg/s", 57.29577951308232)}
 _VARIABLE_ATTRIBUTES = ("name", "valueReference", "description", "causality", "variability", "initial")
-_TYPE_ATTRIBUTES = ("declaredType", "unit", "min", "max", "nominal", "start")
+_TYPE_ATTRIBUTES = ("declaredType", "unit", "min", "max", "nominal")  # start: written per element
 
 
 def _signature(scalar: ET.Element) -> tuple:
@@ -41,7 +41,7 @@ def _variable(scalars: list[ET.Element], is_array: bool) -> ET.Element:
         if first.get(key) is not None:
             element.set(key, first.get(key))
     for key in _TYPE_ATTRIBUTES:
-        if typed.get(key) is not None and key != "start":
+        if typed.get(key) is not None:
             element.set(key, typed.get(key))
     if typed.get("unit") in DISPLAY_UNITS:
         element.set("displayUnit", DISPLAY_UNITS[typed.get("unit")][0])

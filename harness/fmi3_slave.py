@@ -15,7 +15,6 @@ from typing import Sequence
 from fmpy.fmi3 import FMU3Slave
 
 from . import calls
-from .errors import SimulationError
 from .slave import Slave
 
 FMI2_TYPE = {"Float64": "Real", "Float32": "Real", "Enumeration": "Enumeration", "Boolean": "Boolean",
@@ -105,32 +104,15 @@ class Fmi3Slave(Slave):
     def _on_log3(self, env, status, category, message) -> None:
         self._on_log(env, None, status, category, message)
 
-    def instantiate(self, start_time_s: float, stop_time_s: float | None, parameters: dict) -> None:
-        self._start_s = start_time_s
-        self._unbind()
-        if self._fmu is not None:  # kept from an earlier run: fmi3Reset brings back the start values
-            try:
-                self._call("fmi3Reset", self._fmu.reset)
-            except SimulationError:
-                self.close()
-        if self._fmu is None:
-            self._fmu = FMU3Slave(guid=self.model.guid, unzipDirectory=str(self.unzip_dir),
-                                  modelIdentifier=self.model.coSimulation.modelIdentifier, instanceName=self.name)
-            try:
-                self._fmu.instantiate(loggingOn=True, logMessage=self._on_log3)  # this instance's own logger
-            except Exception as err:
-                self._fmu = None
-                raise SimulationError(self.name, "fmi3InstantiateCoSimulation", "error", start_time_s, str(err)) from None
-        self._initialize(start_time_s, stop_time_s, parameters)
+    def _new_fmu(self):
+        return FMU3Slave(guid=self.model.guid, unzipDirectory=str(self.unzip_dir),
+                         modelIdentifier=self.model.coSimulation.modelIdentifier, instanceName=self.name)
 
-    def _initialize(self, start_time_s: float, stop_time_s: float | None, parameters: dict) -> None:
-        self._failed = False
+    def _instantiate(self, fmu) -> None:
+        fmu.instantiate(loggingOn=True, logMessage=self._on_log3)  # this instance's own logger
+
+    def _enter_initialization(self, start_time_s: float, stop_time_s: float | None) -> None:
         self._call("fmi3EnterInitializationMode", self._fmu.enterInitializationMode, None, start_time_s, stop_time_s)
-        for name, value in parameters.items():
-            self.set_value(name, value)
-        self._call("fmi3ExitInitializationMode", self._fmu.exitInitializationMode)
-        self._initialized = True
-        self._bind_hot_path()
 
     def _bind_hot_path(self) -> None:
         fmu = self._fmu

@@ -35,6 +35,16 @@ def open_slave(name: str, fmu: str | Path, unzip_dir: str | Path | None = None, 
     return Slave(name, fmu, unzip_dir, calls_kind, model)
 
 
+def named_variables(fmu: str | Path) -> dict:
+    """An FMU's variables by the names scenarios use (FMI 3.0 arrays as their elements, fmi3_slave.views)."""
+    model = read_model_description(str(fmu))
+    if model.fmiVersion.startswith("3"):
+        from .fmi3_slave import views
+
+        return views(model)
+    return {v.name: v for v in model.modelVariables}
+
+
 class Slave:
     """An FMU instance with name-based access; `outputs` are all its Real and Boolean outputs."""
 
@@ -121,32 +131,38 @@ class Slave:
         the initialization."""
         self._start_s = start_time_s
         self._unbind()
-        if self._fmu is not None:  # kept from an earlier run: fmi2Reset brings back the start values
+        if self._fmu is not None:  # kept from an earlier run: a reset brings back the start values
             try:
-                self._call("fmi2Reset", self._fmu.reset)
+                self._call(f"fmi{self.fmi}Reset", self._fmu.reset)
             except SimulationError:
-                self.close()  # an instance that cannot reset (after fmi2Fatal) is replaced
-        if self._fmu is not None:
-            self._initialize(start_time_s, stop_time_s, parameters)
-            return
-        self._fmu = FMU2Slave(guid=self.model.guid, unzipDirectory=str(self.unzip_dir),
-                              modelIdentifier=self.model.coSimulation.modelIdentifier, instanceName=self.name)
-        try:
-            self._fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
-        except Exception as err:
-            self._fmu = None
-            raise SimulationError(self.name, "fmi2Instantiate", "error", start_time_s, str(err)) from None
-        self._initialize(start_time_s, stop_time_s, parameters)
-
-    def _initialize(self, start_time_s: float, stop_time_s: float | None, parameters: dict) -> None:
+                self.close()  # an instance that cannot reset (after a fatal status) is replaced
+        if self._fmu is None:
+            fmu = self._new_fmu()
+            try:
+                self._instantiate(fmu)
+            except Exception as err:
+                function = "fmi3InstantiateCoSimulation" if self.fmi == 3 else "fmi2Instantiate"
+                raise SimulationError(self.name, function, "error", start_time_s, str(err)) from None
+            self._fmu = fmu
         self._failed = False
-        self._call("fmi2SetupExperiment", self._fmu.setupExperiment, None, start_time_s, stop_time_s)
-        self._call("fmi2EnterInitializationMode", self._fmu.enterInitializationMode)
+        self._enter_initialization(start_time_s, stop_time_s)
         for name, value in parameters.items():
             self.set_value(name, value)
-        self._call("fmi2ExitInitializationMode", self._fmu.exitInitializationMode)
+        self._call(f"fmi{self.fmi}ExitInitializationMode", self._fmu.exitInitializationMode)
         self._initialized = True
         self._bind_hot_path()
+
+    # --- what FMI 2.0 and 3.0 do differently (Fmi3Slave overrides these) ---------------------------------
+    def _new_fmu(self):
+        return FMU2Slave(guid=self.model.guid, unzipDirectory=str(self.unzip_dir),
+                         modelIdentifier=self.model.coSimulation.modelIdentifier, instanceName=self.name)
+
+    def _instantiate(self, fmu) -> None:
+        fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+
+    def _enter_initialization(self, start_time_s: float, stop_time_s: float | None) -> None:
+        self._call("fmi2SetupExperiment", self._fmu.setupExperiment, None, start_time_s, stop_time_s)
+        self._call("fmi2EnterInitializationMode", self._fmu.enterInitializationMode)
 
     def _bind_hot_path(self) -> None:
         """The per-step calls (hosmc.calls): compiled, or ctypes, straight to the FMU's functions.

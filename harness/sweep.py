@@ -232,9 +232,8 @@ def _differs(recorded, value) -> bool:
 def check_keys(sweep: Sweep, fmu_dir: Path) -> None:
     """Every varied key resolved against the FMUs of every scenario the sweep runs, before the first run: a
     mistyped key is one ScenarioError naming it, not a study in which every run fails."""
-    from fmpy import read_model_description
-
     from .runner import fmu_paths
+    from .slave import named_variables
 
     base_dir = Path(sweep.path).resolve().parent
     first: dict[str, dict] = {}
@@ -243,8 +242,7 @@ def check_keys(sweep: Sweep, fmu_dir: Path) -> None:
     for settings in first.values():
         scenario = apply(settings, base_dir)
         paths = fmu_paths(scenario, Path(fmu_dir))
-        variables = {name: {v.name: v for v in read_model_description(str(path)).modelVariables}
-                     for name, path in paths.items()}
+        variables = {name: named_variables(path) for name, path in paths.items()}
         for key in [*sweep.grid, *sweep.random]:
             if key == "scenario" or key.startswith(("run.", "disturbance.")):
                 continue

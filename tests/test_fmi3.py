@@ -23,6 +23,7 @@ from hosmc.fmi3_slave import plan, views
 from hosmc.fmu_src.laws.registry import LAWS
 from hosmc.runner import run_scenario
 from hosmc.scenario import load_scenario
+from hosmc.slave import named_variables
 from tests.conftest import ROOT, opened
 
 FMUS = ("ArbfnnHosmc", "CartPole", "Duffing")
@@ -64,6 +65,7 @@ def test_the_fmi3_controller_has_arrays_an_enumeration_and_the_fmi2_names(fmu_di
     assert set(fmi3) - {"time"} == set(fmi2)  # the same names, the arrays' elements included
     for name, var in fmi2.items():
         assert (fmi3[name].causality, fmi3[name].type) == (var.causality, var.type), name
+    assert named_variables(fmu3_dir / "ArbfnnHosmc.fmu")["x[2]"].valueReference == (fmi3["x[1]"].valueReference[0], 1)
 
 
 def test_the_plant_declares_units_and_display_units(fmu3_dir):
@@ -122,6 +124,9 @@ def test_table_1_arbfnn_as_fmi3_and_mixed_equals_the_fmi2_run_bit_for_bit(tmp_pa
     assert len(fmi2) == 10001 and fmi2["plant.theta"].abs().iloc[-1] < 0.01  # a real run: it settled
     pd.testing.assert_frame_equal(fmi2, both, check_exact=True)
     pd.testing.assert_frame_equal(fmi2, mixed, check_exact=True)
+    jacobi = replace(scenario, run=replace(scenario.run, algorithm="jacobi"))  # and the other algorithm
+    pd.testing.assert_frame_equal(run_scenario(jacobi, fmu_dir).frame,
+                                  run_scenario(_with_fmi(jacobi, {"plant": 3}), fmu_dir).frame, check_exact=True)
     assert read_model_description(str(fmu_dir / "fmi3" / "ArbfnnHosmc.fmu")).fmiVersion == "3.0"
 
 
