@@ -204,29 +204,29 @@ class Slave:
     def input_sender(self, vrs: Sequence[int]):
         """send(values): fmi2SetReal of these value references (valid until the next instantiate)."""
         if self._bind is None:
-            self._raise_unbound("fmi2SetReal")
+            self._raise_unbound("SetFloat64" if self.fmi == 3 else "SetReal")
         return self._bind(vrs).send
 
     def per_step_calls(self):
         """(step(t, h), read()): the bound calls of the current instance, which the Execution's loop calls."""
         if self._main is None:
-            self._raise_unbound("fmi2DoStep")
+            self._raise_unbound("DoStep")
         return self._main.step, self._main.read
 
     def step(self, t: float, h: float) -> None:
         if self._main is None:
-            self._raise_unbound("fmi2DoStep")
+            self._raise_unbound("DoStep")
         self._main.step(t, h)
 
     def read(self) -> tuple[float, ...]:
         """Every output, Real ones first then Boolean ones (as 0.0 / 1.0), in the order of `outputs`."""
         if self._main is None:
-            self._raise_unbound("fmi2GetReal")
+            self._raise_unbound("GetFloat64" if self.fmi == 3 else "GetReal")
         return self._main.read()
 
     def _raise_unbound(self, function: str) -> None:
-        raise SimulationError(self.name, function, "error", self.time_s, "the instance is not initialised "
-                              "(or already closed)")
+        raise SimulationError(self.name, f"fmi{self.fmi}{function}", "error", self.time_s,
+                              "the instance is not initialised (or already closed)")
 
     def _unbind(self) -> None:
         """Forget the per-step calls (they hold the component's address, which is about to go)."""

@@ -17,7 +17,7 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-from hosmc.errors import ScenarioError
+from hosmc.errors import ScenarioError, SimulationError
 from hosmc.fmu_common.arrays import array_runs, extents
 from hosmc.fmi3_slave import plan, views
 from hosmc.fmu_src.laws.registry import LAWS
@@ -182,6 +182,8 @@ def test_state_round_trip_and_serialization(fmu3_dir):
     with opened(fmu, name="other") as other:
         other.set_state(other.deserialize_state(data))
         restored = run(other, 50, 50)
+    with pytest.raises(SimulationError, match="other: fmi3DoStep returned error .* not initialised"):
+        other.step(0.1, 1e-3)  # closed: named in FMI 3.0's words
     assert max(abs(u) for u in first) > 1.0
     assert first == again == restored
 
