@@ -131,19 +131,25 @@ def fmi3_description(fmi2_xml: bytes) -> bytes:
             continue
         group = [by_vr[vr + i] for i in range(runs[vr][1])] if vr in runs else [scalar]
         variables.append(_variable(group, vr in runs))
+    # FMI 3.0 names an array by its value reference: an element's unknown or dependency is its array's
+    head_of = {vr: head for head, (_, k) in runs.items() for vr in range(head, head + k)}
+
+    def fmi3_vr(index: str) -> int:
+        vr = index_to_vr[int(index)]
+        return head_of.get(vr, vr)
+
     structure = ET.SubElement(root, "ModelStructure")
     old_structure = old.find("ModelStructure")
     for section, tag in (("Outputs", "Output"), ("InitialUnknowns", "InitialUnknown")):
         seen = set()
         for unknown in old_structure.find(section) if old_structure.find(section) is not None else ():
-            vr = index_to_vr[int(unknown.get("index"))]
-            head = next((h for h, (_, k) in runs.items() if h <= vr < h + k), vr)
-            if head in seen:
+            vr = fmi3_vr(unknown.get("index"))
+            if vr in seen:
                 continue
-            seen.add(head)
-            attributes = {"valueReference": str(head)}
+            seen.add(vr)
+            attributes = {"valueReference": str(vr)}
             if unknown.get("dependencies") is not None:
-                attributes["dependencies"] = " ".join(str(index_to_vr[int(i)])
-                                                      for i in unknown.get("dependencies").split())
+                depends = dict.fromkeys(fmi3_vr(i) for i in unknown.get("dependencies").split())
+                attributes["dependencies"] = " ".join(map(str, depends))
             ET.SubElement(structure, tag, attributes)
     return parseString(ET.tostring(root, "UTF-8")).toprettyxml(encoding="UTF-8")

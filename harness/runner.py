@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import atexit
-import re
 import shutil
 import tempfile
 import zipfile
@@ -18,7 +17,7 @@ from .manipulators import InputSignal, ParameterChange, ReferenceGenerator, Sens
 from .observers import ProgressDisplay, Recorder
 from .progress import say
 from .scenario import Scenario
-from .slave import open_slave
+from .slave import major_version, open_slave
 from .unpack import safe_extract
 
 REFERENCE_COLUMN = "reference.y_d"
@@ -98,23 +97,23 @@ def fmu_paths(scenario: Scenario, fmu_dir: Path, enumerations: bool = True) -> d
             raise ScenarioError(scenario.path, key, f"no such file {path}")
         if not path.is_file() or not zipfile.is_zipfile(path):
             raise ScenarioError(scenario.path, key, f"{path} is not an FMU (not a zip archive, or a cut one)")
-        if spec.fmi is not None and spec.fmu not in BUILTIN_FMUS and fmi_version(path) != spec.fmi:
-            raise ScenarioError(scenario.path, f"system.fmus.{spec.name}.fmi", f"is {spec.fmi}, but {path.name} is "
-                                f"an FMI {fmi_version(path)} FMU (leave the key out to take the file as it is)")
+        if spec.fmi is not None and spec.fmu not in BUILTIN_FMUS:
+            found = fmi_version(path)
+            if found != spec.fmi:
+                raise ScenarioError(scenario.path, f"system.fmus.{spec.name}.fmi", f"is {spec.fmi}, but {path.name} "
+                                    f"is an FMI {found} FMU (leave the key out to take the file as it is)")
         paths[spec.name] = path
     return paths
 
 
 def fmi_version(fmu: Path) -> int | None:
-    """The major FMI version an FMU's model description declares (None when it cannot be read)."""
-    try:
-        with zipfile.ZipFile(fmu) as archive:
-            head = archive.read("modelDescription.xml")[:4096].decode("utf-8", "replace")
-    except (OSError, KeyError, zipfile.BadZipFile):
-        return None
+    """The FMI version an FMU's model description declares (None when it cannot be read)."""
+    from fmpy import read_model_description
 
-    found = re.search(r'fmiVersion\s*=\s*"(\d+)', head)
-    return int(found.group(1)) if found else None
+    try:
+        return major_version(read_model_description(str(fmu)))
+    except Exception:  # not an FMU fmpy can read: the load says why
+        return None
 
 
 def _remove_at_exit(folder: Path) -> None:

@@ -25,10 +25,15 @@ from .unpack import safe_extract
 _STATUS = ["ok", "warning", "discard", "error", "fatal", "pending"]
 
 
+def major_version(model) -> int:
+    """The FMI version a model description (fmpy's) declares: 2 or 3."""
+    return int(str(model.fmiVersion).split(".")[0])
+
+
 def open_slave(name: str, fmu: str | Path, unzip_dir: str | Path | None = None, calls_kind=None) -> "Slave":
     """The instance class its model description asks for: a Slave for FMI 2.0, an Fmi3Slave for FMI 3.0."""
     model = read_model_description(str(fmu))
-    if model.fmiVersion.startswith("3"):
+    if major_version(model) == 3:
         from .fmi3_slave import Fmi3Slave
 
         return Fmi3Slave(name, fmu, unzip_dir, calls_kind, model)
@@ -38,7 +43,7 @@ def open_slave(name: str, fmu: str | Path, unzip_dir: str | Path | None = None, 
 def named_variables(fmu: str | Path) -> dict:
     """An FMU's variables by the names scenarios use (FMI 3.0 arrays as their elements, fmi3_slave.views)."""
     model = read_model_description(str(fmu))
-    if model.fmiVersion.startswith("3"):
+    if major_version(model) == 3:
         from .fmi3_slave import views
 
         return views(model)

@@ -17,6 +17,7 @@ from pathlib import Path
 from fmpy import read_model_description
 
 from .errors import ScenarioError
+from .slave import major_version
 from .scenario import Scenario
 
 NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -143,7 +144,7 @@ def write_ssp(scenario: Scenario, paths: dict[str, Path], out: Path, fmu_dir: Pa
         if not (spec.name.isidentifier() and spec.name.isascii()):
             raise ScenarioError(scenario.path, f"system.fmus.{spec.name}", "an instance name must be an identifier "
                                                                            "(it names a file of the package)")
-        if not read_model_description(str(paths[spec.name])).fmiVersion.startswith("2"):
+        if major_version(read_model_description(str(paths[spec.name]))) != 2:
             raise ScenarioError(scenario.path, f"system.fmus.{spec.name}.fmi", "the SSP export (and the libcosim "
                                 "engine, which runs it) takes FMI 2.0 FMUs: SSP 1.0 describes FMI 2.0 components "
                                 "here; leave `fmi` out or set it to 2")

@@ -332,3 +332,25 @@ def test_hosmc_build_fmi_3_writes_the_fmi3_fmus(tmp_path):
     refused = subprocess.run([sys.executable, "-m", "hosmc", "build", "--out", str(tmp_path), "--fmi", "4"],
                              capture_output=True, text=True, timeout=60)
     assert refused.returncode == 2 and "--fmi" in refused.stderr
+
+
+def test_the_description_writer_names_arrays_in_the_model_structure():
+    """An output that depends on array elements depends on the array (FMI 3.0 has no element value references),
+    once; the elements' own value references do not appear."""
+    from hosmc.fmi3_description import fmi3_description
+
+    fmi2 = b"""<fmiModelDescription fmiVersion="2.0" modelName="M" guid="{g}">
+      <CoSimulation modelIdentifier="M"/>
+      <ModelVariables>
+        <ScalarVariable name="x[1]" valueReference="0" causality="input" description="a"><Real start="1"/></ScalarVariable>
+        <ScalarVariable name="x[2]" valueReference="1" causality="input" description="b"><Real start="2"/></ScalarVariable>
+        <ScalarVariable name="y" valueReference="2" causality="output" description="c"><Real/></ScalarVariable>
+      </ModelVariables>
+      <ModelStructure><Outputs><Unknown index="3" dependencies="1 2"/></Outputs></ModelStructure>
+    </fmiModelDescription>"""
+    root = ET.fromstring(fmi3_description(fmi2))
+    x = next(v for v in root.find("ModelVariables") if v.get("name") == "x")
+    assert (x.get("valueReference"), x.get("start"), x.find("Dimension").get("start")) == ("0", "1 2", "2")
+    assert [(o.get("valueReference"), o.get("dependencies")) for o in root.find("ModelStructure")] == [("2", "0")]
+    time = next(v for v in root.find("ModelVariables") if v.get("causality") == "independent")
+    assert time.get("valueReference") == "3"  # one past the last
