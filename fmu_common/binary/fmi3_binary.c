@@ -166,13 +166,9 @@ fmi3Status fmi3Terminate(fmi3Instance c) {
 
 fmi3Status fmi3Reset(fmi3Instance c) { return finish(c, reset_core(c, "fmi3Reset")); }
 
-/* A call of a mode this FMU does not have: an error naming why (in any state but Fatal). */
-static fmi3Status no_such_mode(fmi3Instance c, const char *function, const char *why) {
-    int refused;
-    Instance *inst = enter(c, function, ALL_BUT_FATAL, NULL, &refused);
-    if (!inst) return finish(c, refused);
-    say(inst, ST_ERROR, "%s: %s is not allowed: %s", inst->name, function, why);
-    return finish(c, fmi3Error);
+/* A call this FMU does not provide (a mode, a capability): the core's refusal naming why, then Terminated. */
+static fmi3Status unsupported(fmi3Instance c, const char *function, const char *why) {
+    return finish(c, not_provided(c, function, why));
 }
 
 #define NO_EVENT_MODE "this FMU has no Event Mode (hasEventMode = false)"
@@ -180,71 +176,71 @@ static fmi3Status no_such_mode(fmi3Instance c, const char *function, const char 
 #define MODEL_EXCHANGE_ONLY "a Model Exchange function, and this FMU is co-simulation only"
 #define NO_CLOCKS "this FMU has no clocks"
 
-fmi3Status fmi3EnterEventMode(fmi3Instance c) { return no_such_mode(c, "fmi3EnterEventMode", NO_EVENT_MODE); }
+fmi3Status fmi3EnterEventMode(fmi3Instance c) { return unsupported(c, "fmi3EnterEventMode", NO_EVENT_MODE); }
 fmi3Status fmi3EnterStepMode(fmi3Instance c) {
-    return no_such_mode(c, "fmi3EnterStepMode", "Step Mode is entered by fmi3ExitInitializationMode; "
-                        NO_EVENT_MODE);
+    return unsupported(c, "fmi3EnterStepMode", "Step Mode is entered by fmi3ExitInitializationMode; "
+                       NO_EVENT_MODE);
 }
 fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance c) {
-    return no_such_mode(c, "fmi3EvaluateDiscreteStates", NO_EVENT_MODE);
+    return unsupported(c, "fmi3EvaluateDiscreteStates", NO_EVENT_MODE);
 }
 fmi3Status fmi3UpdateDiscreteStates(fmi3Instance c, fmi3Boolean *update_needed, fmi3Boolean *terminate,
                                     fmi3Boolean *nominals_changed, fmi3Boolean *values_changed,
                                     fmi3Boolean *next_defined, fmi3Float64 *next_time) {
     (void)update_needed, (void)terminate, (void)nominals_changed, (void)values_changed, (void)next_defined,
         (void)next_time;
-    return no_such_mode(c, "fmi3UpdateDiscreteStates", NO_EVENT_MODE);
+    return unsupported(c, "fmi3UpdateDiscreteStates", NO_EVENT_MODE);
 }
 fmi3Status fmi3EnterConfigurationMode(fmi3Instance c) {
-    return no_such_mode(c, "fmi3EnterConfigurationMode", NO_CONFIGURATION);
+    return unsupported(c, "fmi3EnterConfigurationMode", NO_CONFIGURATION);
 }
 fmi3Status fmi3ExitConfigurationMode(fmi3Instance c) {
-    return no_such_mode(c, "fmi3ExitConfigurationMode", NO_CONFIGURATION);
+    return unsupported(c, "fmi3ExitConfigurationMode", NO_CONFIGURATION);
 }
 fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance c) {
-    return no_such_mode(c, "fmi3EnterContinuousTimeMode", MODEL_EXCHANGE_ONLY);
+    return unsupported(c, "fmi3EnterContinuousTimeMode", MODEL_EXCHANGE_ONLY);
 }
 fmi3Status fmi3CompletedIntegratorStep(fmi3Instance c, fmi3Boolean no_prior, fmi3Boolean *enter_event,
                                        fmi3Boolean *terminate) {
     (void)no_prior, (void)enter_event, (void)terminate;
-    return no_such_mode(c, "fmi3CompletedIntegratorStep", MODEL_EXCHANGE_ONLY);
+    return unsupported(c, "fmi3CompletedIntegratorStep", MODEL_EXCHANGE_ONLY);
 }
 fmi3Status fmi3SetTime(fmi3Instance c, fmi3Float64 time) {
     (void)time;
-    return no_such_mode(c, "fmi3SetTime", MODEL_EXCHANGE_ONLY);
+    return unsupported(c, "fmi3SetTime", MODEL_EXCHANGE_ONLY);
 }
 fmi3Status fmi3SetContinuousStates(fmi3Instance c, const fmi3Float64 x[], size_t n) {
     (void)x, (void)n;
-    return no_such_mode(c, "fmi3SetContinuousStates", MODEL_EXCHANGE_ONLY);
+    return unsupported(c, "fmi3SetContinuousStates", MODEL_EXCHANGE_ONLY);
 }
 fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance c, fmi3Float64 d[], size_t n) {
     (void)d, (void)n;
-    return no_such_mode(c, "fmi3GetContinuousStateDerivatives", MODEL_EXCHANGE_ONLY);
+    return unsupported(c, "fmi3GetContinuousStateDerivatives", MODEL_EXCHANGE_ONLY);
 }
 fmi3Status fmi3GetEventIndicators(fmi3Instance c, fmi3Float64 z[], size_t n) {
     (void)z, (void)n;
-    return no_such_mode(c, "fmi3GetEventIndicators", MODEL_EXCHANGE_ONLY);
+    return unsupported(c, "fmi3GetEventIndicators", MODEL_EXCHANGE_ONLY);
 }
 fmi3Status fmi3GetContinuousStates(fmi3Instance c, fmi3Float64 x[], size_t n) {
     (void)x, (void)n;
-    return no_such_mode(c, "fmi3GetContinuousStates", MODEL_EXCHANGE_ONLY);
+    return unsupported(c, "fmi3GetContinuousStates", MODEL_EXCHANGE_ONLY);
 }
 fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance c, fmi3Float64 nominals[], size_t n) {
     (void)nominals, (void)n;
-    return no_such_mode(c, "fmi3GetNominalsOfContinuousStates", MODEL_EXCHANGE_ONLY);
+    return unsupported(c, "fmi3GetNominalsOfContinuousStates", MODEL_EXCHANGE_ONLY);
 }
 fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance c, size_t *n) {
     (void)n;
-    return no_such_mode(c, "fmi3GetNumberOfEventIndicators", MODEL_EXCHANGE_ONLY);
+    return unsupported(c, "fmi3GetNumberOfEventIndicators", MODEL_EXCHANGE_ONLY);
 }
 fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance c, size_t *n) {
     (void)n;
-    return no_such_mode(c, "fmi3GetNumberOfContinuousStates", MODEL_EXCHANGE_ONLY);
+    return unsupported(c, "fmi3GetNumberOfContinuousStates", MODEL_EXCHANGE_ONLY);
 }
 fmi3Status fmi3ActivateModelPartition(fmi3Instance c, fmi3ValueReference clock, fmi3Float64 time) {
     (void)clock, (void)time;
-    return no_such_mode(c, "fmi3ActivateModelPartition", "a Scheduled Execution function, and this FMU is "
-                        "co-simulation only");
+    return unsupported(c, "fmi3ActivateModelPartition", "a Scheduled Execution function, and this FMU is "
+                       "co-simulation only");
 }
 
 /* ---- values ------------------------------------------------------------------------------------- */
@@ -425,39 +421,39 @@ fmi3Status fmi3SetClock(fmi3Instance c, const fmi3ValueReference vr[], size_t nv
 fmi3Status fmi3GetIntervalDecimal(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3Float64 v[],
                                   fmi3IntervalQualifier q[]) {
     (void)vr, (void)nvr, (void)v, (void)q;
-    return no_such_mode(c, "fmi3GetIntervalDecimal", NO_CLOCKS);
+    return unsupported(c, "fmi3GetIntervalDecimal", NO_CLOCKS);
 }
 fmi3Status fmi3GetIntervalFraction(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3UInt64 counters[],
                                    fmi3UInt64 resolutions[], fmi3IntervalQualifier q[]) {
     (void)vr, (void)nvr, (void)counters, (void)resolutions, (void)q;
-    return no_such_mode(c, "fmi3GetIntervalFraction", NO_CLOCKS);
+    return unsupported(c, "fmi3GetIntervalFraction", NO_CLOCKS);
 }
 fmi3Status fmi3GetShiftDecimal(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3Float64 v[]) {
     (void)vr, (void)nvr, (void)v;
-    return no_such_mode(c, "fmi3GetShiftDecimal", NO_CLOCKS);
+    return unsupported(c, "fmi3GetShiftDecimal", NO_CLOCKS);
 }
 fmi3Status fmi3GetShiftFraction(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3UInt64 counters[],
                                 fmi3UInt64 resolutions[]) {
     (void)vr, (void)nvr, (void)counters, (void)resolutions;
-    return no_such_mode(c, "fmi3GetShiftFraction", NO_CLOCKS);
+    return unsupported(c, "fmi3GetShiftFraction", NO_CLOCKS);
 }
 fmi3Status fmi3SetIntervalDecimal(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const fmi3Float64 v[]) {
     (void)vr, (void)nvr, (void)v;
-    return no_such_mode(c, "fmi3SetIntervalDecimal", NO_CLOCKS);
+    return unsupported(c, "fmi3SetIntervalDecimal", NO_CLOCKS);
 }
 fmi3Status fmi3SetIntervalFraction(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
                                    const fmi3UInt64 counters[], const fmi3UInt64 resolutions[]) {
     (void)vr, (void)nvr, (void)counters, (void)resolutions;
-    return no_such_mode(c, "fmi3SetIntervalFraction", NO_CLOCKS);
+    return unsupported(c, "fmi3SetIntervalFraction", NO_CLOCKS);
 }
 fmi3Status fmi3SetShiftDecimal(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const fmi3Float64 v[]) {
     (void)vr, (void)nvr, (void)v;
-    return no_such_mode(c, "fmi3SetShiftDecimal", NO_CLOCKS);
+    return unsupported(c, "fmi3SetShiftDecimal", NO_CLOCKS);
 }
 fmi3Status fmi3SetShiftFraction(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
                                 const fmi3UInt64 counters[], const fmi3UInt64 resolutions[]) {
     (void)vr, (void)nvr, (void)counters, (void)resolutions;
-    return no_such_mode(c, "fmi3SetShiftFraction", NO_CLOCKS);
+    return unsupported(c, "fmi3SetShiftFraction", NO_CLOCKS);
 }
 
 /* ---- stepping ----------------------------------------------------------------------------------- */
@@ -517,7 +513,7 @@ fmi3Status fmi3GetDirectionalDerivative(fmi3Instance c, const fmi3ValueReference
                                         size_t n_seed, fmi3Float64 sensitivity[], size_t n_sensitivity) {
     (void)unknowns, (void)n_unknowns, (void)knowns, (void)n_knowns, (void)seed, (void)n_seed, (void)sensitivity,
         (void)n_sensitivity;
-    return finish(c, not_provided(c, "fmi3GetDirectionalDerivative", "providesDirectionalDerivatives is false"));
+    return unsupported(c, "fmi3GetDirectionalDerivative", "providesDirectionalDerivatives is false");
 }
 
 fmi3Status fmi3GetAdjointDerivative(fmi3Instance c, const fmi3ValueReference unknowns[], size_t n_unknowns,
@@ -525,25 +521,25 @@ fmi3Status fmi3GetAdjointDerivative(fmi3Instance c, const fmi3ValueReference unk
                                     size_t n_seed, fmi3Float64 sensitivity[], size_t n_sensitivity) {
     (void)unknowns, (void)n_unknowns, (void)knowns, (void)n_knowns, (void)seed, (void)n_seed, (void)sensitivity,
         (void)n_sensitivity;
-    return finish(c, not_provided(c, "fmi3GetAdjointDerivative", "providesAdjointDerivatives is false"));
+    return unsupported(c, "fmi3GetAdjointDerivative", "providesAdjointDerivatives is false");
 }
 
 fmi3Status fmi3GetOutputDerivatives(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
                                     const fmi3Int32 orders[], fmi3Float64 v[], size_t nv) {
     (void)vr, (void)nvr, (void)orders, (void)v, (void)nv;
-    return finish(c, not_provided(c, "fmi3GetOutputDerivatives", "maxOutputDerivativeOrder is 0"));
+    return unsupported(c, "fmi3GetOutputDerivatives", "maxOutputDerivativeOrder is 0");
 }
 
 fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance c, fmi3ValueReference vr, size_t *n) {
     (void)vr, (void)n;
-    return finish(c, not_provided(c, "fmi3GetNumberOfVariableDependencies",
-                                    "providesPerElementDependencies is false; the ModelStructure lists them"));
+    return unsupported(c, "fmi3GetNumberOfVariableDependencies",
+                       "providesPerElementDependencies is false; the ModelStructure lists them");
 }
 
 fmi3Status fmi3GetVariableDependencies(fmi3Instance c, fmi3ValueReference dependent, size_t element_dependent[],
                                        fmi3ValueReference independents[], size_t element_independents[],
                                        fmi3DependencyKind kinds[], size_t n) {
     (void)dependent, (void)element_dependent, (void)independents, (void)element_independents, (void)kinds, (void)n;
-    return finish(c, not_provided(c, "fmi3GetVariableDependencies",
-                                    "providesPerElementDependencies is false; the ModelStructure lists them"));
+    return unsupported(c, "fmi3GetVariableDependencies",
+                       "providesPerElementDependencies is false; the ModelStructure lists them");
 }

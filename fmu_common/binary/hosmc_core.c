@@ -1081,9 +1081,11 @@ int deserialize_core(void *c, const char *function, const void *in, size_t size,
 
 /* ---- what this FMU does not provide ------------------------------------------------------------- */
 
+/* An error naming why, in any state but Fatal (a Fatal instance answers Fatal, as to every other call). */
 int not_provided(void *c, const char *function, const char *why) {
-    Instance *inst = lookup(c, function);
-    if (!inst) return ST_ERROR;
+    int refused;
+    Instance *inst = enter(c, function, ALL_BUT_FATAL, NULL, &refused);
+    if (!inst) return refused;
     say(inst, ST_ERROR, "%s: %s is not provided by this FMU (%s)", inst->name, function, why);
     return ST_ERROR;
 }
