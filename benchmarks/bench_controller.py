@@ -3,7 +3,7 @@
     python -m benchmarks.bench_controller [--steps 20000] [--neurons 25]
 
 Prints median, p99, p99.9 and max in microseconds for: the law's `step` in process, our master's doStep
-(hosmc.calls: compiled, straight to the FMU's function), fmpy's public FMU2Slave.doStep, and the ratios.
+(hosmc.master.calls: compiled, straight to the FMU's function), fmpy's public FMU2Slave.doStep, and the ratios.
 """
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from fmpy.fmi2 import FMU2Slave
 
 from hosmc.fmu_src import make_controller
 from hosmc.fmu_src.parameters import default_values
-from hosmc.slave import Slave
+from hosmc.master.slave import Slave
 
 from .common import build_fmus, percentiles_us, table
 
@@ -58,7 +58,7 @@ def measure(steps: int, neurons_per_dim: int, fmu_dir) -> dict[str, dict]:
     finally:
         slave.close()
     return {"in process (law.step)": percentiles_us(in_process),
-            "our master's doStep (hosmc.calls)": percentiles_us(ours),
+            "our master's doStep (hosmc.master.calls)": percentiles_us(ours),
             "fmpy FMU2Slave.doStep": percentiles_us(public)}
 
 

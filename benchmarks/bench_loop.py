@@ -20,14 +20,14 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from hosmc.algorithms import GaussSeidel
-from hosmc.fmu_build import CONTROLLER, PLANT_NAME, build_package
-from hosmc.execution import Connection, Execution
-from hosmc.inprocess import run_inprocess
-from hosmc.observers import Recorder
+from hosmc.master.algorithms import GaussSeidel
+from hosmc.builder.package import CONTROLLER, PLANT_NAME, build_package
+from hosmc.master.execution import Connection, Execution
+from hosmc.master.inprocess import run_inprocess
+from hosmc.master.observers import Recorder
 from hosmc.runner import extracted, prepare_run, run_prepared, run_scenario
-from hosmc.scenario import load_scenario
-from hosmc.slave import Slave
+from hosmc.config.scenario import load_scenario
+from hosmc.master.slave import Slave
 
 from .common import build_fmus, table
 from .ctypes_calls import CtypesBinding
@@ -83,7 +83,7 @@ def main() -> None:
         "  ablation: all three undone": lambda: thawed(no_binding, fmu_dir, CtypesBinding),
     })
     try:
-        from hosmc.cosim_engine import run_libcosim
+        from hosmc.interop.libcosim import run_libcosim
 
         variants["libcosim (exported SSP), Jacobi"] = lambda: run_libcosim(jacobi, fmu_dir)
     except ImportError:  # pragma: no cover

@@ -17,11 +17,11 @@ import numpy as np
 
 from hosmc.fmu_src import make_controller
 from hosmc.fmu_src.parameters import default_values
-from hosmc.fmu_build import build_controller
+from hosmc.builder.package import build_controller
 from hosmc.runner import run_scenario
-from hosmc.scenario import load_scenario
-from hosmc.slave import Slave
-from hosmc.sweep import Sweep, run_sweep
+from hosmc.config.scenario import load_scenario
+from hosmc.master.slave import Slave
+from hosmc.studies.sweep import Sweep, run_sweep
 
 from .common import build_fmus, table
 

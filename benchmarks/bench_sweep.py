@@ -10,7 +10,7 @@ import argparse
 import time
 from dataclasses import replace
 
-from hosmc.sweep import load_sweep, run_sweep
+from hosmc.studies.sweep import load_sweep, run_sweep
 
 from .common import build_fmus, table
 

@@ -6,7 +6,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from hosmc.fmu_build import build_all
+from hosmc.builder.package import build_all
 
 
 def build_fmus(n: int = 2) -> Path:

@@ -1,4 +1,4 @@
-"""The per-step FMI calls through ctypes: the call path the compiled hosmc._fmi_calls replaced, kept for the
+"""The per-step FMI calls through ctypes: the call path the compiled hosmc.master._fmi_calls replaced, kept for the
 benchmarks' ablation and the tests' comparison (pass it as a Slave's or a run's `calls`)."""
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from typing import Callable, Sequence
 
 
 class CtypesBinding:
-    """What hosmc._fmi_calls.Binding does, through ctypes: the benchmarks' ablation row, and the slow path
+    """What hosmc.master._fmi_calls.Binding does, through ctypes: the benchmarks' ablation row, and the slow path
     the tests compare the compiled one against."""
 
     def __init__(self, functions: Sequence[int], component: int, inputs: Sequence[int],

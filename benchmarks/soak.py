@@ -10,7 +10,7 @@ import math
 import os
 import time
 
-from hosmc.slave import Slave
+from hosmc.master.slave import Slave
 
 from .common import build_fmus
 

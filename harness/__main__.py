@@ -1,7 +1,7 @@
 import sys
 
 try:
-    from .cli import main
+    from hosmc.cli import main
 except KeyboardInterrupt:  # Ctrl-C while the command line itself is imported
     sys.exit(130)
 

@@ -12,9 +12,9 @@ from typing import Iterable, Mapping
 
 import pandas as pd
 
-from .errors import ScenarioError
-from .execution import whole_steps
-from .scenario import Scenario, load_scenario, with_parameter
+from hosmc.errors import ScenarioError
+from hosmc.master.execution import whole_steps
+from hosmc.config.scenario import Scenario, load_scenario, with_parameter
 
 
 def default_fmu_dir() -> Path:
@@ -57,7 +57,7 @@ def simulate(scenario: str | Path | Scenario, parameters: Mapping[str, float] | 
     """Run a scenario (a built-in name such as "T1_arbfnn", a .toml path, or a Scenario) in the fmpy master
     and return its rows. A run that stops early raises its SimulationError, with the rows recorded until
     then as its `frame`."""
-    from .runner import run_scenario
+    from hosmc.runner import run_scenario
 
     base = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     result = run_scenario(with_changes(base, parameters, stop_time, step_size, record),
@@ -71,7 +71,7 @@ def simulate(scenario: str | Path | Scenario, parameters: Mapping[str, float] | 
 def metrics(frame: pd.DataFrame, output: str = "plant.theta", control: str = "controller.u",
             settle_band: float = 0.02) -> dict[str, float]:
     """IAE, ITAE, ISE, chattering measures, overshoot and settling time of a frame (README "Results")."""
-    from .scoring import compute_metrics
+    from hosmc.studies.metrics import compute_metrics
 
     return compute_metrics(frame, output, control, settle_band=settle_band)
 
@@ -80,8 +80,8 @@ def build(out_dir: str | Path | None = None, n: int = 2, fmi: int = 2) -> tuple[
     """The controller FMU for system order n and the plant FMU in out_dir (default: the API's FMU folder),
     built there unless they are current, as FMI `fmi` (2 or 3) FMUs. The layout is the runner's: n = 2 at the
     top, other n in nN/, FMI 3.0 builds in fmi3/, so one folder holds every order and version."""
-    from .fmu_build import CONTROLLER, PLANT_NAME, check_fmi
-    from .runner import builtin_fmu_path
+    from hosmc.builder.package import CONTROLLER, PLANT_NAME, check_fmi
+    from hosmc.runner import builtin_fmu_path
 
     folder = Path(out_dir) if out_dir is not None else default_fmu_dir()
     fmi = check_fmi(fmi)

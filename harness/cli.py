@@ -8,13 +8,13 @@ import os
 import sys
 from pathlib import Path
 
-from . import __version__
-from .errors import ScenarioError
+from hosmc import __version__
+from hosmc.errors import ScenarioError
 
 
 def _fmu_dir(args) -> Path:
     """--fmu-dir if given, else the one folder every command shares (built-in FMUs are built once, by content)."""
-    from .api import default_fmu_dir
+    from hosmc.api import default_fmu_dir
 
     return Path(args.fmu_dir) if args.fmu_dir else default_fmu_dir()
 
@@ -26,9 +26,9 @@ def _add_fmu_dir(parser) -> None:
 
 
 def _cmd_build(args) -> int:
-    from .builtins import PLANTS
-    from .fmu_build import build_controller, build_plant
-    from .progress import bar
+    from hosmc.config.catalog import PLANTS
+    from hosmc.builder.package import build_controller, build_plant
+    from hosmc.progress import bar
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -46,7 +46,7 @@ def _cmd_build(args) -> int:
 
 def _add_progress(parser) -> None:
     """The one progress flag of every long command (default: shown when stderr is a terminal)."""
-    from .progress import default_enabled
+    from hosmc.progress import default_enabled
 
     parser.add_argument("--progress", action=argparse.BooleanOptionalAction, default=default_enabled(),
                         help="show progress with an ETA on stderr (default: when stderr is a terminal)")
@@ -79,12 +79,12 @@ def _check_run_options(args) -> None:
 
 
 def _cmd_run(args) -> int:
-    from .scoring import ResultFileError, first_raised_flag, metrics_from_csv
-    from .results import PARTIAL, CsvStream, commit, write_frame
-    from .runner import prepare_run, run_prepared
-    from .scenario import load_scenario
+    from hosmc.studies.metrics import ResultFileError, first_raised_flag, metrics_from_csv
+    from hosmc.results import PARTIAL, CsvStream, commit, write_frame
+    from hosmc.runner import prepare_run, run_prepared
+    from hosmc.config.scenario import load_scenario
 
-    from .api import with_changes
+    from hosmc.api import with_changes
 
     _check_run_options(args)
     scenario = with_changes(load_scenario(args.scenario), _settings(args.set), args.stop_time, args.step_size,
@@ -94,7 +94,7 @@ def _cmd_run(args) -> int:
     fmu_dir = _fmu_dir(args)
     partial, sink, pacer = out / PARTIAL, None, None
     if args.real_time:
-        from .observers import RealTimePacer
+        from hosmc.master.observers import RealTimePacer
 
         pacer = RealTimePacer(args.rt_factor, busy_wait=not args.rt_sleep)
     prepared = prepare_run(scenario, fmu_dir, progress=args.progress, pacer=pacer)  # every check, no FMU code run
@@ -102,8 +102,8 @@ def _cmd_run(args) -> int:
           + ", ".join(f"{slave.name} = {slave.fmu_path}" for slave in prepared.execution.slaves), file=sys.stderr)
     try:
         if args.engine == "libcosim":
-            from .cosim_engine import run_libcosim
-            from .execution import RunResult
+            from hosmc.interop.libcosim import run_libcosim
+            from hosmc.master.execution import RunResult
 
             frame = run_libcosim(scenario, fmu_dir)
             result = RunResult(frame, steps=len(frame) - 1)
@@ -125,7 +125,7 @@ def _cmd_run(args) -> int:
         m = scenario.metrics
         try:
             if sink is None:
-                from .scoring import compute_metrics
+                from hosmc.studies.metrics import compute_metrics
 
                 summary["metrics"] = compute_metrics(result.frame, m.output, m.control, settle_band=m.settle_band) \
                     if rows > 1 else {}
@@ -160,7 +160,7 @@ def _cmd_run(args) -> int:
         print(f"{key:>16} = {value:.6g}")
     print(f"wrote {out / 'result.csv'} ({rows} rows) and {out / 'metrics.json'}")
     if args.plot and rows > 1:
-        from .plots import response_figure
+        from hosmc.studies.plots import response_figure
 
         print(f"wrote {response_figure(out / 'result.csv', scenario, summary.get('units', {}), out / 'response.png')}")
     if not summary["completed"]:
@@ -212,14 +212,14 @@ def real_time_report(pacer, result) -> dict:
 
 
 def _cmd_export_ssp(args) -> int:
-    from .runner import fmu_paths
-    from .scenario import load_scenario
-    from .ssp import write_ssp
+    from hosmc.runner import fmu_paths
+    from hosmc.config.scenario import load_scenario
+    from hosmc.interop.ssp import write_ssp
 
     scenario = load_scenario(args.scenario)
     out = Path(args.out)
     fmu_dir = _fmu_dir(args)
-    from .ssp import unexported
+    from hosmc.interop.ssp import unexported
 
     left = unexported(scenario)
     if left:
@@ -243,8 +243,8 @@ def _study_folder(args) -> Path:
 
 
 def _cmd_sweep(args) -> int:
-    from .results import write_csv_atomically
-    from .sweep import load_sweep, plot_sweep, run_sweep
+    from hosmc.results import write_csv_atomically
+    from hosmc.studies.sweep import load_sweep, plot_sweep, run_sweep
 
     sweep = load_sweep(args.sweep)
     out = _study_folder(args)
@@ -265,7 +265,7 @@ def _cmd_sweep(args) -> int:
 
 
 def _cmd_compare(args) -> int:
-    from .compare import compare
+    from hosmc.studies.compare import compare
 
     out = _study_folder(args)
     frame = compare(out, _fmu_dir(args), workers=args.workers, search=not args.no_search,
@@ -277,7 +277,7 @@ def _cmd_compare(args) -> int:
 
 
 def _cmd_tune(args) -> int:
-    from .tune import tune
+    from hosmc.studies.tune import tune
 
     params = [p.strip() for p in args.params.split(",") if p.strip()] if args.params else None
     table = tune(args.scenario, Path(args.out), _fmu_dir(args), trials=args.trials, budget_tv=args.budget_tv,
@@ -300,15 +300,15 @@ def _cmd_tune(args) -> int:
 
 
 def _cmd_reproduce(args) -> int:
-    from .reproduce import reproduce
+    from hosmc.studies.reproduce import reproduce
 
     frame = reproduce(Path(args.out), _fmu_dir(args), plots=not args.no_plots, progress=args.progress)
     return 0 if bool(frame["completed"].all()) else 2
 
 
 def _cmd_metrics(args) -> int:
-    from .scoring import metrics_from_csv
-    from .results import strict
+    from hosmc.studies.metrics import metrics_from_csv
+    from hosmc.results import strict
 
     metrics, _ = metrics_from_csv(Path(args.result), args.output, args.control, settle_band=args.settle_band)
     if args.json:
@@ -321,10 +321,10 @@ def _cmd_metrics(args) -> int:
 
 def _cmd_list(args) -> int:
     """What is built in: scenarios, sweeps, FMUs, and the controller's laws by number and name."""
-    from .fmu_src.laws import LAWS
-    from .builtins import BUILTIN_FMUS
-    from .scenario import builtin_scenarios, read_toml
-    from .sweep import BUILTIN_SWEEPS
+    from hosmc.fmu_src.laws import LAWS
+    from hosmc.config.catalog import BUILTIN_FMUS
+    from hosmc.config.scenario import builtin_scenarios, read_toml
+    from hosmc.studies.sweep import BUILTIN_SWEEPS
 
     print("scenarios (hosmc run NAME):")
     for path in builtin_scenarios():
@@ -463,8 +463,8 @@ def make_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     try:  # Ctrl-C at any point, imports included: one line and 130, never a traceback
-        from .errors import BuildError
-        from .scoring import ResultFileError
+        from hosmc.errors import BuildError
+        from hosmc.studies.metrics import ResultFileError
 
         args = make_parser().parse_args(argv)
         try:

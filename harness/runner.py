@@ -8,17 +8,17 @@ import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from .algorithms import ALGORITHMS
-from .builtins import BUILTIN_FMUS
-from .fmu_build import CONTROLLER, build_controller, build_plant, is_current
-from .errors import ScenarioError
-from .execution import Connection, Execution, RunResult
-from .manipulators import InputSignal, ParameterChange, ReferenceGenerator, SensorNoise
-from .observers import ProgressDisplay, Recorder
-from .progress import say
-from .scenario import Scenario
-from .slave import major_version, open_slave
-from .unpack import safe_extract
+from hosmc.master.algorithms import ALGORITHMS
+from hosmc.config.catalog import BUILTIN_FMUS
+from hosmc.builder.package import CONTROLLER, build_controller, build_plant, is_current
+from hosmc.errors import ScenarioError
+from hosmc.master.execution import Connection, Execution, RunResult
+from hosmc.master.manipulators import InputSignal, ParameterChange, ReferenceGenerator, SensorNoise
+from hosmc.master.observers import ProgressDisplay, Recorder
+from hosmc.progress import say
+from hosmc.config.scenario import Scenario
+from hosmc.master.slave import major_version, open_slave
+from hosmc.builder.unpack import safe_extract
 
 REFERENCE_COLUMN = "reference.y_d"
 _extracted: dict[tuple[str, float], Path] = {}

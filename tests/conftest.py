@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from hosmc.fmu_build import build_all
+from hosmc.builder.package import build_all
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -54,7 +54,7 @@ class opened:
 
     def __init__(self, fmu: Path, parameters: dict | None = None, name: str = "dut", stop_time_s: float = 10.0,
                  calls_kind=None):
-        from hosmc.slave import open_slave
+        from hosmc.master.slave import open_slave
 
         self.slave = open_slave(name, fmu, calls_kind=calls_kind)  # FMI 2.0 or 3.0, as the FMU says
         self.parameters, self.stop = parameters or {}, stop_time_s

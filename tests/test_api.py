@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 import hosmc
-from hosmc.scoring import compute_metrics
+from hosmc.studies.metrics import compute_metrics
 from tests.conftest import ROOT
 
 pytestmark = pytest.mark.integration
@@ -18,7 +18,7 @@ pytestmark = pytest.mark.integration
 
 def test_simulate_returns_the_frame_hosmc_run_writes(fmu_dir, tmp_path):
     scenario = tmp_path / "short.toml"
-    scenario.write_text((ROOT / "harness" / "scenarios" / "T1_arbfnn.toml").read_text()
+    scenario.write_text((ROOT / "harness" / "config" / "scenarios" / "T1_arbfnn.toml").read_text()
                         .replace("horizon_s = 10.0", "horizon_s = 0.5"))
     frame = hosmc.simulate(scenario, fmu_dir=fmu_dir)
     done = subprocess.run([sys.executable, "-m", "hosmc", "run", str(scenario), "--out", str(tmp_path / "out"),
@@ -139,7 +139,7 @@ def test_run_plot_writes_the_response_figure(fmu_dir, tmp_path):
 
 
 def test_a_failed_build_leaves_no_fmu_behind(tmp_path, monkeypatch):
-    from hosmc.fmu_build import BuildError, build_plant
+    from hosmc.builder.package import BuildError, build_plant
 
     monkeypatch.setenv("CC", "false")  # a compiler that fails: the binary cannot be built
     monkeypatch.setenv("PATH", "/nonexistent")
@@ -155,7 +155,7 @@ def test_one_interpreter_under_two_names_shares_its_builds(tmp_path, monkeypatch
     import sys
 
     from hosmc.api import default_fmu_dir
-    from hosmc.fmu_build import _digest
+    from hosmc.builder.package import _digest
 
     alias = tmp_path / "python-alias"
     os.symlink(os.path.realpath(sys.executable), alias)

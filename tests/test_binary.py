@@ -292,7 +292,7 @@ def test_a_moved_build_venv_is_replaced_in_the_documented_order(host, tmp_path):
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", "--without-pip", str(venv)], check=True)
     out = tmp_path / "fmus"
-    build = f"from hosmc.fmu_build import build_plant; build_plant({str(out)!r})"
+    build = f"from hosmc.builder.package import build_plant; build_plant({str(out)!r})"
     subprocess.run([str(venv / "bin" / "python"), "-c", build],
                    check=True, capture_output=True, cwd=ROOT)
     plant = Unpacked(out / "CartPole.fmu", tmp_path / "plant")

@@ -3,6 +3,7 @@ load our FMUs must exit cleanly)."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 import signal
 import subprocess
 import sys
@@ -11,8 +12,8 @@ import time
 import pandas as pd
 import pytest
 
-from hosmc.reproduce import SETTLING_VARIANT, TABLE_COLUMNS, figure_name
-from hosmc.scenario import BUILTIN_DIR as ROOT_SCENARIOS
+from hosmc.studies.reproduce import SETTLING_VARIANT, TABLE_COLUMNS, figure_name
+from hosmc.config.scenario import BUILTIN_DIR as ROOT_SCENARIOS
 
 
 HANG_GUARD_S = 1800  # catches a hang, never measures speed: a loaded 2-core CI machine may be many times slower
@@ -143,7 +144,7 @@ def test_ctrl_c_writes_the_partial_results(tmp_path, fmu_dir):
 
 
 def test_sweep_command(tmp_path, fmu_dir):
-    small = ROOT_SCENARIOS.parent.parent / "tests" / "sweeps" / "small.toml"
+    small = Path(__file__).resolve().parent / "sweeps" / "small.toml"
     done = hosmc("sweep", small, "--out", tmp_path, "--fmu-dir", fmu_dir, "--workers", "1", "--no-progress")
     assert done.returncode == 0, done.stderr
     runs = pd.read_csv(tmp_path / "runs.csv")

@@ -16,7 +16,7 @@ from fmpy.validation import validate_fmu
 
 from hosmc.fmu_src import make_controller
 from hosmc.fmu_src.parameters import default_values
-from hosmc.fmu_build import build_controller
+from hosmc.builder.package import build_controller
 from hosmc.errors import SimulationError
 from tests.conftest import ROOT, opened, sine_reference
 
@@ -203,7 +203,7 @@ def test_builds_with_different_n_coexist_in_one_process(tmp_path, controller_fmu
 
 
 def test_builtin_fmus_are_rebuilt_when_their_sources_changed(tmp_path, controller_fmu):
-    from hosmc.fmu_build import is_current
+    from hosmc.builder.package import is_current
     from hosmc.runner import builtin_fmu_path
 
     stale = tmp_path / "ArbfnnHosmc.fmu"

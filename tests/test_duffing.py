@@ -13,8 +13,8 @@ from hosmc.duffing_fmu.dynamics import acceleration
 from hosmc.duffing_fmu.parameters import PARAMETERS
 from hosmc.errors import SimulationError
 from hosmc.runner import run_scenario
-from hosmc.scenario import load_scenario
-from hosmc.scoring import compute_metrics
+from hosmc.config.scenario import load_scenario
+from hosmc.studies.metrics import compute_metrics
 from tests.conftest import opened
 
 DEFAULTS = {s.name: s.default for s in PARAMETERS}

@@ -9,15 +9,15 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from hosmc.algorithms import GaussSeidel, Jacobi
-from hosmc.fmu_build import build_package
+from hosmc.master.algorithms import GaussSeidel, Jacobi
+from hosmc.builder.package import build_package
 from hosmc.errors import ScenarioError
-from hosmc.execution import Connection, Execution
-from hosmc.inprocess import run_inprocess
-from hosmc.manipulators import InputSignal, ParameterChange, ReferenceGenerator, SensorNoise
-from hosmc.observers import Recorder
+from hosmc.master.execution import Connection, Execution
+from hosmc.master.inprocess import run_inprocess
+from hosmc.master.manipulators import InputSignal, ParameterChange, ReferenceGenerator, SensorNoise
+from hosmc.master.observers import Recorder
 from hosmc.runner import run_scenario
-from hosmc.scenario import load_scenario, parse_scenario
+from hosmc.config.scenario import load_scenario, parse_scenario
 from hosmc.fmu_common.signals import Constant, Step
 
 H = 0.1

@@ -19,11 +19,11 @@ from fmpy.validation import validate_fmu
 
 from hosmc.errors import ScenarioError, SimulationError
 from hosmc.fmu_common.arrays import array_runs, extents
-from hosmc.fmi3_slave import plan, views
+from hosmc.master.fmi3_slave import plan, views
 from hosmc.fmu_src.laws.registry import LAWS
 from hosmc.runner import run_scenario
-from hosmc.scenario import load_scenario
-from hosmc.slave import named_variables
+from hosmc.config.scenario import load_scenario
+from hosmc.master.slave import named_variables
 from tests.conftest import ROOT, opened
 
 FMUS = ("ArbfnnHosmc", "CartPole", "Duffing")
@@ -131,7 +131,7 @@ def test_table_1_arbfnn_as_fmi3_and_mixed_equals_the_fmi2_run_bit_for_bit(tmp_pa
 
 
 def test_the_scenario_key_fmi_selects_the_build_and_is_checked(tmp_path, fmu_dir):
-    text = (ROOT / "harness" / "scenarios" / "T1_arbfnn.toml").read_text()
+    text = (ROOT / "harness" / "config" / "scenarios" / "T1_arbfnn.toml").read_text()
     text = text.replace('[system.fmus.controller]\nfmu = "ArbfnnHosmc"',
                         '[system.fmus.controller]\nfmu = "ArbfnnHosmc"\nfmi = 3')
     path = tmp_path / "t1_fmi3.toml"
@@ -148,7 +148,7 @@ def test_the_scenario_key_fmi_selects_the_build_and_is_checked(tmp_path, fmu_dir
 
 def test_the_ssp_export_refuses_fmi3_fmus_by_key(tmp_path):
     path = tmp_path / "t1_fmi3.toml"
-    path.write_text((ROOT / "harness" / "scenarios" / "T1_arbfnn.toml").read_text().replace(
+    path.write_text((ROOT / "harness" / "config" / "scenarios" / "T1_arbfnn.toml").read_text().replace(
         '[system.fmus.plant]\nfmu = "CartPole"', '[system.fmus.plant]\nfmu = "CartPole"\nfmi = 3'))
     done = subprocess.run([sys.executable, "-m", "hosmc", "export-ssp", str(path), "--out", str(tmp_path / "x.ssp"),
                            "--fmu-dir", str(tmp_path / "fmus")], capture_output=True, text=True, timeout=300)
@@ -337,7 +337,7 @@ def test_hosmc_build_fmi_3_writes_the_fmi3_fmus(tmp_path):
 def test_the_description_writer_names_arrays_in_the_model_structure():
     """An output that depends on array elements depends on the array (FMI 3.0 has no element value references),
     once; the elements' own value references do not appear."""
-    from hosmc.fmi3_description import fmi3_description
+    from hosmc.builder.fmi3_description import fmi3_description
 
     fmi2 = b"""<fmiModelDescription fmiVersion="2.0" modelName="M" guid="{g}">
       <CoSimulation modelIdentifier="M"/>

@@ -14,8 +14,8 @@ from hosmc.api import simulate, with_changes
 from hosmc.errors import ScenarioError
 from hosmc.fmu_src.laws import LAWS, law_number, make_controller
 from hosmc.fmu_src.parameters import parameter_specs
-from hosmc.scenario import BUILTIN_DIR, load_scenario
-from hosmc.sweep import apply
+from hosmc.config.scenario import BUILTIN_DIR, load_scenario
+from hosmc.studies.sweep import apply
 
 
 def test_every_law_is_one_module_and_one_row():

@@ -5,7 +5,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from hosmc.scoring import compute_metrics, iae, ise, itae, overshoot, settling_time
+from hosmc.studies.metrics import compute_metrics, iae, ise, itae, overshoot, settling_time
 
 
 def test_integrals_of_a_constant_error():

@@ -16,10 +16,10 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from hosmc.fmu_build import build_package
+from hosmc.builder.package import build_package
 from hosmc.cli import main
-from hosmc.scoring import metrics_from_csv
-from hosmc.scenario import BUILTIN_DIR
+from hosmc.studies.metrics import metrics_from_csv
+from hosmc.config.scenario import BUILTIN_DIR
 from tests.conftest import ROOT
 
 pytestmark = pytest.mark.integration
@@ -210,7 +210,7 @@ def test_files_and_options_that_cannot_run_are_refused_in_one_line(fmu_dir, tmp_
 
 
 def test_a_size_bombed_fmu_is_refused_before_extraction(tmp_path):
-    from hosmc.unpack import UnsafeArchiveError, safe_extract
+    from hosmc.builder.unpack import UnsafeArchiveError, safe_extract
 
     bomb = tmp_path / "bomb.fmu"
     with zipfile.ZipFile(bomb, "w", zipfile.ZIP_DEFLATED) as archive:

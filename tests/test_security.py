@@ -7,9 +7,9 @@ import zipfile
 import pytest
 
 from hosmc.errors import ScenarioError
-from hosmc.scenario import parse_scenario
-from hosmc.slave import Slave
-from hosmc.unpack import UnsafeArchiveError, safe_extract
+from hosmc.config.scenario import parse_scenario
+from hosmc.master.slave import Slave
+from hosmc.builder.unpack import UnsafeArchiveError, safe_extract
 
 
 def crafted(path, name, data=b"x", symlink=False):

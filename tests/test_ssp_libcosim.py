@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 from fmpy.ssp.ssd import read_ssd
 
-from hosmc.cosim_engine import run_libcosim
+from hosmc.interop.libcosim import run_libcosim
 from hosmc.errors import ScenarioError
 from tests.conftest import ROOT
 from hosmc.runner import fmu_paths, run_scenario
-from hosmc.scenario import load_scenario
-from hosmc.ssp import write_ssp
+from hosmc.config.scenario import load_scenario
+from hosmc.interop.ssp import write_ssp
 
 
 def jacobi(name: str):
@@ -74,7 +74,7 @@ def test_the_libcosim_engine_reports_the_metrics_of_our_master(fmu_dir, tmp_path
     import subprocess
     import sys
 
-    text = (ROOT / "harness" / "scenarios" / "T1_pid.toml").read_text()
+    text = (ROOT / "harness" / "config" / "scenarios" / "T1_pid.toml").read_text()
     scenario = tmp_path / "jacobi.toml"
     scenario.write_text(text.replace('algorithm = "gauss-seidel"', 'algorithm = "jacobi"').replace(
         "horizon_s = 10.0", "horizon_s = 2.0"))

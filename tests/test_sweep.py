@@ -13,7 +13,7 @@ import pytest
 
 from hosmc.errors import ScenarioError
 from hosmc.runner import run_scenario
-from hosmc.sweep import apply, expand, load_sweep, run_one, run_sweep
+from hosmc.studies.sweep import apply, expand, load_sweep, run_one, run_sweep
 
 SMALL = Path(__file__).parent / "sweeps" / "small.toml"
 
@@ -49,7 +49,7 @@ def test_reused_instances_give_what_fresh_ones_give(fmu_dir, one_worker):
         settings = {k: row[k] for k in ("run", "sample", "seed", "scenario", "controller.k_2",
                                         "noise.controller.x[1]", "plant.pole_mass_kg")}
         fresh = run_scenario(apply(settings, SMALL.parent), fmu_dir)
-        from hosmc.scoring import compute_metrics
+        from hosmc.studies.metrics import compute_metrics
 
         assert compute_metrics(fresh.frame)["IAE"] == row["IAE"]
 
@@ -132,7 +132,7 @@ def test_builtin_sweeps_load():
 
 
 def test_the_stability_map_marks_the_base_scenarios_own_point():
-    from hosmc.sweep import _base_point, load_sweep
+    from hosmc.studies.sweep import _base_point, load_sweep
 
     sweep = load_sweep("stability_map")
     assert _base_point(sweep, "run.step_size_s", "controller.k_2") == (0.001, 150.0)  # the paper's T1 gains

@@ -13,9 +13,9 @@ import pytest
 
 from hosmc.errors import ScenarioError
 from hosmc.fmu_src.parameters import LAW_ARBFNN, LAW_ESO_STA, LAW_PID, surface_coefficients
-from hosmc.scenario import BUILTIN_DIR, load_scenario
-from hosmc.toml_writer import dumps
-from hosmc.tune import _best, _status, equivalent_pole, law_space, setup, tune
+from hosmc.config.scenario import BUILTIN_DIR, load_scenario
+from hosmc.config.toml_writer import dumps
+from hosmc.studies.tune import _best, _status, equivalent_pole, law_space, setup, tune
 
 
 def test_every_law_has_a_log_space_and_the_surface_is_one_pole():
@@ -140,7 +140,7 @@ def test_a_scenario_without_the_controller_is_refused(tmp_path):
 
 @pytest.mark.integration
 def test_the_matched_comparison_gives_every_law_the_same_effort_and_budget(fmu_dir, tmp_path):
-    from hosmc.matched import RERUNS, matched_comparison
+    from hosmc.studies.matched import RERUNS, matched_comparison
 
     matched_comparison(tmp_path, fmu_dir, trials=3, contenders=["ARBFNN-projection", "ESO-STA"],
                                levels=(0.0, 1e-3), montecarlo_samples=2, echo=lambda *a: None)

@@ -18,10 +18,10 @@ from pathlib import Path
 
 import pandas as pd
 
-from .compare import NEW_LAWS, VARIANTS
-from .results import write_csv_atomically
-from .scenario import BUILTIN_DIR, load_scenario, read_toml
-from .toml_writer import dumps
+from hosmc.studies.compare import NEW_LAWS, VARIANTS
+from hosmc.results import write_csv_atomically
+from hosmc.config.scenario import BUILTIN_DIR, load_scenario, read_toml
+from hosmc.config.toml_writer import dumps
 
 NOISE_LEVELS_RAD = (0.0, 1e-3)  # std of the noise on theta; omega's is ten times it, in rad/s
 RERUNS = {"stable_30s_1ms": (30.0, 0.001), "stable_30s_2ms": (30.0, 0.002)}
@@ -68,8 +68,8 @@ def scenario_file(name: str, level: float, folder: Path) -> Path:
 
 
 def _metrics_of(path: Path, fmu_dir: Path) -> dict:
-    from .runner import run_scenario
-    from .scoring import compute_metrics
+    from hosmc.runner import run_scenario
+    from hosmc.studies.metrics import compute_metrics
 
     scenario = load_scenario(path)
     result = run_scenario(scenario, fmu_dir)
@@ -79,9 +79,9 @@ def _metrics_of(path: Path, fmu_dir: Path) -> dict:
 
 def stability(path: str, horizon_s: float, step_s: float, fmu_dir: str, budget: float) -> dict:
     """Rerun a scenario over horizon_s at step_s; judge its last 5 s (runs on a Dask worker)."""
-    from .api import with_changes
-    from .runner import run_scenario
-    from .scoring import total_variation_per_s
+    from hosmc.api import with_changes
+    from hosmc.runner import run_scenario
+    from hosmc.studies.metrics import total_variation_per_s
 
     scenario = with_changes(load_scenario(path), stop_time=horizon_s, step_size=step_s)
     result = run_scenario(scenario, Path(fmu_dir))
@@ -101,8 +101,8 @@ def matched_comparison(out_dir: Path, fmu_dir: Path, trials: int = 40, workers: 
                        levels=NOISE_LEVELS_RAD, montecarlo_samples: int = 30) -> pd.DataFrame:
     """Tune every contender at every level with the same effort; write matched.csv (one row per law and level)
     and montecarlo.csv; return the matched table."""
-    from .sweep import dask_client
-    from .tune import tune
+    from hosmc.studies.sweep import dask_client
+    from hosmc.studies.tune import tune
 
     out_dir = Path(out_dir)
     names = list(contenders or CONTENDERS)
@@ -157,7 +157,7 @@ def montecarlo(table: pd.DataFrame, out_dir: Path, fmu_dir: Path, client, sample
     plants of the montecarlo_uncertainty sweep: falls, IAE median and p90 (montecarlo.csv)."""
     from dataclasses import replace
 
-    from .sweep import expand, load_sweep, run_settings
+    from hosmc.studies.sweep import expand, load_sweep, run_settings
 
     clean = table[(table["noise_std_rad"] == 0.0) & (table["best_trial"] >= 0)]
     neuro = clean[clean["law"].isin(NEURO_ADAPTIVE)]

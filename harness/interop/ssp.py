@@ -16,9 +16,9 @@ from pathlib import Path
 
 from fmpy import read_model_description
 
-from .errors import ScenarioError
-from .slave import major_version
-from .scenario import Scenario
+from hosmc.errors import ScenarioError
+from hosmc.master.slave import major_version
+from hosmc.config.scenario import Scenario
 
 NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
       "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
@@ -35,7 +35,7 @@ def signal_components(scenario: Scenario, paths: dict[str, Path]) -> list[tuple[
     """(component name, its SignalSource parameters, the inputs its outputs y[1], y[2], ... drive) for the
     reference (first, when there is one) and each disturbance; names that a scenario instance already uses
     get a `signal_` prefix. A signal the FMU cannot carry (a table) is a ScenarioError."""
-    from .signal_fmu.signal_slave import parameters_of
+    from hosmc.signal_fmu.signal_slave import parameters_of
 
     def carried(signal, where: str) -> dict:
         try:
@@ -138,7 +138,7 @@ def write_ssp(scenario: Scenario, paths: dict[str, Path], out: Path, fmu_dir: Pa
     """Write `out` (.ssp zip) or, when `out` has no .ssp suffix, an unpacked SSP folder. With `fmu_dir`, the
     reference and disturbances go in as SignalSource components (built there); without, the package is the
     system structure alone; `signals` (from signal_components) when the caller has them already."""
-    from .fmu_build import signal_fmu
+    from hosmc.builder.package import signal_fmu
 
     for spec in scenario.fmus:  # resources/<instance>.fmu must stay inside the package
         if not (spec.name.isidentifier() and spec.name.isascii()):

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from .scenario import Scenario
+from hosmc.config.scenario import Scenario
 
 
 def _label(name: str, unit: str) -> str:

@@ -4,7 +4,7 @@ Time is integer: t_k = t_0 + k h. Each step: manipulators are asked (`step_comme
 transfers and steps, observers are told (`step_complete`). A failing FMU call or Ctrl-C ends the run;
 the rows recorded so far are kept in the RunResult, with the reason it stopped.
 
-A slave (hosmc.slave.Slave, or a stand-in for unit tests) offers `instantiate`, `input_sender(vrs)`,
+A slave (hosmc.master.slave.Slave, or a stand-in for unit tests) offers `instantiate`, `input_sender(vrs)`,
 `per_step_calls()` (its step(t, h) and read(), its outputs in the order of `outputs`), `set_value`,
 `release` and `close`; the per-step calls are bound once per run, so a step calls them without any lookup.
 """
@@ -20,8 +20,8 @@ from typing import Sequence
 
 import pandas as pd
 
-from .errors import SimulationError
-from .member import Member
+from hosmc.errors import SimulationError
+from hosmc.master.member import Member
 
 def whole_steps(horizon_s: float, step_size_s: float) -> int | None:
     """The number of steps of step_size_s in horizon_s, or None when it is not a positive whole number (to

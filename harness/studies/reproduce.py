@@ -7,13 +7,13 @@ from pathlib import Path
 
 import pandas as pd
 
-from .api import with_changes
-from .compare import VARIANTS
-from .scoring import compute_metrics
-from .paper import PAPER_METRICS, PAPER_TABLES
-from .runner import run_scenario
-from .progress import bar
-from .scenario import load_scenario
+from hosmc.api import with_changes
+from hosmc.studies.compare import VARIANTS
+from hosmc.studies.metrics import compute_metrics
+from hosmc.studies.paper import PAPER_METRICS, PAPER_TABLES
+from hosmc.runner import run_scenario
+from hosmc.progress import bar
+from hosmc.config.scenario import load_scenario
 
 CONTROLLERS = ("pid", "drsmc", "arbfnn")  # built-in scenario suffixes, in the paper's row order
 CHATTERING_RATIO_REQUIRED = 100.0
@@ -145,7 +145,7 @@ def reproduce(out_dir: Path, fmu_dir: Path | None = None, tables=(1, 2, 3, 4), p
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     if fmu_dir is None:
-        from .api import default_fmu_dir
+        from hosmc.api import default_fmu_dir
 
         fmu_dir = default_fmu_dir()
     fmu_dir = Path(fmu_dir)

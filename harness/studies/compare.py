@@ -19,9 +19,9 @@ from pathlib import Path
 import pandas as pd
 
 
-from .scenario import BUILTIN_DIR
-from .results import write_csv_atomically
-from .sweep import run_settings
+from hosmc.config.scenario import BUILTIN_DIR
+from hosmc.results import write_csv_atomically
+from hosmc.studies.sweep import run_settings
 
 # the new laws' gains (this project's tuning on T1, kept for every table)
 NEW_LAWS = {
@@ -110,7 +110,7 @@ def compare(out_dir: Path, fmu_dir: Path, workers: int = 2, search: bool = True,
                                             + (" (fell)" if r.fell else "") for r in group.itertuples()))
     if not search:
         return tables
-    from .matched import matched_comparison
+    from hosmc.studies.matched import matched_comparison
 
     echo(f"\nMatched comparison on T1: every law tuned with {trials} trials (hosmc tune), TV(u)/s within the "
          "paper's ARBFNN gains' at each noise level")

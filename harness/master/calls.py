@@ -1,6 +1,6 @@
 """The per-step FMI calls of one instance: send(values), step(t, h), read(), and `time_s`.
 
-One call path: the compiled hosmc._fmi_calls.Binding (`pip install` compiles harness/native/fmi_calls.c;
+One call path: the compiled hosmc.master._fmi_calls.Binding (`pip install` compiles harness/master/fmi_calls.c;
 the C compiler that builds the FMUs' binary is required anyway). It keeps the GIL during the value calls
 and, for a Python FMU, during doStep (it takes the GIL anyway); a compiled FMU's doStep lets other Python
 threads run. Any status but fmi2OK calls on_error(function, status), which raises. A Slave may be given
@@ -18,9 +18,9 @@ FUNCTIONS3 = ("fmi3SetFloat64", "fmi3GetFloat64", "fmi3GetBoolean", "fmi3DoStep"
 def compiled():
     """The compiled Binding class; ImportError saying what to do when the install could not build it."""
     try:
-        from ._fmi_calls import Binding
+        from hosmc.master._fmi_calls import Binding
     except ImportError as err:
-        raise ImportError("hosmc._fmi_calls is not built: reinstall with a C compiler and the Python headers "
+        raise ImportError("hosmc.master._fmi_calls is not built: reinstall with a C compiler and the Python headers "
                           f"(pip install -e .), which building the FMUs needs anyway ({err})") from None
     return Binding
 

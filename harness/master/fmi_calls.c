@@ -1,5 +1,5 @@
 /*
- * harness._fmi_calls: the master's per-step FMI 2.0 and FMI 3.0 calls, without ctypes.
+ * hosmc.master._fmi_calls: the master's per-step FMI 2.0 and FMI 3.0 calls, without ctypes.
  *
  * A Binding holds one instance's fmi2SetReal, fmi2GetReal, fmi2GetBoolean and fmi2DoStep (or, with fmi=3,
  * fmi3SetFloat64, fmi3GetFloat64, fmi3GetBoolean and fmi3DoStep: addresses that fmpy resolved), its component,
@@ -334,7 +334,7 @@ static PyMemberDef Binding_members[] = {
     {"time_s", T_DOUBLE, offsetof(Binding, time_s), 0, "t of the latest doStep"}, {NULL, 0, 0, 0, NULL}};
 
 static PyTypeObject BindingType = {
-    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "harness._fmi_calls.Binding",
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "hosmc.master._fmi_calls.Binding",
     .tp_doc = "One FMU instance's per-step calls: send(values), step(t, h), read()",
     .tp_basicsize = sizeof(Binding),
     .tp_flags = Py_TPFLAGS_DEFAULT,

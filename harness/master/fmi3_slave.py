@@ -14,8 +14,8 @@ from typing import Sequence
 
 from fmpy.fmi3 import FMU3Slave
 
-from . import calls
-from .slave import Slave
+from hosmc.master import calls
+from hosmc.master.slave import Slave
 
 FMI2_TYPE = {"Float64": "Real", "Float32": "Real", "Enumeration": "Enumeration", "Boolean": "Boolean",
              "String": "String", **{t: "Integer" for t in ("Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32",

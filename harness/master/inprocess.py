@@ -11,8 +11,8 @@ from hosmc.fmu_src.parameters import default_values
 from hosmc.plant_fmu.parameters import PARAMETERS as PLANT_PARAMETERS, PHYSICAL
 from hosmc.plant_fmu.dynamics import CartPoleParams, rk4_advance
 
-from .execution import frozen_heap
-from .scenario import Scenario
+from hosmc.master.execution import frozen_heap
+from hosmc.config.scenario import Scenario
 
 _LOOP = {("plant.theta", "controller.x[1]"), ("plant.omega", "controller.x[2]"), ("controller.u", "plant.F")}
 

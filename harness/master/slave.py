@@ -18,9 +18,9 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, free)
 
-from . import calls
-from .errors import ScenarioError, SimulationError
-from .unpack import safe_extract
+from hosmc.master import calls
+from hosmc.errors import ScenarioError, SimulationError
+from hosmc.builder.unpack import safe_extract
 
 _STATUS = ["ok", "warning", "discard", "error", "fatal", "pending"]
 
@@ -34,7 +34,7 @@ def open_slave(name: str, fmu: str | Path, unzip_dir: str | Path | None = None, 
     """The instance class its model description asks for: a Slave for FMI 2.0, an Fmi3Slave for FMI 3.0."""
     model = read_model_description(str(fmu))
     if major_version(model) == 3:
-        from .fmi3_slave import Fmi3Slave
+        from hosmc.master.fmi3_slave import Fmi3Slave
 
         return Fmi3Slave(name, fmu, unzip_dir, calls_kind, model)
     return Slave(name, fmu, unzip_dir, calls_kind, model)
@@ -44,7 +44,7 @@ def named_variables(fmu: str | Path) -> dict:
     """An FMU's variables by the names scenarios use (FMI 3.0 arrays as their elements, fmi3_slave.views)."""
     model = read_model_description(str(fmu))
     if major_version(model) == 3:
-        from .fmi3_slave import views
+        from hosmc.master.fmi3_slave import views
 
         return views(model)
     return {v.name: v for v in model.modelVariables}
@@ -58,7 +58,7 @@ class Slave:
     def __init__(self, name: str, fmu: str | Path, unzip_dir: str | Path | None = None, calls_kind=None,
                  model=None):
         self.name = name
-        self.calls_kind = calls_kind  # the per-step binding class (hosmc.calls; None: the compiled one)
+        self.calls_kind = calls_kind  # the per-step binding class (hosmc.master.calls; None: the compiled one)
         self.fmu_path = Path(fmu)
         self.model = model if model is not None else read_model_description(str(fmu))
         if self.model.coSimulation is None:
@@ -170,7 +170,7 @@ class Slave:
         self._call("fmi2EnterInitializationMode", self._fmu.enterInitializationMode)
 
     def _bind_hot_path(self) -> None:
-        """The per-step calls (hosmc.calls): compiled, or ctypes, straight to the FMU's functions.
+        """The per-step calls (hosmc.master.calls): compiled, or ctypes, straight to the FMU's functions.
 
         fmpy's wrapper around each FMI call (logging hooks, argument conversion) costs more than the
         FMU's own work here; these keep its checks where they matter: any status but fmi2OK raises

@@ -14,12 +14,12 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any, Mapping
 
-from .algorithms import ALGORITHMS
-from .builtins import BUILTIN_FMUS, CONTROLLER
-from .execution import whole_steps
-from .errors import ScenarioError
-from .fmu_src.laws.registry import law_number
-from .fmu_common.signals import Constant, Pulse, Ramp, Sine, Step, Table
+from hosmc.master.algorithms import ALGORITHMS
+from hosmc.config.catalog import BUILTIN_FMUS, CONTROLLER
+from hosmc.master.execution import whole_steps
+from hosmc.errors import ScenarioError
+from hosmc.fmu_src.laws.registry import law_number
+from hosmc.fmu_common.signals import Constant, Pulse, Ramp, Sine, Step, Table
 
 BUILTIN_DIR = Path(__file__).resolve().parent / "scenarios"
 

@@ -10,10 +10,10 @@ from pathlib import Path
 
 import pandas as pd
 
-from .errors import ScenarioError
-from .runner import REFERENCE_COLUMN, fmu_paths
-from .scenario import Scenario
-from .ssp import signal_components, write_ssp
+from hosmc.errors import ScenarioError
+from hosmc.runner import REFERENCE_COLUMN, fmu_paths
+from hosmc.config.scenario import Scenario
+from hosmc.interop.ssp import signal_components, write_ssp
 
 NANOSECONDS = 1_000_000_000
 

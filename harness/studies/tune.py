@@ -25,14 +25,14 @@ from typing import Mapping
 
 import pandas as pd
 
-from .builtins import CONTROLLER
-from .errors import ScenarioError
-from .fmu_src.parameters import (LAW_ARBFNN, LAW_DROSMC, LAW_ESO_STA, LAW_PID, LAW_QC, LAW_STA, default_values,
+from hosmc.config.catalog import CONTROLLER
+from hosmc.errors import ScenarioError
+from hosmc.fmu_src.parameters import (LAW_ARBFNN, LAW_DROSMC, LAW_ESO_STA, LAW_PID, LAW_QC, LAW_STA, default_values,
                                  parameter_specs)
-from .progress import bar
-from .results import write_csv_atomically
-from .scenario import Scenario, load_scenario, read_toml, resolve_scenario_path
-from .scoring import METRIC_NAMES
+from hosmc.progress import bar
+from hosmc.results import write_csv_atomically
+from hosmc.config.scenario import Scenario, load_scenario, read_toml, resolve_scenario_path
+from hosmc.studies.metrics import METRIC_NAMES
 
 OBJECTIVES = ("IAE", "ITAE", "ISE")
 INFEASIBLE = 1e12  # the value and constraint violation told for a trial that fell or failed
@@ -151,7 +151,7 @@ def tune(scenario_path: str | Path, out_dir: Path, fmu_dir: Path, trials: int = 
 
     import optuna
 
-    from .sweep import Journal, dask_client, run_settings
+    from hosmc.studies.sweep import Journal, dask_client, run_settings
 
     if objective not in OBJECTIVES:
         raise ScenarioError("(command line)", "--objective", f"must be one of {', '.join(OBJECTIVES)}")
@@ -230,8 +230,8 @@ def write_best(source: Path, dest: Path, plan: TuneSetup, best: dict | None, obj
     """The input scenario with the best trial's gains written in; file paths made relative to dest."""
     import os
 
-    from .builtins import BUILTIN_FMUS
-    from .toml_writer import dumps
+    from hosmc.config.catalog import BUILTIN_FMUS
+    from hosmc.config.toml_writer import dumps
 
     data = read_toml(source)
     base = Path(source).resolve().parent
@@ -294,7 +294,7 @@ def plot_response(start: Path, tuned: Path, fmu_dir: Path, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .runner import REFERENCE_COLUMN, run_scenario
+    from hosmc.runner import REFERENCE_COLUMN, run_scenario
 
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True)
     for label, scenario_path, colour in (("start", start, "tab:grey"), ("tuned", tuned, "tab:blue")):

@@ -42,15 +42,15 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .errors import ScenarioError
-from .execution import whole_steps
-from .scoring import METRIC_NAMES, compute_metrics
-from .scenario import Noise, Scenario, load_scenario, read_toml, resolve_scenario_path, with_parameter
-from .fmu_common.signals import Step
-from .progress import bar
-from .results import strict
+from hosmc.errors import ScenarioError
+from hosmc.master.execution import whole_steps
+from hosmc.studies.metrics import METRIC_NAMES, compute_metrics
+from hosmc.config.scenario import Noise, Scenario, load_scenario, read_toml, resolve_scenario_path, with_parameter
+from hosmc.fmu_common.signals import Step
+from hosmc.progress import bar
+from hosmc.results import strict
 
-BUILTIN_SWEEPS = Path(__file__).resolve().parent / "sweeps"
+BUILTIN_SWEEPS = Path(__file__).resolve().parent.parent / "config" / "sweeps"
 
 
 @dataclass(frozen=True)
@@ -105,7 +105,7 @@ def _check_key(file: str, where: str, key: str) -> None:
                                       "disturbance.time_s") or key.startswith("noise.") or \
         (key.count(".") >= 1 and not key.startswith(("run.", "disturbance.")))
     if not ok:
-        raise ScenarioError(file, where, f"cannot vary {key!r} (see the sweep format in harness/sweep.py)")
+        raise ScenarioError(file, where, f"cannot vary {key!r} (see the sweep format in docs/guide.md)")
 
 
 def expand(sweep: Sweep) -> list[dict]:
@@ -165,7 +165,7 @@ _WORKER_SLAVES: dict = {}  # per worker process: FMU instances kept and reset be
 
 def run_one(settings: dict, base_dir: str, fmu_dir: str) -> dict:
     """One run on a worker: its settings, every metric, status, error and wall time (never raises)."""
-    from .runner import run_scenario
+    from hosmc.runner import run_scenario
 
     start = time.perf_counter()
     row = dict(settings, label=str(settings.get("scenario", "")), fell=False)
@@ -232,8 +232,8 @@ def _differs(recorded, value) -> bool:
 def check_keys(sweep: Sweep, fmu_dir: Path) -> None:
     """Every varied key resolved against the FMUs of every scenario the sweep runs, before the first run: a
     mistyped key is one ScenarioError naming it, not a study in which every run fails."""
-    from .runner import fmu_paths
-    from .slave import named_variables
+    from hosmc.runner import fmu_paths
+    from hosmc.master.slave import named_variables
 
     base_dir = Path(sweep.path).resolve().parent
     first: dict[str, dict] = {}
@@ -312,7 +312,7 @@ def dask_client(workers: int = 2, scheduler: str | None = None):
 
 def prebuild(runs: list[dict], base_dir: Path, fmu_dir: Path) -> None:
     """The built-in FMUs the runs' scenarios need, built before the workers start (not by each of them)."""
-    from .runner import fmu_paths
+    from hosmc.runner import fmu_paths
 
     first: dict[str, dict] = {}
     for settings in runs:

@@ -1,0 +1,1 @@
+"""Building FMUs: packaging the slaves, completing the model descriptions, unpacking safely."""

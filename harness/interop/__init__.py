@@ -1,0 +1,1 @@
+"""Other tools: SSP export and the libcosim engine."""

@@ -1,0 +1,1 @@
+"""The master: the Execution, its slaves, the stepping algorithms, observers and manipulators."""

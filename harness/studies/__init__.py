@@ -1,0 +1,1 @@
+"""Studies over many runs: metrics, sweeps, tuning, the comparisons, the paper's tables, plots."""
