@@ -10,7 +10,8 @@ exported SSP in libcosim (Jacobi), and bare pairs of trivial FMUs in our master:
 (every call through the binary's Python adapter) and a HosmcSlave (through the binary's direct binding: our
 floor). The ablation rows undo one speed-up each, on the every-output run: the compiled per-step calls
 (benchmarks/ctypes_calls.py, passed as calls_kind), the binary's direct binding (both FMUs built with binding=False, the
-HOSMC_NO_BINDING build: every call through the adapter), the frozen heap (the Execution's freeze_gc=False), and all three.
+HOSMC_NO_BINDING build: every call through the adapter), the frozen heap (the Execution's freeze_gc=False),
+and all three.
 """
 from __future__ import annotations
 
@@ -20,14 +21,14 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from hosmc.master.algorithms import GaussSeidel
 from hosmc.builder.package import CONTROLLER, PLANT_NAME, build_package
+from hosmc.config.scenario import load_scenario
+from hosmc.master.algorithms import GaussSeidel
 from hosmc.master.execution import Connection, Execution
 from hosmc.master.inprocess import run_inprocess
 from hosmc.master.observers import Recorder
-from hosmc.runner import extracted, prepare_run, run_prepared, run_scenario
-from hosmc.config.scenario import load_scenario
 from hosmc.master.slave import Slave
+from hosmc.runner import extracted, prepare_run, run_prepared, run_scenario
 
 from .common import build_fmus, table
 from .ctypes_calls import CtypesBinding

@@ -15,12 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
+from hosmc.builder.package import build_controller
+from hosmc.config.scenario import load_scenario
 from hosmc.fmu_src import make_controller
 from hosmc.fmu_src.parameters import default_values
-from hosmc.builder.package import build_controller
-from hosmc.runner import run_scenario
-from hosmc.config.scenario import load_scenario
 from hosmc.master.slave import Slave
+from hosmc.runner import run_scenario
 from hosmc.studies.sweep import Sweep, run_sweep
 
 from .common import build_fmus, table

@@ -2,8 +2,8 @@
 benchmarks' ablation and the tests' comparison (pass it as a Slave's or a run's `calls`)."""
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from ctypes import CFUNCTYPE, PYFUNCTYPE, c_double, c_int, c_size_t, c_uint, c_void_p
-from typing import Callable, Sequence
 
 
 class CtypesBinding:

@@ -8,7 +8,7 @@ knows nothing of: the spring, its hardening and the friction are all "uncertaint
 from __future__ import annotations
 
 import math
-from typing import Mapping
+from collections.abc import Mapping
 
 
 def acceleration(x: float, v: float, force: float, p: Mapping[str, float]) -> float:

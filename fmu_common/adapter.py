@@ -13,7 +13,8 @@ exception escaping into C would be a crash in someone else's host.
 from __future__ import annotations
 
 import traceback
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Variability, Integer, Real, String
 

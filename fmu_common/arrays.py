@@ -1,12 +1,13 @@
 """FMI 3.0 arrays from pythonfmu's scalars: a run of variables named base[1], base[2], ..., base[k], with
 consecutive value references and one type, causality and variability, and no other variable named base[i],
 is the array `base` of FMI 3.0 (value reference: that of base[1]); other element names stay scalars (a
-structured name may name an element, FMI 3.0 section 2.4.7.5.1). The model-description writer and the binary's adapter both read it from here,
+structured name may name an element, FMI 3.0 section 2.4.7.5.1). The model-description writer and the binary's
+adapter both read it from here,
 so the file and the binary never disagree on what an array is."""
 from __future__ import annotations
 
 import re
-from typing import Iterable
+from collections.abc import Iterable
 
 _ELEMENT = re.compile(r"^(?P<base>[^\[\]]+)\[(?P<index>[1-9][0-9]*)\]$")
 

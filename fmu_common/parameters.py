@@ -7,8 +7,8 @@ them (each FMU adds the checks that relate several parameters).
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from typing import Iterable, Mapping, Optional
 
 
 @dataclass(frozen=True)
@@ -19,13 +19,13 @@ class ParamSpec:
     default: float
     description: str
     kind: str = "real"  # "real" or "integer"
-    unit: Optional[str] = None
-    min: Optional[float] = None
-    max: Optional[float] = None
+    unit: str | None = None
+    min: float | None = None
+    max: float | None = None
     min_exclusive: bool = False  # the value must be strictly above min
     tunable: bool = True  # structural parameters are fixed: FMI 2.0 refuses them after initialization
     items: tuple = ()  # an integer with named values: ((name, value, description), ...): an FMI Enumeration
-    type_name: Optional[str] = None  # the Enumeration's type in the model description
+    type_name: str | None = None  # the Enumeration's type in the model description
 
 
 @dataclass(frozen=True)

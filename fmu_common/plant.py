@@ -7,7 +7,7 @@ has left its operating range, which makes a run a failed one in sweeps and tunin
 from __future__ import annotations
 
 import math
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 from pythonfmu import Fmi2Causality
 

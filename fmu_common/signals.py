@@ -7,8 +7,8 @@ whose `time_invariant` is true has the same value and derivatives at every t (ma
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np  # the table signal; the FMUs ship numpy anyway
 

@@ -13,7 +13,7 @@ import json
 import math
 import traceback
 from array import array
-from typing import Callable, Iterable
+from collections.abc import Callable, Iterable
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status

@@ -2,8 +2,8 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Mapping, Sequence
 
 NOMINAL_CONSTANT, NOMINAL_CARTPOLE = 0, 1  # the values of the parameter nominal_model
 

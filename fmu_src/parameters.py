@@ -8,14 +8,14 @@ garbage.
 from __future__ import annotations
 
 import math
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
 from ..fmu_common.parameters import ParameterProblem, ParamSpec, check_values
 from .laws import registry
-from .nominal import NOMINAL_CARTPOLE, NOMINAL_CONSTANT, CartPoleModel, nominal_model_from_values
 from .laws.registry import LAW_ARBFNN, LAW_DROSMC, LAW_ESO_STA, LAW_PID, LAW_QC, LAW_STA  # noqa: F401
+from .nominal import NOMINAL_CARTPOLE, NOMINAL_CONSTANT, CartPoleModel, nominal_model_from_values
 
 R_MAX = 4  # highest sliding order the FMU exposes gains for (alpha_0..alpha_{R_MAX-2}, k_1..k_{R_MAX})
 
@@ -153,7 +153,8 @@ def validate(values: Mapping[str, float], n: int) -> list[ParameterProblem]:
         if not math.isfinite(g_prior):
             names = ("nom_cart_mass_kg", "nom_pole_mass_kg", "nom_half_length_m")
             problems.append(ParameterProblem("nom_half_length_m", get("nom_half_length_m"), "the nominal g_n(0) "
-                                             "cannot be computed from " + ", ".join(f"{k} = {get(k)!r}" for k in names)))
+                                             "cannot be computed from "
+                                             + ", ".join(f"{k} = {get(k)!r}" for k in names)))
         elif not get("g_min") <= g_prior <= get("g_max"):
             problems.append(ParameterProblem("g_min", get("g_min"), f"the nominal g_n(0) = {g_prior:.4g} must lie "
                                              f"within [g_min, g_max] = [{get('g_min')!r}, {get('g_max')!r}]"))

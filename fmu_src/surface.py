@@ -8,7 +8,7 @@ algebraically. For r = 1 there is no filter and s = sigma.
 """
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 
 class SlidingSurface:

@@ -6,15 +6,15 @@ from __future__ import annotations
 import hashlib
 import os
 import sys
+from collections.abc import Iterable, Mapping
 from dataclasses import replace
 from pathlib import Path
-from typing import Iterable, Mapping
 
 import pandas as pd
 
+from hosmc.config.scenario import Scenario, load_scenario, with_parameter
 from hosmc.errors import ScenarioError
 from hosmc.master.execution import whole_steps
-from hosmc.config.scenario import Scenario, load_scenario, with_parameter
 
 
 def default_fmu_dir() -> Path:

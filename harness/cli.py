@@ -26,8 +26,8 @@ def _add_fmu_dir(parser) -> None:
 
 
 def _cmd_build(args) -> int:
-    from hosmc.config.catalog import PLANTS
     from hosmc.builder.package import build_controller, build_plant
+    from hosmc.config.catalog import PLANTS
     from hosmc.progress import bar
 
     out = Path(args.out)
@@ -79,12 +79,11 @@ def _check_run_options(args) -> None:
 
 
 def _cmd_run(args) -> int:
-    from hosmc.studies.metrics import ResultFileError, first_raised_flag, metrics_from_csv
+    from hosmc.api import with_changes
+    from hosmc.config.scenario import load_scenario
     from hosmc.results import PARTIAL, CsvStream, commit, write_frame
     from hosmc.runner import prepare_run, run_prepared
-    from hosmc.config.scenario import load_scenario
-
-    from hosmc.api import with_changes
+    from hosmc.studies.metrics import ResultFileError, first_raised_flag, metrics_from_csv
 
     _check_run_options(args)
     scenario = with_changes(load_scenario(args.scenario), _settings(args.set), args.stop_time, args.step_size,
@@ -212,9 +211,9 @@ def real_time_report(pacer, result) -> dict:
 
 
 def _cmd_export_ssp(args) -> int:
-    from hosmc.runner import fmu_paths
     from hosmc.config.scenario import load_scenario
     from hosmc.interop.ssp import write_ssp
+    from hosmc.runner import fmu_paths
 
     scenario = load_scenario(args.scenario)
     out = Path(args.out)
@@ -307,8 +306,8 @@ def _cmd_reproduce(args) -> int:
 
 
 def _cmd_metrics(args) -> int:
-    from hosmc.studies.metrics import metrics_from_csv
     from hosmc.results import strict
+    from hosmc.studies.metrics import metrics_from_csv
 
     metrics, _ = metrics_from_csv(Path(args.result), args.output, args.control, settle_band=args.settle_band)
     if args.json:
@@ -321,9 +320,9 @@ def _cmd_metrics(args) -> int:
 
 def _cmd_list(args) -> int:
     """What is built in: scenarios, sweeps, FMUs, and the controller's laws by number and name."""
-    from hosmc.fmu_src.laws import LAWS
     from hosmc.config.catalog import BUILTIN_FMUS
     from hosmc.config.scenario import builtin_scenarios, read_toml
+    from hosmc.fmu_src.laws import LAWS
     from hosmc.studies.sweep import BUILTIN_SWEEPS
 
     print("scenarios (hosmc run NAME):")

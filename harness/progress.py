@@ -5,7 +5,7 @@ Every long command takes `--progress/--no-progress`; the default is to show it w
 from __future__ import annotations
 
 import sys
-from typing import Iterable
+from collections.abc import Iterable
 
 
 def bar(total: int, description: str, enabled: bool, unit: str = "run"):

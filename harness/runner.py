@@ -8,17 +8,17 @@ import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from hosmc.master.algorithms import ALGORITHMS
-from hosmc.config.catalog import BUILTIN_FMUS
 from hosmc.builder.package import CONTROLLER, build_controller, build_plant, is_current
+from hosmc.builder.unpack import safe_extract
+from hosmc.config.catalog import BUILTIN_FMUS
+from hosmc.config.scenario import Scenario
 from hosmc.errors import ScenarioError
+from hosmc.master.algorithms import ALGORITHMS
 from hosmc.master.execution import Connection, Execution, RunResult
 from hosmc.master.manipulators import InputSignal, ParameterChange, ReferenceGenerator, SensorNoise
 from hosmc.master.observers import ProgressDisplay, Recorder
-from hosmc.progress import say
-from hosmc.config.scenario import Scenario
 from hosmc.master.slave import major_version, open_slave
-from hosmc.builder.unpack import safe_extract
+from hosmc.progress import say
 
 REFERENCE_COLUMN = "reference.y_d"
 _extracted: dict[tuple[str, float], Path] = {}
@@ -44,7 +44,8 @@ def controller_order(fmu: Path) -> int | None:
     return n or None
 
 
-def builtin_fmu_path(fmu_dir: Path, name: str, n: int | None, enumerations: bool = True, fmi: int | None = None) -> Path:
+def builtin_fmu_path(fmu_dir: Path, name: str, n: int | None, enumerations: bool = True,
+                     fmi: int | None = None) -> Path:
     """Where a built-in FMU lives in fmu_dir (built there on first use, rebuilt when its sources changed).
     The controller for n = 2 is at the top, other orders in nN/; `enumerations=False` (libcosim, which drops
     FMI 2.0 Enumerations) is the build whose `law` is an Integer, in integer_law/; FMI 3.0 builds are in fmi3/

@@ -7,8 +7,8 @@ half-length l on a cart, pivot damping b_p, viscous cart friction b_c (Florian's
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 from .parameters import PARAMETERS
 

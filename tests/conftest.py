@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -11,12 +12,43 @@ from hosmc.builder.package import build_all
 ROOT = Path(__file__).resolve().parent.parent
 
 
+# fixtures that build real FMUs: a test using one (directly or through another fixture) is an integration test
+FMU_FIXTURES = {"fmu_dir", "fmu3_dir", "controller_fmu", "plant_fmu"}
+
+
 def pytest_configure(config):
     """Commands run without --fmu-dir build into a folder of this test session, not the user's cache."""
     import os
     import tempfile
 
     os.environ.setdefault("HOSMC_FMU_DIR", tempfile.mkdtemp(prefix="hosmc_test_fmus_"))
+
+
+def pytest_collection_modifyitems(config, items):
+    """A test that needs a built FMU is marked integration without having to say so."""
+    for item in items:
+        if FMU_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.integration)
+
+
+@pytest.fixture(autouse=True)
+def _unit_tests_build_no_fmu(request, monkeypatch):
+    """The pyramid enforced: a test not marked integration that builds an FMU or runs a subprocess fails,
+    saying so (so that `pytest -m "not integration"` stays the fast inner loop)."""
+    if request.node.get_closest_marker("integration") is None:
+        from pythonfmu import FmuBuilder
+
+        def refuse(*args, **kwargs):
+            raise AssertionError(f"{request.node.nodeid} builds an FMU: mark it integration "
+                                 "(pytestmark = pytest.mark.integration)")
+
+        monkeypatch.setattr(FmuBuilder, "build_FMU", staticmethod(refuse))
+
+        class NoSubprocess(subprocess.Popen):
+            def __init__(self, *args, **kwargs):
+                raise AssertionError(f"{request.node.nodeid} runs a subprocess: mark it integration")
+
+        monkeypatch.setattr(subprocess, "Popen", NoSubprocess)
 
 
 @pytest.fixture(scope="session")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import re
+import site
 import subprocess
 import sys
 import textwrap
@@ -15,7 +16,8 @@ import fmpy
 import pytest
 from fmpy import read_model_description
 
-from hosmc.fmu_common import adapter, slave as slave_base
+from hosmc.fmu_common import adapter
+from hosmc.fmu_common import slave as slave_base
 from tests.conftest import ROOT
 
 pytestmark = pytest.mark.integration
@@ -291,6 +293,11 @@ def test_a_moved_build_venv_is_replaced_in_the_documented_order(host, tmp_path):
     documented line; with HOSMC_PYTHON naming the moved venv's python it runs."""
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", "--without-pip", str(venv)], check=True)
+    # the new venv sees this environment's packages (hosmc among them), whether that is the base interpreter
+    # or a venv of its own: a .pth line that adds each of its site folders, their .pth files processed
+    inner = next((venv / "lib").glob("python3*")) / "site-packages"
+    (inner / "hosmc_test_env.pth").write_text("".join(f"import site; site.addsitedir({folder!r})\n"
+                                                      for folder in site.getsitepackages()))
     out = tmp_path / "fmus"
     build = f"from hosmc.builder.package import build_plant; build_plant({str(out)!r})"
     subprocess.run([str(venv / "bin" / "python"), "-c", build],

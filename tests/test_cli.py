@@ -3,18 +3,19 @@ load our FMUs must exit cleanly)."""
 from __future__ import annotations
 
 import json
-from pathlib import Path
 import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pandas as pd
 import pytest
 
-from hosmc.studies.reproduce import SETTLING_VARIANT, TABLE_COLUMNS, figure_name
-from hosmc.config.scenario import BUILTIN_DIR as ROOT_SCENARIOS
+pytestmark = pytest.mark.integration  # the command line through subprocess
 
+from hosmc.config.scenario import BUILTIN_DIR as ROOT_SCENARIOS
+from hosmc.studies.reproduce import SETTLING_VARIANT, TABLE_COLUMNS, figure_name
 
 HANG_GUARD_S = 1800  # catches a hang, never measures speed: a loaded 2-core CI machine may be many times slower
 

@@ -14,10 +14,10 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-from hosmc.fmu_src import make_controller
-from hosmc.fmu_src.parameters import default_values
 from hosmc.builder.package import build_controller
 from hosmc.errors import SimulationError
+from hosmc.fmu_src import make_controller
+from hosmc.fmu_src.parameters import default_values
 from tests.conftest import ROOT, opened, sine_reference
 
 H = 1e-3
@@ -166,6 +166,7 @@ def test_tunable_gain_change_applies_and_an_invalid_one_is_refused(controller_fm
     assert math.isfinite(kept[0][0])
 
 
+@pytest.mark.integration
 def test_system_order_is_chosen_at_build_time(tmp_path):
     fmu = build_controller(tmp_path, n=3)
     assert validate_fmu(str(fmu)) == []

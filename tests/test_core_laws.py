@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from hosmc.fmu_src import ControllerError, make_controller
-from hosmc.fmu_src.projection import rescale_into
 from hosmc.fmu_src.parameters import LAW_ARBFNN, LAW_DROSMC, LAW_PID, SURFACE_ZETA
+from hosmc.fmu_src.projection import rescale_into
 from tests.conftest import sine_reference
 
 H = 1e-3

@@ -9,11 +9,11 @@ from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 from scipy.integrate import solve_ivp
 
+from hosmc.config.scenario import load_scenario
 from hosmc.duffing_fmu.dynamics import acceleration
 from hosmc.duffing_fmu.parameters import PARAMETERS
 from hosmc.errors import SimulationError
 from hosmc.runner import run_scenario
-from hosmc.config.scenario import load_scenario
 from hosmc.studies.metrics import compute_metrics
 from tests.conftest import opened
 

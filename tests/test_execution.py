@@ -9,16 +9,16 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from hosmc.master.algorithms import GaussSeidel, Jacobi
 from hosmc.builder.package import build_package
+from hosmc.config.scenario import load_scenario, parse_scenario
 from hosmc.errors import ScenarioError
+from hosmc.fmu_common.signals import Constant, Step
+from hosmc.master.algorithms import GaussSeidel, Jacobi
 from hosmc.master.execution import Connection, Execution
 from hosmc.master.inprocess import run_inprocess
 from hosmc.master.manipulators import InputSignal, ParameterChange, ReferenceGenerator, SensorNoise
 from hosmc.master.observers import Recorder
 from hosmc.runner import run_scenario
-from hosmc.config.scenario import load_scenario, parse_scenario
-from hosmc.fmu_common.signals import Constant, Step
 
 H = 0.1
 
@@ -48,7 +48,7 @@ class FakeSlave:
         self.value = 0.0
 
     def set_real(self, vrs, values):
-        for vr, v in zip(vrs, values):
+        for _vr, v in zip(vrs, values):
             self.held = v
 
     def input_sender(self, vrs):

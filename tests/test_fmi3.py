@@ -17,13 +17,13 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
+from hosmc.config.scenario import load_scenario
 from hosmc.errors import ScenarioError, SimulationError
 from hosmc.fmu_common.arrays import array_runs, extents
-from hosmc.master.fmi3_slave import plan, views
 from hosmc.fmu_src.laws.registry import LAWS
-from hosmc.runner import run_scenario
-from hosmc.config.scenario import load_scenario
+from hosmc.master.fmi3_slave import plan, views
 from hosmc.master.slave import named_variables
+from hosmc.runner import run_scenario
 from tests.conftest import ROOT, opened
 
 FMUS = ("ArbfnnHosmc", "CartPole", "Duffing")
@@ -113,6 +113,7 @@ def _with_fmi(scenario, versions: dict[str, int]):
     return replace(scenario, fmus=tuple(replace(f, fmi=versions.get(f.name, f.fmi)) for f in scenario.fmus))
 
 
+@pytest.mark.integration
 def test_table_1_arbfnn_as_fmi3_and_mixed_equals_the_fmi2_run_bit_for_bit(tmp_path):
     """The T1 ARBFNN scenario with both FMUs FMI 3.0, and with an FMI 3.0 controller beside an FMI 2.0 plant:
     every column of every row equal to the FMI 2.0 run (the same Python, through another C API)."""
@@ -146,6 +147,7 @@ def test_the_scenario_key_fmi_selects_the_build_and_is_checked(tmp_path, fmu_dir
         run_scenario(load_scenario(path), tmp_path / "fmus")
 
 
+@pytest.mark.integration
 def test_the_ssp_export_refuses_fmi3_fmus_by_key(tmp_path):
     path = tmp_path / "t1_fmi3.toml"
     path.write_text((ROOT / "harness" / "config" / "scenarios" / "T1_arbfnn.toml").read_text().replace(
@@ -320,6 +322,7 @@ def test_fmi3_instances_in_two_threads_equal_the_same_instances_one_after_the_ot
     assert threaded == serial and threaded[0.1] != threaded[-0.2]
 
 
+@pytest.mark.integration
 def test_hosmc_build_fmi_3_writes_the_fmi3_fmus(tmp_path):
     done = subprocess.run([sys.executable, "-m", "hosmc", "build", "--out", str(tmp_path), "--fmi", "3", "--n", "3"],
                           capture_output=True, text=True, timeout=300)
@@ -342,8 +345,10 @@ def test_the_description_writer_names_arrays_in_the_model_structure():
     fmi2 = b"""<fmiModelDescription fmiVersion="2.0" modelName="M" guid="{g}">
       <CoSimulation modelIdentifier="M"/>
       <ModelVariables>
-        <ScalarVariable name="x[1]" valueReference="0" causality="input" description="a"><Real start="1"/></ScalarVariable>
-        <ScalarVariable name="x[2]" valueReference="1" causality="input" description="b"><Real start="2"/></ScalarVariable>
+        <ScalarVariable name="x[1]" valueReference="0" causality="input"
+          description="a"><Real start="1"/></ScalarVariable>
+        <ScalarVariable name="x[2]" valueReference="1" causality="input"
+          description="b"><Real start="2"/></ScalarVariable>
         <ScalarVariable name="y" valueReference="2" causality="output" description="c"><Real/></ScalarVariable>
       </ModelVariables>
       <ModelStructure><Outputs><Unknown index="3" dependencies="1 2"/></Outputs></ModelStructure>

@@ -10,12 +10,12 @@ from dataclasses import replace
 import pytest
 from fmpy.fmi2 import fmi2LastSuccessfulTime
 
-from hosmc.master import calls
 from benchmarks.ctypes_calls import CtypesBinding
 from hosmc.builder.package import CONTROLLER, PLANT_NAME, build_package
-from hosmc.errors import SimulationError
-from hosmc.runner import run_scenario
 from hosmc.config.scenario import load_scenario
+from hosmc.errors import SimulationError
+from hosmc.master import calls
+from hosmc.runner import run_scenario
 
 from .conftest import opened
 

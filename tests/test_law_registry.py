@@ -11,10 +11,10 @@ import pytest
 from fmpy import read_model_description
 
 from hosmc.api import simulate, with_changes
+from hosmc.config.scenario import BUILTIN_DIR, load_scenario
 from hosmc.errors import ScenarioError
 from hosmc.fmu_src.laws import LAWS, law_number, make_controller
 from hosmc.fmu_src.parameters import parameter_specs
-from hosmc.config.scenario import BUILTIN_DIR, load_scenario
 from hosmc.studies.sweep import apply
 
 
@@ -44,7 +44,8 @@ def test_the_law_parameter_is_generated_from_the_registry(controller_fmu, tmp_pa
     for law in LAWS:
         assert f"{law.number} = {law.name}" in variable.description
     integer = builtin_fmu_path(tmp_path, "ArbfnnHosmc", 2, enumerations=False)
-    assert integer.parent.name == "integer_law" and validate_fmu(str(integer)) == [] == validate_fmu(str(controller_fmu))
+    assert integer.parent.name == "integer_law"
+    assert validate_fmu(str(integer)) == [] == validate_fmu(str(controller_fmu))
     assert next(v for v in read_model_description(str(integer)).modelVariables if v.name == "law").type == "Integer"
 
 

@@ -10,11 +10,11 @@ import pytest
 from fmpy import read_model_description
 
 import hosmc
-from hosmc.errors import ScenarioError, SimulationError
 from hosmc.builder.package import build_controller
+from hosmc.config.scenario import parse_scenario
+from hosmc.errors import ScenarioError, SimulationError
 from hosmc.fmu_src.parameters import default_values, surface_coefficients, validate
 from hosmc.runner import builtin_fmu_path
-from hosmc.config.scenario import parse_scenario
 from tests.conftest import opened
 from tests.test_binary import Unpacked, host  # noqa: F401 (the C host fixture)
 

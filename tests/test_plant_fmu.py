@@ -10,8 +10,8 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-from hosmc.fmu_src.nominal import CartPoleModel
 from hosmc.errors import SimulationError
+from hosmc.fmu_src.nominal import CartPoleModel
 from hosmc.plant_fmu.dynamics import CartPoleParams, disturbance_torque_N_m, dynamics, energy, rk4_advance
 from tests.conftest import ROOT, opened
 from tests.plant_reference import INITIAL, inputs_at, reference

@@ -166,7 +166,8 @@ def test_the_variants_track_a_perturbed_plant(extra):
     outs = closed_loop(c, n, 15.0, f=perturbed, g=lambda x: 1.0 + 0.2 * np.cos(x[0]))
     errors = np.abs([o.e for o in outs])
     assert errors[-1500:].max() < 0.05 * errors[0] and all(np.isfinite([o.u for o in outs]))
-    assert (len(c.composite) == 2) == ("composite_gain" in extra) and (len(c.observer) == n + 1) == ("eso_bandwidth" in extra)
+    assert (len(c.composite) == 2) == ("composite_gain" in extra)
+    assert (len(c.observer) == n + 1) == ("eso_bandwidth" in extra)
 
 
 def test_composite_adaptation_learns_the_plant_better():

@@ -9,9 +9,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from hosmc.fmu_src.parameters import parameter_specs, validate
 from hosmc.errors import SimulationError
-from hosmc.plant_fmu.parameters import check_parameters, PARAMETERS as PLANT_PARAMETERS
+from hosmc.fmu_src.parameters import parameter_specs, validate
+from hosmc.plant_fmu.parameters import PARAMETERS as PLANT_PARAMETERS
+from hosmc.plant_fmu.parameters import check_parameters
 from tests.conftest import opened
 
 SETTINGS = settings(max_examples=25, deadline=None, derandomize=True,

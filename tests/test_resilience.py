@@ -18,8 +18,8 @@ import pytest
 
 from hosmc.builder.package import build_package
 from hosmc.cli import main
-from hosmc.studies.metrics import metrics_from_csv
 from hosmc.config.scenario import BUILTIN_DIR
+from hosmc.studies.metrics import metrics_from_csv
 from tests.conftest import ROOT
 
 pytestmark = pytest.mark.integration

@@ -4,10 +4,10 @@ import tomllib
 
 import pytest
 
-from hosmc.errors import ScenarioError
-from hosmc.runner import run_scenario
 from hosmc.config.scenario import builtin_scenarios, load_scenario, parse_scenario
+from hosmc.errors import ScenarioError
 from hosmc.fmu_common.signals import Sine, Step
+from hosmc.runner import run_scenario
 
 T1 = tomllib.loads(builtin_scenarios()[0].read_text())
 

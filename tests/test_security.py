@@ -6,10 +6,10 @@ import zipfile
 
 import pytest
 
-from hosmc.errors import ScenarioError
-from hosmc.config.scenario import parse_scenario
-from hosmc.master.slave import Slave
 from hosmc.builder.unpack import UnsafeArchiveError, safe_extract
+from hosmc.config.scenario import parse_scenario
+from hosmc.errors import ScenarioError
+from hosmc.master.slave import Slave
 
 
 def crafted(path, name, data=b"x", symlink=False):

@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 from fmpy.ssp.ssd import read_ssd
 
-from hosmc.interop.libcosim import run_libcosim
-from hosmc.errors import ScenarioError
-from tests.conftest import ROOT
-from hosmc.runner import fmu_paths, run_scenario
 from hosmc.config.scenario import load_scenario
+from hosmc.errors import ScenarioError
+from hosmc.interop.libcosim import run_libcosim
 from hosmc.interop.ssp import write_ssp
+from hosmc.runner import fmu_paths, run_scenario
+from tests.conftest import ROOT
 
 
 def jacobi(name: str):

@@ -11,10 +11,10 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from hosmc.errors import ScenarioError
-from hosmc.fmu_src.parameters import LAW_ARBFNN, LAW_ESO_STA, LAW_PID, surface_coefficients
 from hosmc.config.scenario import BUILTIN_DIR, load_scenario
 from hosmc.config.toml_writer import dumps
+from hosmc.errors import ScenarioError
+from hosmc.fmu_src.parameters import LAW_ARBFNN, LAW_ESO_STA, LAW_PID, surface_coefficients
 from hosmc.studies.tune import _best, _status, equivalent_pole, law_space, setup, tune
 
 

@@ -5,7 +5,7 @@ table, so importing this package must not import the laws themselves.
 """
 from __future__ import annotations
 
-from typing import Mapping
+from collections.abc import Mapping
 
 from .registry import LAWS, law_class, law_number
 

@@ -4,7 +4,8 @@ uncertainty estimate. Every variant is off by default."""
 from __future__ import annotations
 
 import math
-from typing import Mapping, NamedTuple
+from collections.abc import Mapping
+from typing import NamedTuple
 
 import numpy as np
 
@@ -44,7 +45,8 @@ class ArbfnnController(Controller):
     k_r |drive|^(1/2) sign(drive) + v, v' = sta_beta sign(drive) (continuous u; v held while saturated).
     composite_gain kappa > 0 adds the prediction error eps = (y^(n), filtered) - (f_hat + g_hat u + varsigma_hat,
     filtered) to the adaptation, normalized by m^2 = 1 + |Psi|^2 (1 + u^2): dW_f/dt += kappa eps Psi / m^2,
-    dW_g/dt += kappa eps Psi u / m^2, d varsigma_hat/dt += kappa eps / m^2. uncertainty_estimator = 1 replaces varsigma_hat by an ESO's estimate of what the network leaves.
+    dW_g/dt += kappa eps Psi u / m^2, d varsigma_hat/dt += kappa eps / m^2. uncertainty_estimator = 1 replaces
+    varsigma_hat by an ESO's estimate of what the network leaves.
     """
 
     law = LAW_ARBFNN

@@ -18,7 +18,8 @@ What a law implements (the hooks `step` calls, in this order):
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping, NamedTuple, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any, NamedTuple
 
 from ..nominal import nominal_model_from_values
 from ..parameters import R_MAX, SURFACE_ZETA, default_values, surface_coefficients, validate

@@ -1,7 +1,8 @@
 """Super-twisting (Levant 1993) on the sliding variable, with the nominal model cancelled."""
 from __future__ import annotations
 
-from typing import Mapping, NamedTuple
+from collections.abc import Mapping
+from typing import NamedTuple
 
 from .base import Command, Controller, root, sign
 from .registry import LAW_STA

@@ -33,9 +33,9 @@ from xml.dom.minidom import parseString
 import fmpy
 from pythonfmu import FmuBuilder
 
+from hosmc.builder.fmi3_description import fmi3_description, time_value_reference
 from hosmc.config.catalog import BUILTIN_FMUS, CONTROLLER, PLANTS
 from hosmc.errors import BuildError  # noqa: F401 (raised here; importers take it from either place)
-from hosmc.builder.fmi3_description import fmi3_description, time_value_reference
 
 PLANT_NAME = "CartPole"  # the benchmark's plant
 

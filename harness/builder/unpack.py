@@ -6,7 +6,6 @@ import stat
 import zipfile
 from pathlib import Path
 
-
 MAX_TOTAL_BYTES = 1 << 30  # 1 GiB unpacked: far above any FMU of this field, far below a disk
 MAX_RATIO = 200  # members over 1 MiB compressed more than this are a zip bomb, not an FMU
 _RATIO_FROM_BYTES = 1 << 20

@@ -9,17 +9,18 @@ from __future__ import annotations
 import csv
 import math
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any, Mapping
+from typing import Any
 
-from hosmc.master.algorithms import ALGORITHMS
 from hosmc.config.catalog import BUILTIN_FMUS, CONTROLLER
-from hosmc.master.execution import whole_steps
 from hosmc.errors import ScenarioError
-from hosmc.fmu_src.laws.registry import law_number
 from hosmc.fmu_common.signals import Constant, Pulse, Ramp, Sine, Step, Table
+from hosmc.fmu_src.laws.registry import law_number
+from hosmc.master.algorithms import ALGORITHMS
+from hosmc.master.execution import whole_steps
 
 BUILTIN_DIR = Path(__file__).resolve().parent / "scenarios"
 
@@ -136,7 +137,7 @@ class _Section:
                 raise ScenarioError(self.file, self.key(name), problem)
         return value
 
-    def section(self, name: str, default: Any = ...) -> "_Section | None":
+    def section(self, name: str, default: Any = ...) -> _Section | None:
         if name not in self.data:
             if default is ...:
                 raise ScenarioError(self.file, self.key(name), "is required")

@@ -10,10 +10,10 @@ from pathlib import Path
 
 import pandas as pd
 
-from hosmc.errors import ScenarioError
-from hosmc.runner import REFERENCE_COLUMN, fmu_paths
 from hosmc.config.scenario import Scenario
+from hosmc.errors import ScenarioError
 from hosmc.interop.ssp import signal_components, write_ssp
+from hosmc.runner import REFERENCE_COLUMN, fmu_paths
 
 NANOSECONDS = 1_000_000_000
 

@@ -16,9 +16,9 @@ from pathlib import Path
 
 from fmpy import read_model_description
 
+from hosmc.config.scenario import Scenario
 from hosmc.errors import ScenarioError
 from hosmc.master.slave import major_version
-from hosmc.config.scenario import Scenario
 
 NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
       "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",

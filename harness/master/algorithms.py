@@ -11,7 +11,7 @@ order), then `step(k, t)` at every base step; each member due is handed its inpu
 """
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 
 class GaussSeidel:

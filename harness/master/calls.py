@@ -8,8 +8,8 @@ another class with the same constructor (the benchmarks' ctypes ablation, benchm
 """
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from ctypes import c_void_p, cast
-from typing import Callable, Sequence
 
 FUNCTIONS = ("fmi2SetReal", "fmi2GetReal", "fmi2GetBoolean", "fmi2DoStep")
 FUNCTIONS3 = ("fmi3SetFloat64", "fmi3GetFloat64", "fmi3GetBoolean", "fmi3DoStep")

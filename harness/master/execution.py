@@ -14,14 +14,15 @@ import gc
 import signal
 import threading
 import time
+from collections.abc import Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import pandas as pd
 
 from hosmc.errors import SimulationError
 from hosmc.master.member import Member
+
 
 def whole_steps(horizon_s: float, step_size_s: float) -> int | None:
     """The number of steps of step_size_s in horizon_s, or None when it is not a positive whole number (to

@@ -9,8 +9,8 @@ elements the master does not drive keeping the values the instance had after ini
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 from fmpy.fmi3 import FMU3Slave
 

@@ -6,13 +6,13 @@ from __future__ import annotations
 
 import pandas as pd
 
+from hosmc.config.scenario import Scenario
 from hosmc.fmu_src.laws import make_controller
 from hosmc.fmu_src.parameters import default_values
-from hosmc.plant_fmu.parameters import PARAMETERS as PLANT_PARAMETERS, PHYSICAL
-from hosmc.plant_fmu.dynamics import CartPoleParams, rk4_advance
-
 from hosmc.master.execution import frozen_heap
-from hosmc.config.scenario import Scenario
+from hosmc.plant_fmu.dynamics import CartPoleParams, rk4_advance
+from hosmc.plant_fmu.parameters import PARAMETERS as PLANT_PARAMETERS
+from hosmc.plant_fmu.parameters import PHYSICAL
 
 _LOOP = {("plant.theta", "controller.x[1]"), ("plant.omega", "controller.x[2]"), ("controller.u", "plant.F")}
 

@@ -5,7 +5,8 @@ or ask it to change a parameter, and the Algorithm hands the values to the FMUs 
 """
 from __future__ import annotations
 
-from typing import Protocol, Sequence
+from collections.abc import Sequence
+from typing import Protocol
 
 import numpy as np
 

@@ -3,8 +3,12 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Callable, Mapping
 from itertools import chain
-from typing import Callable, Mapping, Protocol
+from typing import Protocol
+
+import numpy as np
+import pandas as pd
 
 
 class Observer(Protocol):
@@ -14,9 +18,6 @@ class Observer(Protocol):
     def simulation_initialized(self, execution, t: float) -> None: ...
 
     def step_complete(self, execution, t: float) -> None: ...
-
-import numpy as np
-import pandas as pd
 
 
 class Recorder:

@@ -10,17 +10,24 @@ from __future__ import annotations
 
 import shutil
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, free)
+from fmpy.fmi2 import (
+    FMU2Slave,
+    calloc,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+    free,
+)
 
-from hosmc.master import calls
-from hosmc.errors import ScenarioError, SimulationError
 from hosmc.builder.unpack import safe_extract
+from hosmc.errors import ScenarioError, SimulationError
+from hosmc.master import calls
 
 _STATUS = ["ok", "warning", "discard", "error", "fatal", "pending"]
 
@@ -30,7 +37,7 @@ def major_version(model) -> int:
     return int(str(model.fmiVersion).split(".")[0])
 
 
-def open_slave(name: str, fmu: str | Path, unzip_dir: str | Path | None = None, calls_kind=None) -> "Slave":
+def open_slave(name: str, fmu: str | Path, unzip_dir: str | Path | None = None, calls_kind=None) -> Slave:
     """The instance class its model description asks for: a Slave for FMI 2.0, an Fmi3Slave for FMI 3.0."""
     model = read_model_description(str(fmu))
     if major_version(model) == 3:

@@ -18,7 +18,6 @@ from pathlib import Path
 
 import pandas as pd
 
-
 from hosmc.config.scenario import BUILTIN_DIR
 from hosmc.results import write_csv_atomically
 from hosmc.studies.sweep import run_settings

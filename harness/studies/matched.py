@@ -18,10 +18,10 @@ from pathlib import Path
 
 import pandas as pd
 
-from hosmc.studies.compare import NEW_LAWS, VARIANTS
-from hosmc.results import write_csv_atomically
 from hosmc.config.scenario import BUILTIN_DIR, load_scenario, read_toml
 from hosmc.config.toml_writer import dumps
+from hosmc.results import write_csv_atomically
+from hosmc.studies.compare import NEW_LAWS, VARIANTS
 
 NOISE_LEVELS_RAD = (0.0, 1e-3)  # std of the noise on theta; omega's is ten times it, in rad/s
 RERUNS = {"stable_30s_1ms": (30.0, 0.001), "stable_30s_2ms": (30.0, 0.002)}

@@ -8,12 +8,12 @@ from pathlib import Path
 import pandas as pd
 
 from hosmc.api import with_changes
+from hosmc.config.scenario import load_scenario
+from hosmc.progress import bar
+from hosmc.runner import run_scenario
 from hosmc.studies.compare import VARIANTS
 from hosmc.studies.metrics import compute_metrics
 from hosmc.studies.paper import PAPER_METRICS, PAPER_TABLES
-from hosmc.runner import run_scenario
-from hosmc.progress import bar
-from hosmc.config.scenario import load_scenario
 
 CONTROLLERS = ("pid", "drsmc", "arbfnn")  # built-in scenario suffixes, in the paper's row order
 CHATTERING_RATIO_REQUIRED = 100.0

@@ -42,13 +42,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from hosmc.errors import ScenarioError
-from hosmc.master.execution import whole_steps
-from hosmc.studies.metrics import METRIC_NAMES, compute_metrics
 from hosmc.config.scenario import Noise, Scenario, load_scenario, read_toml, resolve_scenario_path, with_parameter
+from hosmc.errors import ScenarioError
 from hosmc.fmu_common.signals import Step
+from hosmc.master.execution import whole_steps
 from hosmc.progress import bar
 from hosmc.results import strict
+from hosmc.studies.metrics import METRIC_NAMES, compute_metrics
 
 BUILTIN_SWEEPS = Path(__file__).resolve().parent.parent / "config" / "sweeps"
 
@@ -197,7 +197,7 @@ class Journal:
         self.path = Path(path)
         self.done: dict[int, dict] = {}
         if resume and self.path.exists():
-            for number, line in enumerate(self.path.read_text(encoding="utf-8").splitlines(), start=1):
+            for _number, line in enumerate(self.path.read_text(encoding="utf-8").splitlines(), start=1):
                 try:
                     row = json.loads(line)
                 except ValueError:  # the line a kill cut short: that run is simply run again
@@ -232,8 +232,8 @@ def _differs(recorded, value) -> bool:
 def check_keys(sweep: Sweep, fmu_dir: Path) -> None:
     """Every varied key resolved against the FMUs of every scenario the sweep runs, before the first run: a
     mistyped key is one ScenarioError naming it, not a study in which every run fails."""
-    from hosmc.runner import fmu_paths
     from hosmc.master.slave import named_variables
+    from hosmc.runner import fmu_paths
 
     base_dir = Path(sweep.path).resolve().parent
     first: dict[str, dict] = {}

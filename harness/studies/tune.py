@@ -19,19 +19,27 @@ from __future__ import annotations
 import math
 import time
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Mapping
 
 import pandas as pd
 
 from hosmc.config.catalog import CONTROLLER
+from hosmc.config.scenario import Scenario, load_scenario, read_toml, resolve_scenario_path
 from hosmc.errors import ScenarioError
-from hosmc.fmu_src.parameters import (LAW_ARBFNN, LAW_DROSMC, LAW_ESO_STA, LAW_PID, LAW_QC, LAW_STA, default_values,
-                                 parameter_specs)
+from hosmc.fmu_src.parameters import (
+    LAW_ARBFNN,
+    LAW_DROSMC,
+    LAW_ESO_STA,
+    LAW_PID,
+    LAW_QC,
+    LAW_STA,
+    default_values,
+    parameter_specs,
+)
 from hosmc.progress import bar
 from hosmc.results import write_csv_atomically
-from hosmc.config.scenario import Scenario, load_scenario, read_toml, resolve_scenario_path
 from hosmc.studies.metrics import METRIC_NAMES
 
 OBJECTIVES = ("IAE", "ITAE", "ISE")
