@@ -12,12 +12,12 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-pytestmark = pytest.mark.integration  # the command line through subprocess
-
 from hosmc.config.scenario import BUILTIN_DIR as ROOT_SCENARIOS
 from hosmc.studies.reproduce import SETTLING_VARIANT, TABLE_COLUMNS, figure_name
 
 HANG_GUARD_S = 1800  # catches a hang, never measures speed: a loaded 2-core CI machine may be many times slower
+
+pytestmark = pytest.mark.integration  # the command line through subprocess
 
 
 def hosmc(*args, timeout=HANG_GUARD_S):
