@@ -11,7 +11,7 @@ from pythonfmu.enums import Fmi2Status
 
 from ..fmu_common.slave import HosmcSlave, fill, flag_slots, packer, real_slots
 from .laws import ControllerError, ControlOutput, load_all, make_controller
-from .parameters import R_MAX, default_values, parameter_specs, validate
+from .parameters import R_MAX, default_values, parameter_specs
 
 load_all()  # every law imported while the FMU's folder exists (laws/__init__.py says why)
 
@@ -82,11 +82,7 @@ class ArbfnnHosmc(HosmcSlave):
     # --- FMI callbacks ------------------------------------------------------------------------------
 
     def exit_initialization_mode(self):
-        problems = validate(self.params, self.n)
-        if problems:
-            self._failure = "; ".join(str(p) for p in problems)
-            return self._fail(self._failure)
-        try:
+        try:  # the parameters are validated once, by the controller (laws/base.py `checked`)
             self.controller = make_controller(self.n, self.params)
         except (ControllerError, ArithmeticError, ValueError) as err:
             self._failure = str(err)

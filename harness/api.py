@@ -68,6 +68,22 @@ def simulate(scenario: str | Path | Scenario, parameters: Mapping[str, float] | 
     return result.frame
 
 
+def run(scenario: str | Path | Scenario, out: str | Path, parameters: Mapping[str, float] | None = None,
+        stop_time: float | None = None, step_size: float | None = None, record: Iterable[str] | None = None,
+        fmu_dir: str | Path | None = None) -> dict:
+    """Run a scenario into the folder `out` exactly as `hosmc run` does (result.csv and metrics.json, streamed
+    to disk and committed together) and return the summary metrics.json holds. A run that stops midway is
+    written too: the summary says `completed: false` and why."""
+    from hosmc.runner import prepare_run, write_run
+
+    base = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    folder = Path(out)
+    folder.mkdir(parents=True, exist_ok=True)
+    prepared = prepare_run(with_changes(base, parameters, stop_time, step_size, record),
+                           Path(fmu_dir) if fmu_dir is not None else default_fmu_dir())
+    return write_run(prepared, folder).summary
+
+
 def metrics(frame: pd.DataFrame, output: str = "plant.theta", control: str = "controller.u",
             settle_band: float = 0.02) -> dict[str, float]:
     """IAE, ITAE, ISE, chattering measures, overshoot and settling time of a frame (README "Results")."""

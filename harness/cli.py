@@ -55,20 +55,6 @@ def _add_progress(parser) -> None:
 EXIT_FELL = 3  # the run completed, but the plant reported that it fell
 
 
-def _column_units(prepared) -> dict[str, str]:
-    """The unit of every result column, from the FMUs' model descriptions ("" where they declare none)."""
-    execution = prepared.execution
-    units = {"time": "s"}
-    for column in execution.output_columns() + execution.input_columns():
-        inst, _, name = column.partition(".")
-        slave = next(s for s in execution.slaves if s.name == inst)
-        units[column] = getattr(slave.variables.get(name), "unit", None) or ""
-    units.update({column: "" for column in prepared.recorder.signals})
-    if prepared.scenario.reference is not None:  # the reference is in the unit of the output it is for
-        units["reference.y_d"] = units.get(prepared.scenario.metrics.output, "")
-    return units
-
-
 def _check_run_options(args) -> None:
     """Options that make no sense together are refused before anything runs."""
     if args.real_time and args.engine == "libcosim":
@@ -79,19 +65,17 @@ def _check_run_options(args) -> None:
 
 
 def _cmd_run(args) -> int:
+    """Parse, run (runner.write_run: the one code path of `hosmc.run` too), print, choose the exit status."""
     from hosmc.api import with_changes
     from hosmc.config.scenario import load_scenario
-    from hosmc.results import PARTIAL, CsvStream, commit, write_frame
-    from hosmc.runner import prepare_run, run_prepared
-    from hosmc.studies.metrics import ResultFileError, first_raised_flag, metrics_from_csv
+    from hosmc.runner import prepare_run, write_run
 
     _check_run_options(args)
     scenario = with_changes(load_scenario(args.scenario), _settings(args.set), args.stop_time, args.step_size,
                             args.record.split(",") if args.record else None)
     out = Path(args.out) if args.out else Path("hosmc_runs") / Path(scenario.path).stem
     out.mkdir(parents=True, exist_ok=True)
-    fmu_dir = _fmu_dir(args)
-    partial, sink, pacer = out / PARTIAL, None, None
+    fmu_dir, pacer = _fmu_dir(args), None
     if args.real_time:
         from hosmc.master.observers import RealTimePacer
 
@@ -100,61 +84,17 @@ def _cmd_run(args) -> int:
     print("running FMUs (an FMU is code: run only FMUs you trust): "
           + ", ".join(f"{slave.name} = {slave.fmu_path}" for slave in prepared.execution.slaves), file=sys.stderr)
     try:
-        if args.engine == "libcosim":
-            from hosmc.interop.libcosim import run_libcosim
-            from hosmc.master.execution import RunResult
-
-            frame = run_libcosim(scenario, fmu_dir)
-            result = RunResult(frame, steps=len(frame) - 1)
-        else:
-            sink = CsvStream(partial)
-            prepared.stream_to(sink)
-            result = run_prepared(prepared)
-            sink.close()
-        summary = {"scenario": scenario.name, "completed": result.completed, "steps": result.steps,
-                   "step_size_s": scenario.run.step_size_s, "horizon_s": scenario.run.horizon_s,
-                   "wall_time_s": result.wall_time_s, "metrics": {}}
-        if not result.completed:
-            summary["error"] = str(result.failure) or type(result.failure).__name__
-            summary["stopped_at_s"] = result.stopped_at_s
-        if sink is None:
-            rows = len(result.frame)
-        else:
-            rows = sink.rows
-        m = scenario.metrics
-        try:
-            if sink is None:
-                from hosmc.studies.metrics import compute_metrics
-
-                summary["metrics"] = compute_metrics(result.frame, m.output, m.control, settle_band=m.settle_band) \
-                    if rows > 1 else {}
-            elif rows > 1:
-                summary["metrics"] = metrics_from_csv(partial, m.output, m.control, settle_band=m.settle_band)[0]
-        except (ResultFileError, KeyError) as err:
-            summary.update(completed=False, error=f"the metrics could not be computed: {err}")
-        except KeyboardInterrupt:
-            summary.update(completed=False, error="interrupted (Ctrl-C) while computing the metrics")
-        if sink is not None:
-            summary["units"] = _column_units(prepared)
-        fell = first_raised_flag(partial) if sink is not None and rows > 0 else None
-        if fell is not None:
-            summary["verdict"] = {"fell": True, "signal": fell[0], "at_s": fell[1]}
-        if args.engine == "fmpy" and args.real_time:
-            summary["real_time"] = real_time_report(pacer, result)
-            rt = summary["real_time"]
-            print(f"real time x{args.rt_factor:g}: {rt['overruns']} deadline overruns in {result.steps} steps; "
-                  f"controller doStep p50 {rt['do_step_us'].get('p50', 0):.1f} us, p99 "
-                  f"{rt['do_step_us'].get('p99', 0):.1f} us, max {rt['do_step_us'].get('max', 0):.1f} us")
-        if sink is None:
-            write_frame(out, result.frame, summary)
-        else:
-            commit(out, partial, summary)
+        written = write_run(prepared, out, fmu_dir, engine=args.engine, pacer=pacer)
     except OSError as err:
-        if sink is not None:
-            sink.abandon()
         print(f"error: {out}: the results could not be written ({err.strerror or err}); the results of earlier "
               "runs in this folder are kept", file=sys.stderr)
         return 1
+    summary, rows, result = written.summary, written.rows, written.result
+    if "real_time" in summary:
+        rt = summary["real_time"]
+        print(f"real time x{args.rt_factor:g}: {rt['overruns']} deadline overruns in {result.steps} steps; "
+              f"controller doStep p50 {rt['do_step_us'].get('p50', 0):.1f} us, p99 "
+              f"{rt['do_step_us'].get('p99', 0):.1f} us, max {rt['do_step_us'].get('max', 0):.1f} us")
     for key, value in summary["metrics"].items():
         print(f"{key:>16} = {value:.6g}")
     print(f"wrote {out / 'result.csv'} ({rows} rows) and {out / 'metrics.json'}")
@@ -190,24 +130,6 @@ def _settings(items: list[str] | None) -> dict:
                                                                    "true/false or a law's name as VALUE")
         settings[name.strip()] = value
     return settings
-
-
-def real_time_report(pacer, result) -> dict:
-    """Overruns and the doStep latency percentiles (microseconds) of every instance."""
-    import numpy as np
-
-    def percentiles(samples):
-        if not samples:
-            return {}
-        us = np.asarray(samples) * 1e6
-        return {"p50": float(np.percentile(us, 50)), "p99": float(np.percentile(us, 99)),
-                "p99.9": float(np.percentile(us, 99.9)), "max": float(us.max())}
-
-    per_instance = {name: percentiles(times) for name, times in result.step_times_s.items()}
-    return {"factor": pacer.factor, "overruns": pacer.overruns,
-            "max_lateness_us": max(pacer.lateness_s, default=0.0) * 1e6,
-            "do_step_us": per_instance.get("controller", next(iter(per_instance.values()), {})),
-            "do_step_us_per_instance": per_instance}
 
 
 def _cmd_export_ssp(args) -> int:

@@ -19,8 +19,8 @@ from hosmc.master.manipulators import InputSignal, ParameterChange, ReferenceGen
 from hosmc.master.observers import ProgressDisplay, Recorder
 from hosmc.master.slave import major_version, open_slave
 from hosmc.progress import say
+from hosmc.studies.metrics import REFERENCE_COLUMN
 
-REFERENCE_COLUMN = "reference.y_d"
 _extracted: dict[tuple[str, float], Path] = {}
 _cache_root: Path | None = None
 
@@ -137,11 +137,88 @@ def extracted(path: Path) -> Path:
     return _extracted[key]
 
 
-def build_execution(scenario: Scenario, paths: dict[str, Path], progress: bool = False,
-                    slave_cache: dict | None = None, sink=None, calls_kind=None):
-    """The Execution, the per-instance parameters and the Recorder that a scenario describes.
-    With `slave_cache`, instances are taken from it (and put in it) to be reused across runs; with `sink`
-    (results.CsvStream) the rows are streamed to it."""
+def _connection_problems(scenario: Scenario, by_name: dict, paths: dict[str, Path]) -> list[ScenarioError]:
+    """The connections whose ends the FMUs do not have."""
+    problems = []
+    for i, (source, target) in enumerate(scenario.connections):
+        for key, qualified in (("from", source), ("to", target)):
+            inst, _, var = qualified.partition(".")
+            if var not in by_name[inst].variables:
+                problems.append(ScenarioError(scenario.path, f"system.connections[{i}].{key}",
+                                              f"{inst} ({paths[inst].name}) has no variable {var!r}"))
+    return problems
+
+
+def _qualified_problems(scenario: Scenario, by_name: dict, paths: dict[str, Path]) -> list[ScenarioError]:
+    """The recorded columns, event targets and parameter changes that the FMUs do not have (or have with the
+    wrong causality or type)."""
+    problems = []
+    run = scenario.run
+    columns = [(f"run.record[{i}]", name) for i, name in enumerate(run.record or ())] + \
+        [("metrics.output", scenario.metrics.output), ("metrics.control", scenario.metrics.control)]
+    for key, qualified in columns:  # recorded columns are outputs, and inputs the master sets
+        inst, _, var = qualified.partition(".")
+        if qualified == REFERENCE_COLUMN and key.startswith("metrics"):
+            continue
+        found = by_name[inst].variables.get(var) if inst in by_name else None
+        if found is None or found.causality not in ("output", "input"):
+            problems.append(ScenarioError(scenario.path, key, f"{qualified!r} is not a column a run records: "
+                            f"{paths[inst].name if inst in by_name else inst} has no output or input {var!r}"))
+    targets = [(f"events.disturbances[{i}].target", d.target) for i, d in enumerate(scenario.disturbances)] + \
+        [(f"events.noise[{i}].target", n.target) for i, n in enumerate(scenario.noise)]
+    for key, qualified in targets:
+        inst, _, var = qualified.partition(".")
+        found = by_name[inst].variables.get(var)
+        if found is None or found.causality != "input" or found.type != "Real":
+            problems.append(ScenarioError(scenario.path, key, f"{paths[inst].name} has no Real input {var!r}"))
+    if scenario.reference is not None and reference_width(by_name[scenario.reference.target]) == 0:
+        problems.append(ScenarioError(scenario.path, "events.reference.target",
+                                      f"{scenario.reference.target} has no yd[1] input"))
+    for i, c in enumerate(scenario.parameter_changes):
+        inst, _, pname = c.target.partition(".")
+        var, key = by_name[inst].variables.get(pname), f"events.parameter_changes[{i}].target"
+        if var is None or var.causality not in ("parameter", "input"):
+            problems.append(ScenarioError(scenario.path, key, f"{paths[inst].name} has no parameter {pname!r}"))
+        elif var.causality == "parameter" and var.variability != "tunable":
+            problems.append(ScenarioError(scenario.path, key, f"{pname} of {inst} ({paths[inst].name}) is a "
+                            f"{var.variability} parameter: FMI 2.0 lets only tunable parameters change during a run"))
+    return problems
+
+
+def _parameter_problems(scenario: Scenario, by_name: dict, paths: dict[str, Path]) -> list[ScenarioError]:
+    """The start values that name no parameter of their FMU, or do not fit its type."""
+    problems = []
+    for spec in scenario.fmus:
+        for pname, value in spec.parameters.items():
+            var, key = by_name[spec.name].variables.get(pname), f"system.fmus.{spec.name}.parameters.{pname}"
+            if var is None or var.causality != "parameter":
+                problems.append(ScenarioError(scenario.path, key, f"{paths[spec.name].name} has no parameter "
+                                                                  f"{pname!r}"))
+                continue
+            problem = _type_problem(var.type, value)
+            if problem:
+                problems.append(ScenarioError(scenario.path, key, f"{problem} ({paths[spec.name].name} declares "
+                                                                  f"{pname} {var.type})"))
+    return problems
+
+
+def scenario_problems(scenario: Scenario, slaves: dict, paths: dict[str, Path]) -> list[ScenarioError]:
+    """Every problem of a scenario against its loaded FMUs (slaves by instance name), in the order of the
+    file's sections; empty when the scenario can run. No FMU code runs."""
+    return _connection_problems(scenario, slaves, paths) + _parameter_problems(scenario, slaves, paths) + \
+        _qualified_problems(scenario, slaves, paths)
+
+
+def reference_width(slave) -> int:
+    """How many reference inputs yd[1..] an instance has (y_d and its derivatives)."""
+    count = 0
+    while f"yd[{count + 1}]" in slave.variables:
+        count += 1
+    return count
+
+
+def _load_slaves(scenario: Scenario, paths: dict[str, Path], slave_cache: dict | None, calls_kind) -> list:
+    """One Slave per instance (its model description read, no FMU code run); with `slave_cache`, reused."""
     def load(spec):
         try:
             return open_slave(spec.name, paths[spec.name], extracted(paths[spec.name]), calls_kind)
@@ -151,64 +228,22 @@ def build_execution(scenario: Scenario, paths: dict[str, Path], progress: bool =
             raise ScenarioError(scenario.path, f"system.fmus.{spec.name}.fmu",
                                 f"{paths[spec.name]} cannot be loaded: {type(err).__name__}: {err}") from None
 
-    def slave(spec):
-        if slave_cache is None:
-            return load(spec)
+    if slave_cache is None:
+        return [load(spec) for spec in scenario.fmus]
+    for spec in scenario.fmus:
         key = (spec.name, str(paths[spec.name]))
         if key not in slave_cache:
             slave_cache[key] = load(spec)
-        return slave_cache[key]
+    return [slave_cache[(spec.name, str(paths[spec.name]))] for spec in scenario.fmus]
 
-    slaves = [slave(spec) for spec in scenario.fmus]
-    run = scenario.run
-    algorithm = ALGORITHMS[run.algorithm](run.order)
-    execution = Execution(slaves, [Connection(s, t) for s, t in scenario.connections], algorithm,
-                          run.step_size_s, run.start_time_s, run.decimation, name=scenario.name,
-                          record=None if run.record is None else set(run.record) | {scenario.metrics.output,
-                                                                                    scenario.metrics.control})
-    by_name = {s.name: s for s in slaves}
-    for i, (source, target) in enumerate(scenario.connections):
-        for key, qualified in (("from", source), ("to", target)):
-            inst, _, var = qualified.partition(".")
-            if var not in by_name[inst].variables:
-                raise ScenarioError(scenario.path, f"system.connections[{i}].{key}",
-                                    f"{inst} ({paths[inst].name}) has no variable {var!r}")
-    for spec in scenario.fmus:
-        for pname, value in spec.parameters.items():
-            var, key = by_name[spec.name].variables.get(pname), f"system.fmus.{spec.name}.parameters.{pname}"
-            if var is None or var.causality != "parameter":
-                raise ScenarioError(scenario.path, key, f"{paths[spec.name].name} has no parameter {pname!r}")
-            problem = _type_problem(var.type, value)
-            if problem:
-                raise ScenarioError(scenario.path, key, f"{problem} ({paths[spec.name].name} declares {pname} "
-                                                        f"{var.type})")
-    run = scenario.run
-    columns = [(f"run.record[{i}]", name) for i, name in enumerate(run.record or ())] + \
-        [("metrics.output", scenario.metrics.output), ("metrics.control", scenario.metrics.control)]
-    for key, qualified in columns:  # recorded columns are outputs, and inputs the master sets
-        inst, _, var = qualified.partition(".")
-        if inst == "reference" and var == "y_d" and key.startswith("metrics"):
-            continue
-        found = by_name[inst].variables.get(var) if inst in by_name else None
-        if found is None or found.causality not in ("output", "input"):
-            raise ScenarioError(scenario.path, key, f"{qualified!r} is not a column a run records: "
-                                f"{paths[inst].name if inst in by_name else inst} has no output or input {var!r}")
-    targets = [(f"events.disturbances[{i}].target", d.target) for i, d in enumerate(scenario.disturbances)] + \
-        [(f"events.noise[{i}].target", n.target) for i, n in enumerate(scenario.noise)]
-    for key, qualified in targets:
-        inst, _, var = qualified.partition(".")
-        found = by_name[inst].variables.get(var)
-        if found is None or found.causality != "input" or found.type != "Real":
-            raise ScenarioError(scenario.path, key, f"{paths[inst].name} has no Real input {var!r}")
+
+def _add_events(execution: Execution, scenario: Scenario, by_name: dict) -> dict:
+    """The scenario's reference, disturbances, noise and parameter changes as manipulators; the signal
+    columns they add to the rows."""
     signals = {}
     if scenario.reference is not None:
         target = by_name[scenario.reference.target]
-        count = 0
-        while f"yd[{count + 1}]" in target.variables:
-            count += 1
-        if count == 0:
-            raise ScenarioError(scenario.path, "events.reference.target", f"{target.name} has no yd[1] input")
-        reference = ReferenceGenerator(target.name, scenario.reference.signal, count)
+        reference = ReferenceGenerator(target.name, scenario.reference.signal, reference_width(target))
         execution.add_manipulator(reference)
         signals[REFERENCE_COLUMN] = reference.value
     else:
@@ -217,21 +252,32 @@ def build_execution(scenario: Scenario, paths: dict[str, Path], progress: bool =
         execution.add_manipulator(InputSignal(d.target, d.signal))
     for nz in scenario.noise:
         execution.add_manipulator(SensorNoise(nz.target, nz.std, nz.seed))
-    for i, c in enumerate(scenario.parameter_changes):
-        inst, _, pname = c.target.partition(".")
-        var, key = by_name[inst].variables.get(pname), f"events.parameter_changes[{i}].target"
-        if var is None or var.causality not in ("parameter", "input"):
-            raise ScenarioError(scenario.path, key, f"{paths[inst].name} has no parameter {pname!r}")
-        if var.causality == "parameter" and var.variability != "tunable":
-            raise ScenarioError(scenario.path, key, f"{pname} of {inst} ({paths[inst].name}) is a {var.variability} "
-                                "parameter: FMI 2.0 lets only tunable parameters change during a run")
+    for c in scenario.parameter_changes:
         execution.add_manipulator(ParameterChange(c.target, c.time_s, c.value))
-    recorder = Recorder(signals, sink=sink)
+    return signals
+
+
+def build_execution(scenario: Scenario, paths: dict[str, Path], progress: bool = False,
+                    slave_cache: dict | None = None, sink=None, calls_kind=None, taps=()) -> tuple[Execution, Recorder]:
+    """The Execution (with its instances' start values) and the Recorder that a scenario describes; the first
+    of `scenario_problems` raised. With `slave_cache`, instances are taken from it (and put in it) to be
+    reused across runs; with `sink` (results.CsvStream) the rows are streamed to it, and shown to `taps`."""
+    slaves = _load_slaves(scenario, paths, slave_cache, calls_kind)
+    by_name = {s.name: s for s in slaves}
+    problems = scenario_problems(scenario, by_name, paths)
+    if problems:
+        raise problems[0]
+    run = scenario.run
+    record = None if run.record is None else set(run.record) | {scenario.metrics.output, scenario.metrics.control}
+    execution = Execution(slaves, [Connection(s, t) for s, t in scenario.connections],
+                          ALGORITHMS[run.algorithm](run.order), run.step_size_s, run.start_time_s, run.decimation,
+                          name=scenario.name, record=record)
+    execution.start_values = {spec.name: dict(spec.parameters) for spec in scenario.fmus}
+    recorder = Recorder(_add_events(execution, scenario, by_name), sink=sink, taps=taps)
     execution.add_recorder(recorder)
     if progress:
         execution.add_observer(ProgressDisplay(run.horizon_s))
-    parameters = {spec.name: dict(spec.parameters) for spec in scenario.fmus}
-    return execution, parameters, recorder
+    return execution, recorder
 
 
 @dataclass
@@ -240,13 +286,13 @@ class PreparedRun:
 
     scenario: Scenario
     execution: Execution
-    parameters: dict
     recorder: Recorder
     keep_instances: bool
 
-    def stream_to(self, sink) -> None:
-        """Stream the rows to `sink` (results.CsvStream) instead of keeping them."""
+    def stream_to(self, sink, taps=()) -> None:
+        """Stream the rows to `sink` (results.CsvStream), showing each block to `taps`, instead of keeping them."""
         self.recorder.sink = sink
+        self.recorder.taps = list(taps)
 
 
 def prepare_run(scenario: Scenario, fmu_dir: Path, progress: bool = False, timing: bool = False,
@@ -254,8 +300,8 @@ def prepare_run(scenario: Scenario, fmu_dir: Path, progress: bool = False, timin
     """Everything up to the first FMU call: the FMUs located (and built), their model descriptions read and
     every reference of the scenario checked against them (ScenarioError naming the key). No FMU code has run.
     `calls_kind`: the per-step binding class of every Slave (default: the compiled one)."""
-    execution, parameters, recorder = build_execution(scenario, fmu_paths(scenario, fmu_dir), progress, slave_cache,
-                                                      sink, calls_kind)
+    execution, recorder = build_execution(scenario, fmu_paths(scenario, fmu_dir), progress, slave_cache, sink,
+                                          calls_kind)
     execution.timing = timing or pacer is not None
     if pacer is not None:
         execution.add_observer(pacer)
@@ -263,14 +309,13 @@ def prepare_run(scenario: Scenario, fmu_dir: Path, progress: bool = False, timin
         execution.wire()
     except KeyError as err:
         raise ScenarioError(scenario.path, "system.connections / events", str(err.args[0])) from None
-    return PreparedRun(scenario, execution, parameters, recorder, slave_cache is not None)
+    return PreparedRun(scenario, execution, recorder, slave_cache is not None)
 
 
 def run_prepared(prepared: PreparedRun) -> RunResult:
     """Run what `prepare_run` made; a failure midway is in the result, with the rows recorded so far."""
     run = prepared.scenario.run
-    result = prepared.execution.run(run.start_time_s + run.horizon_s, prepared.parameters,
-                                    keep_instances=prepared.keep_instances)
+    result = prepared.execution.run(run.start_time_s + run.horizon_s, keep_instances=prepared.keep_instances)
     if prepared.recorder.sink is not None:
         prepared.recorder.flush()  # the rows not yet written, a failed run's included
         result.frame = prepared.recorder.to_pandas()
@@ -283,3 +328,102 @@ def run_scenario(scenario: Scenario, fmu_dir: Path, progress: bool = False, timi
     `pacer` (a RealTimePacer) paces the steps to the wall clock; `timing` keeps every doStep's duration;
     with `sink` (results.CsvStream) every row goes to it and the result's frame is empty."""
     return run_prepared(prepare_run(scenario, fmu_dir, progress, timing, pacer, slave_cache, sink, calls_kind))
+
+
+def column_units(prepared: PreparedRun) -> dict[str, str]:
+    """The unit of every result column, from the FMUs' model descriptions ("" where they declare none)."""
+    execution = prepared.execution
+    units = {"time": "s"}
+    for column in execution.output_columns() + execution.input_columns():
+        inst, _, name = column.partition(".")
+        slave = execution.by_name[inst].slave
+        units[column] = getattr(slave.variables.get(name), "unit", None) or ""
+    units.update({column: "" for column in prepared.recorder.signals})
+    if prepared.scenario.reference is not None:  # the reference is in the unit of the output it is for
+        units[REFERENCE_COLUMN] = units.get(prepared.scenario.metrics.output, "")
+    return units
+
+
+def real_time_report(pacer, result: RunResult) -> dict:
+    """Overruns and the doStep latency percentiles (microseconds) of every instance."""
+    import numpy as np
+
+    def percentiles(samples):
+        if not samples:
+            return {}
+        us = np.asarray(samples) * 1e6
+        return {"p50": float(np.percentile(us, 50)), "p99": float(np.percentile(us, 99)),
+                "p99.9": float(np.percentile(us, 99.9)), "max": float(us.max())}
+
+    per_instance = {name: percentiles(times) for name, times in result.step_times_s.items()}
+    return {"factor": pacer.factor, "overruns": pacer.overruns,
+            "max_lateness_us": max(pacer.lateness_s, default=0.0) * 1e6,
+            "do_step_us": per_instance.get("controller", next(iter(per_instance.values()), {})),
+            "do_step_us_per_instance": per_instance}
+
+
+@dataclass
+class WrittenRun:
+    """A run committed to its folder: result.csv and metrics.json (`summary`), and what the run returned."""
+
+    out: Path
+    summary: dict
+    rows: int
+    result: RunResult
+
+
+def write_run(prepared: PreparedRun, out: Path, fmu_dir: Path | None = None, engine: str = "fmpy",
+              pacer=None) -> WrittenRun:
+    """Run a prepared scenario into `out`: rows streamed to disk as they are made, the metrics and the fall
+    verdict computed as they stream by (nothing read back), then result.csv and metrics.json committed
+    together (results.commit). A run that stops midway is committed too, with its error. OSError when the
+    results cannot be written (the partial file removed, earlier results kept). `engine="libcosim"` runs the
+    exported SSP in libcosim instead (the checks of `prepare_run` done all the same)."""
+    from hosmc.results import PARTIAL, CsvStream, commit, write_frame
+    from hosmc.studies.metrics import FlagTap, MetricsTap, compute_metrics
+
+    scenario, m = prepared.scenario, prepared.scenario.metrics
+    out = Path(out)
+    metrics, flags, sink = MetricsTap(m.output, m.control, settle_band=m.settle_band), FlagTap(), None
+    try:
+        if engine == "libcosim":
+            from hosmc.interop.libcosim import run_libcosim
+
+            frame = run_libcosim(scenario, fmu_dir)
+            result = RunResult(frame, steps=len(frame) - 1)
+            rows = len(frame)
+        else:
+            sink = CsvStream(out / PARTIAL)
+            prepared.stream_to(sink, taps=(metrics, flags))
+            result = run_prepared(prepared)
+            sink.close()
+            rows = sink.rows
+        summary = {"scenario": scenario.name, "completed": result.completed, "steps": result.steps,
+                   "step_size_s": scenario.run.step_size_s, "horizon_s": scenario.run.horizon_s,
+                   "wall_time_s": result.wall_time_s, "metrics": {}}
+        if not result.completed:
+            summary["error"] = str(result.failure) or type(result.failure).__name__
+            summary["stopped_at_s"] = result.stopped_at_s
+        try:
+            if sink is None:
+                summary["metrics"] = compute_metrics(result.frame, m.output, m.control, settle_band=m.settle_band) \
+                    if rows > 1 else {}
+            else:
+                summary["metrics"] = metrics.result()
+        except KeyError as err:
+            summary.update(completed=False, error=f"the metrics could not be computed: {err}")
+        if sink is not None:
+            summary["units"] = column_units(prepared)
+        if flags.raised is not None:
+            summary["verdict"] = {"fell": True, "signal": flags.raised[0], "at_s": flags.raised[1]}
+        if pacer is not None and engine == "fmpy":
+            summary["real_time"] = real_time_report(pacer, result)
+        if sink is None:
+            write_frame(out, result.frame, summary)
+        else:
+            commit(out, out / PARTIAL, summary)
+    except OSError:
+        if sink is not None:
+            sink.abandon()
+        raise
+    return WrittenRun(out, summary, rows, result)

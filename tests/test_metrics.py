@@ -1,25 +1,32 @@
-"""Each metric against a case computed by hand."""
+"""Each metric against a case computed by hand, and the one streaming implementation against itself in blocks."""
 import math
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from hosmc.studies.metrics import compute_metrics, iae, ise, itae, overshoot, settling_time
+from hosmc.studies.metrics import MetricsAccumulator, MetricsTap, compute_metrics
+
+
+def scored(t, e, u=None, yd=None, band=0.02):
+    """The metrics of samples of the error e (y = e, y_d = 0 unless given)."""
+    t, e = np.asarray(t, float), np.asarray(e, float)
+    frame = pd.DataFrame({"time": t, "plant.theta": e + (0 if yd is None else np.asarray(yd, float)),
+                          "controller.u": np.zeros_like(t) if u is None else np.asarray(u, float),
+                          "reference.y_d": np.zeros_like(t) if yd is None else np.asarray(yd, float)})
+    return compute_metrics(frame, settle_band=band)
 
 
 def test_integrals_of_a_constant_error():
-    t = np.array([0.0, 1.0, 2.0])
-    e = np.array([1.0, 1.0, 1.0])
-    assert iae(t, e) == 2.0 and ise(t, e) == 2.0
-    assert itae(t, e) == 2.0  # trapezoid of t: (0 + 1) / 2 + (1 + 2) / 2
+    m = scored([0.0, 1.0, 2.0], [1.0, 1.0, 1.0])
+    assert m["IAE"] == 2.0 and m["ISE"] == 2.0
+    assert m["ITAE"] == 2.0  # trapezoid of t: (0 + 1) / 2 + (1 + 2) / 2
 
 
 def test_integrals_use_the_absolute_value_and_time_from_the_start():
-    t = np.array([10.0, 11.0, 12.0])
-    e = np.array([-2.0, 0.0, 2.0])
-    assert iae(t, e) == 2.0 and ise(t, e) == 4.0
-    assert itae(t, e) == 0.5 * (0 * 2 + 1 * 0) + 0.5 * (1 * 0 + 2 * 2)
+    m = scored([10.0, 11.0, 12.0], [-2.0, 0.0, 2.0])
+    assert m["IAE"] == 2.0 and m["ISE"] == 4.0
+    assert m["ITAE"] == 0.5 * (0 * 2 + 1 * 0) + 0.5 * (1 * 0 + 2 * 2)
 
 
 def test_chattering_measures_skip_the_row_before_the_first_step():
@@ -35,14 +42,23 @@ def test_chattering_measures_skip_the_row_before_the_first_step():
 
 def test_settling_time():
     t = np.arange(5.0)
-    assert settling_time(t, np.array([1.0, 0.5, 0.2, 0.01, 0.0]), 0.1) == 3.0
-    assert settling_time(t, np.array([0.0, 0.0, 0.0, 0.0, 0.0]), 0.1) == 0.0
-    assert math.isnan(settling_time(t, np.array([1.0, 0.0, 0.0, 0.0, 0.5]), 0.1))
+    assert scored(t, [1.0, 0.5, 0.2, 0.01, 0.0], band=0.1)["settling_time_s"] == 3.0
+    assert scored(t, [0.0, 0.0, 0.0, 0.0, 0.0], band=0.1)["settling_time_s"] == 0.0
+    assert math.isnan(scored(t, [1.0, 0.0, 0.0, 0.0, 0.5], band=0.1)["settling_time_s"])
+
+
+def test_the_settling_band_follows_the_reference_seen_later():
+    """The band is 0.1 x max(|e(0)|, max |y_d|): a reference that grows late widens it for the whole run."""
+    t = np.arange(6.0)
+    e = [0.1, 0.05, 0.3, 0.2, 0.0, 0.0]
+    assert scored(t, e, band=0.1)["settling_time_s"] == 4.0  # band 0.01: last outside at t = 3
+    yd = [0.0, 0.0, 0.0, 0.0, 0.0, 4.0]  # band 0.4: never outside
+    assert scored(t, e, yd=yd, band=0.1)["settling_time_s"] == 0.0
 
 
 def test_overshoot_against_the_initial_error():
-    assert overshoot(np.array([-1.0, -0.2, 0.3, 0.0])) == pytest.approx(0.3)
-    assert overshoot(np.array([1.0, 0.5, 0.1])) == 0.0
+    assert scored(np.arange(4.0), [-1.0, -0.2, 0.3, 0.0])["overshoot"] == pytest.approx(0.3)
+    assert scored(np.arange(3.0), [1.0, 0.5, 0.1])["overshoot"] == 0.0
 
 
 def test_reference_is_subtracted_and_missing_columns_named():
@@ -51,3 +67,38 @@ def test_reference_is_subtracted_and_missing_columns_named():
     assert compute_metrics(frame)["IAE"] == 0.5
     with pytest.raises(KeyError, match="controller.v"):
         compute_metrics(frame, control="controller.v")
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_blocks_give_the_metrics_of_the_whole(seed):
+    """Streamed in blocks of any sizes, the accumulator gives the whole arrays' numbers: the settling time,
+    maxima and overshoot exactly, the sums to rounding (they are summed in another order)."""
+    rng = np.random.default_rng(seed)
+    k = int(rng.integers(2, 400))
+    t = np.cumsum(rng.uniform(0.001, 0.01, k))
+    e = np.exp(-t * rng.uniform(0, 200)) * np.sin(rng.uniform(1, 80) * t) + rng.normal(0, 1e-3, k) * rng.integers(0, 2)
+    u, yd = rng.normal(0, 10, k), rng.uniform(0, 0.3) * np.sin(t)
+    whole = MetricsAccumulator(0.05)
+    whole.add(t, e, u, yd)
+    parts = MetricsAccumulator(0.05)
+    cuts = np.sort(rng.choice(np.arange(1, k), size=min(k - 1, int(rng.integers(0, 12))), replace=False))
+    for a, b in zip(np.concatenate(([0], cuts)), np.concatenate((cuts, [k]))):
+        parts.add(t[a:b], e[a:b], u[a:b], yd[a:b])
+    one, many = whole.result(), parts.result()
+    for key in ("settling_time_s", "max_abs_u", "overshoot"):
+        assert one[key] == many[key] or (math.isnan(one[key]) and math.isnan(many[key])), key
+    for key in ("IAE", "ITAE", "ISE", "tv_u_per_s", "rms_du_dt"):
+        assert many[key] == pytest.approx(one[key], rel=1e-12, abs=1e-300), key
+
+
+def test_the_tap_scores_blocks_of_rows_and_reports_a_missing_column_after_the_run():
+    columns = ["time", "plant.theta", "controller.u", "reference.y_d"]
+    rows = np.array([[0.0, 1.0, 0.0, 0.0], [1.0, 0.5, 1.0, 0.0], [2.0, -0.2, -1.0, 0.0], [3.0, 0.1, 0.0, 0.0]])
+    tap = MetricsTap("plant.theta", "controller.u")
+    tap(columns, rows[:3])
+    tap(columns, rows[3:])
+    assert tap.result() == compute_metrics(pd.DataFrame(rows, columns=columns))
+    wrong = MetricsTap("plant.x", "controller.u")
+    wrong(columns, rows)  # never raises inside a run
+    with pytest.raises(KeyError, match="plant.x"):
+        wrong.result()

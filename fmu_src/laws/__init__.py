@@ -9,10 +9,11 @@ from collections.abc import Mapping
 
 from .registry import LAWS, law_class, law_number
 
-__all__ = ["LAWS", "law_number", "load_all", "make_controller", "Controller", "ControllerError", "ControlOutput",
+__all__ = ["LAWS", "law_number", "load_all", "make_controller", "Controller", "ControllerError", "ParameterError",
+           "ControlOutput",
            "ArbfnnController", "DrosmcController", "PidController", "StaController", "QuasiContinuousController",
            "EsoStaController"]
-_BASE = ("Controller", "ControllerError", "ControlOutput", "Command")
+_BASE = ("Controller", "ControllerError", "ParameterError", "ControlOutput", "Command")
 
 
 def load_all() -> None:

@@ -34,6 +34,22 @@ class ControllerError(ValueError):
         self.variable, self.value, self.reason = variable, value, reason
 
 
+class ParameterError(ControllerError):
+    """A set of parameter values the controller refuses: every problem, the first named by the fields."""
+
+    def __init__(self, problems):
+        first = problems[0]
+        ValueError.__init__(self, "; ".join(str(p) for p in problems))
+        self.variable, self.value, self.reason, self.problems = first.name, first.value, first.reason, problems
+
+
+def checked(values: Mapping[str, float], n: int) -> None:
+    """The one validation of a parameter set (at construction, at a retune): ParameterError if any problem."""
+    problems = validate(values, n)
+    if problems:
+        raise ParameterError(problems)
+
+
 class ControlOutput(NamedTuple):
     """What one sample yields: the held control and the diagnostics the FMU exposes."""
 
@@ -84,10 +100,7 @@ class Controller:
     def __init__(self, n: int, values: Mapping[str, float] | None = None):
         merged = default_values(n)
         merged.update(values or {})
-        problems = validate(merged, n)
-        if problems:
-            p = problems[0]
-            raise ControllerError(p.name, p.value, p.reason)
+        checked(merged, n)
         self.n, self.r = n, int(merged["r"])
         self.values = merged
         self.surface = SlidingSurface(n, self.r, *surface_coefficients(merged, n), self._alphas(merged))
@@ -111,10 +124,7 @@ class Controller:
         """Apply changed tunable gains, keeping the state; refuses an invalid set as a whole."""
         merged = dict(self.values)
         merged.update(values)
-        problems = validate(merged, self.n)
-        if problems:
-            p = problems[0]
-            raise ControllerError(p.name, p.value, p.reason)
+        checked(merged, self.n)
         self.values = merged
         self.surface.retune(*surface_coefficients(merged, self.n), self._alphas(merged))
         self._setup(merged)

@@ -125,6 +125,7 @@ class Execution:
         self._slot: dict[str, tuple[Member, int]] = {}  # a driven input by its qualified name
         self._offsets_set: list[tuple[Member, int]] = []  # inputs given an offset this step (reset at the next)
         self._wired = False
+        self.start_values: dict[str, dict] = {}  # instance: {parameter: value}, set before initialization
 
     @property
     def step_times_s(self) -> dict[str, list[float]]:
@@ -219,8 +220,9 @@ class Execution:
     # --- running -------------------------------------------------------------------------------------
     def run(self, stop_time_s: float, parameters: dict[str, dict] | None = None, keep_instances: bool = False
             ) -> RunResult:
-        """Initialise every slave with its parameters, step to stop_time_s, always close the slaves (or,
-        with keep_instances, terminate them and keep them for another run)."""
+        """Initialise every slave with its start values (`parameters`, else `start_values`), step to
+        stop_time_s, always close the slaves (or, with keep_instances, terminate them and keep them for
+        another run)."""
         steps = whole_steps(stop_time_s - self.start_time_s, self.step_size_s)
         if steps is None:
             raise ValueError(f"the horizon {stop_time_s - self.start_time_s!r} s is not a whole number of steps "
@@ -231,7 +233,7 @@ class Execution:
         start = time.perf_counter()
         with frozen_heap(self.freeze_gc), interrupts_at_step_boundaries() as interrupted:
             try:
-                self._begin(stop_time_s, parameters or {})
+                self._begin(stop_time_s, self.start_values if parameters is None else parameters)
                 self._loop(steps, interrupted)
             except (SimulationError, KeyboardInterrupt) as err:
                 failure, stopped_at = err, self.time_s

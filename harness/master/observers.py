@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from itertools import chain
 from typing import Protocol
 
@@ -27,13 +27,15 @@ class Recorder:
     row at t_0: the values after initialization). `signals` add columns computed from the row's time (the
     reference, for instance). Each step keeps the Execution's snapshot as it is (a few references); the
     table is assembled once, in `to_pandas`, so recording costs the loop almost nothing. With a `sink`
-    (results.CsvStream), every `chunk_rows` rows are written out and forgotten: memory stays bounded.
+    (results.CsvStream), every `chunk_rows` rows are written out, shown to the `taps` and forgotten: memory
+    stays bounded.
     """
 
     def __init__(self, signals: Mapping[str, Callable[[float], float]] | None = None, sink=None,
-                 chunk_rows: int = 8192):
+                 chunk_rows: int = 8192, taps: Sequence[Callable[[list[str], np.ndarray], None]] = ()):
         self.signals = dict(signals or {})
         self.sink, self.chunk_rows = sink, chunk_rows
+        self.taps = list(taps)  # told every block written to the sink (the metrics of a run as it streams)
         self.columns: list[str] = []
         self.times: list[float] = []
         self.snapshots: list[tuple[tuple, tuple]] = []
@@ -50,9 +52,12 @@ class Recorder:
             self.flush()
 
     def flush(self) -> None:
-        """Write the rows kept so far to the sink and forget them."""
+        """Write the rows kept so far to the sink, show them to the taps, and forget them."""
         if self.times:
-            self.sink.write(self.columns, self._block())
+            block = self._block()
+            self.sink.write(self.columns, block)
+            for tap in self.taps:
+                tap(self.columns, block)
             self.times, self.snapshots = [], []
 
     def _block(self) -> np.ndarray:

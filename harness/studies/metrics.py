@@ -1,4 +1,4 @@
-"""Metrics as pure functions of a result DataFrame (columns `time`, `<instance>.<variable>`).
+"""Metrics of a run, computed in one streaming pass over its rows (columns `time`, `<instance>.<variable>`).
 
 IAE, ITAE, ISE (eq. 42) are time integrals of the tracking error e = y - y_d over the recorded samples
 (trapezoid rule, time measured from the first sample). The paper defines no chattering measure; these are
@@ -6,6 +6,11 @@ the total variation of u per second, the RMS of du/dt (finite differences) and m
 
 Row 0 of a result holds the controller's output before its first step (0, never applied); rows 1..K hold
 the controls u_0..u_{K-1} actually applied, so the measures of u use rows 1..K.
+
+One implementation serves a frame in memory, a file read in chunks and a run as it streams (MetricsTap):
+MetricsAccumulator takes consecutive blocks of rows. The settling band (settle_band times max(|e(0)|,
+max |y_d|)) is known only at the end, so the accumulator keeps the samples that could still be the last
+one outside it: those larger than every later |e| and than the smallest band possible so far.
 """
 from __future__ import annotations
 
@@ -16,6 +21,7 @@ import numpy as np
 import pandas as pd
 
 METRIC_NAMES = ("IAE", "ITAE", "ISE", "tv_u_per_s", "rms_du_dt", "max_abs_u", "overshoot", "settling_time_s")
+REFERENCE_COLUMN = "reference.y_d"
 
 
 def _trapezoid(y: np.ndarray, t: np.ndarray) -> float:
@@ -24,74 +30,58 @@ def _trapezoid(y: np.ndarray, t: np.ndarray) -> float:
     return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t)))
 
 
-def iae(t: np.ndarray, e: np.ndarray) -> float:
-    """Integral of |e| dt."""
-    return _trapezoid(np.abs(e), t)
-
-
-def itae(t: np.ndarray, e: np.ndarray) -> float:
-    """Integral of (t - t_0) |e| dt."""
-    return _trapezoid((t - t[0]) * np.abs(e), t) if len(t) else 0.0
-
-
-def ise(t: np.ndarray, e: np.ndarray) -> float:
-    """Integral of e^2 dt."""
-    return _trapezoid(e * e, t)
-
-
-def total_variation_per_s(t: np.ndarray, u: np.ndarray) -> float:
-    """sum |u_{k+1} - u_k| divided by the horizon: how much the actuator travels per second."""
-    span = t[-1] - t[0] if len(t) > 1 else 0.0
-    return float(np.sum(np.abs(np.diff(u))) / span) if span > 0 else 0.0
-
-
-def rms_rate(t: np.ndarray, u: np.ndarray) -> float:
-    """RMS of du/dt by finite differences."""
-    if len(t) < 2:
-        return 0.0
-    rate = np.diff(u) / np.diff(t)
-    return float(np.sqrt(np.mean(rate * rate)))
-
-
-def overshoot(e: np.ndarray) -> float:
-    """Largest excursion past the reference, against the sign of the initial error (0 if it never crosses)."""
-    if len(e) == 0 or e[0] == 0:
-        return float(np.max(np.abs(e))) if len(e) else 0.0
-    return float(max(0.0, np.max(-np.sign(e[0]) * e)))
-
-
-def settling_time(t: np.ndarray, e: np.ndarray, band: float) -> float:
-    """The first time after which |e| stays within `band` to the end (NaN when it ends outside)."""
-    outside = np.nonzero(np.abs(e) > band)[0]
-    if len(outside) == 0:
-        return 0.0
-    last = outside[-1]
-    return float(t[last + 1] - t[0]) if last + 1 < len(t) else math.nan
-
-
-def tracking_error(frame: pd.DataFrame, output: str, reference: str = "reference.y_d") -> np.ndarray:
+def tracking_error(frame: pd.DataFrame, output: str, reference: str = REFERENCE_COLUMN) -> np.ndarray:
     y = frame[output].to_numpy(dtype=float)
     yd = frame[reference].to_numpy(dtype=float) if reference in frame else np.zeros_like(y)
     return y - yd
 
 
 class MetricsAccumulator:
-    """Every metric over consecutive blocks of rows (t, e, u), carrying the last sample across blocks, so that
-    a long result is scored from disk in bounded memory. One block gives exactly what the functions above
-    give on the whole arrays. The settling band must be known first (it follows from e(0) and max |y_d|)."""
+    """Every metric over consecutive blocks of rows (t, e, u, y_d), carrying the last sample across blocks, so
+    that a long result is scored in bounded memory. One block gives the same numbers as the whole arrays."""
 
-    def __init__(self, band: float):
-        self.band = band
+    def __init__(self, settle_band: float = 0.02):
+        self.settle_band = settle_band
         self.t0 = self.e0 = self.t1 = None
         self.last = None  # (t, e, u) of the previous block's last row
         self.sums = dict(IAE=0.0, ITAE=0.0, ISE=0.0, tv=0.0, rate2=0.0)
         self.rates = 0
-        self.max_u, self.excursion, self.max_e = 0.0, 0.0, 0.0
+        self.max_u, self.excursion, self.max_e, self.max_yd = 0.0, 0.0, 0.0, 0.0
         self.t_end = None
-        self.settle: float | None = 0.0  # None: the last sample outside the band is the latest one seen
+        # the samples that may be the last one outside the band: |e| strictly above every later |e| (and above
+        # the smallest band possible so far), with the time of the sample after each (None: there is none yet)
+        self._peaks: list[np.ndarray] = []
+        self._after: list[np.ndarray] = []
         self.rows = 0
 
-    def add(self, t: np.ndarray, e: np.ndarray, u: np.ndarray) -> None:
+    def _floor(self) -> float:
+        """The smallest the band can still be: it only grows with max |y_d|."""
+        return self.settle_band * (max(abs(self.e0), self.max_yd) or 1.0) if self.max_yd or self.e0 else 0.0
+
+    def _keep_peaks(self, t: np.ndarray, abs_e: np.ndarray) -> None:
+        later = np.maximum.accumulate(abs_e[::-1])[::-1]  # max |e| from each sample to the block's end
+        beyond = np.append(later[1:], -np.inf)
+        keep = np.nonzero(abs_e > beyond)[0]
+        block_max = later[0]
+        while self._peaks and self._peaks[-1][-1] <= block_max:  # overtaken by a later, larger sample
+            values = self._peaks[-1]
+            cut = int(np.searchsorted(-values, -block_max, side="left"))  # values decrease: keep those above
+            if cut == 0:
+                self._peaks.pop(), self._after.pop()
+            else:
+                self._peaks[-1], self._after[-1] = values[:cut], self._after[-1][:cut]
+                break
+        if self._after and len(self._after[-1]) and np.isnan(self._after[-1][-1]):
+            self._after[-1][-1] = t[0]  # the previous block's last sample: this block's first follows it
+        after = np.append(t[1:], np.nan)[keep]
+        floor = self._floor()
+        values = abs_e[keep]
+        self._peaks.append(values[values > floor])
+        self._after.append(after[values > floor])
+        self._peaks = [p for p in self._peaks if len(p)]
+        self._after = [a for a in self._after if len(a)]
+
+    def add(self, t: np.ndarray, e: np.ndarray, u: np.ndarray, yd: np.ndarray | None = None) -> None:
         if not len(t):
             return
         if self.t0 is None:
@@ -102,8 +92,8 @@ class MetricsAccumulator:
             tu, uu = np.concatenate(([self.last[0]], t)), np.concatenate(([self.last[2]], u))
             if self.t1 is None:
                 self.t1 = float(t[0])
-        if self.settle is None:  # the previous block ended outside the band: this is the next sample
-            self.settle = float(t[0]) - self.t0
+        if yd is not None and len(yd):
+            self.max_yd = max(self.max_yd, float(np.max(np.abs(yd))))
         te, ee = (t, e) if self.last is None else (np.concatenate(([self.last[0]], t)),
                                                    np.concatenate(([self.last[1]], e)))
         abs_e = np.abs(ee)
@@ -119,13 +109,23 @@ class MetricsAccumulator:
             self.max_u = max(self.max_u, float(np.max(np.abs(u if self.last is not None else u[1:]))))
         self.max_e = max(self.max_e, float(np.max(np.abs(e))))
         self.excursion = max(self.excursion, float(np.max(-np.sign(self.e0) * e)))
-        outside = np.nonzero(np.abs(e) > self.band)[0]
-        if len(outside):
-            last = outside[-1]
-            self.settle = float(t[last + 1]) - self.t0 if last + 1 < len(t) else None
+        self._keep_peaks(t, np.abs(e))
         self.last = (float(t[-1]), float(e[-1]), float(u[-1]))
         self.t_end = float(t[-1])
         self.rows += len(t)
+
+    def band(self) -> float:
+        """The settling band: settle_band times max(|e(0)|, max |y_d|) (times 1 when both are 0)."""
+        return self.settle_band * (max(abs(self.e0 or 0.0), self.max_yd) or 1.0)
+
+    def _settling_time(self) -> float:
+        band = self.band()
+        for values, after in zip(reversed(self._peaks), reversed(self._after)):
+            outside = np.nonzero(values > band)[0]  # values decrease within a segment and across segments
+            if len(outside):
+                t_next = after[outside[-1]]
+                return math.nan if np.isnan(t_next) else float(t_next) - self.t0
+        return 0.0
 
     def result(self) -> dict[str, float]:
         if self.t0 is None:
@@ -136,27 +136,65 @@ class MetricsAccumulator:
                 "rms_du_dt": math.sqrt(self.sums["rate2"] / self.rates) if self.rates else 0.0,
                 "max_abs_u": self.max_u,
                 "overshoot": self.max_e if self.e0 == 0 else max(0.0, self.excursion),
-                "settling_time_s": math.nan if self.settle is None else self.settle}
-
-
-def _band(e0: float, max_yd: float, settle_band: float) -> float:
-    return settle_band * (max(abs(e0), max_yd) or 1.0)
+                "settling_time_s": self._settling_time()}
 
 
 def compute_metrics(frame: pd.DataFrame, output: str = "plant.theta", control: str = "controller.u",
-                    reference: str = "reference.y_d", settle_band: float = 0.02) -> dict[str, float]:
-    """Every metric of a run. The settling band is settle_band times max(|e(0)|, max |y_d|)."""
+                    reference: str = REFERENCE_COLUMN, settle_band: float = 0.02) -> dict[str, float]:
+    """Every metric of a run's rows in memory. The settling band is settle_band times max(|e(0)|, max |y_d|)."""
     for column in ("time", output, control):
         if column not in frame:
             raise KeyError(f"the result has no column {column!r} (columns: {', '.join(frame.columns)})")
-    t = frame["time"].to_numpy(dtype=float)
-    e = tracking_error(frame, output, reference)
-    u = frame[control].to_numpy(dtype=float)
-    yd = frame[reference].to_numpy(dtype=float) if reference in frame else np.zeros_like(e)
-    acc = MetricsAccumulator(_band(e[0] if len(e) else 0.0, float(np.max(np.abs(yd))) if len(yd) else 0.0,
-                                   settle_band))
-    acc.add(t, e, u)
+    acc = MetricsAccumulator(settle_band)
+    acc.add(frame["time"].to_numpy(dtype=float), tracking_error(frame, output, reference),
+            frame[control].to_numpy(dtype=float),
+            frame[reference].to_numpy(dtype=float) if reference in frame else None)
     return acc.result()
+
+
+class MetricsTap:
+    """The metrics of a run as its rows stream by (Recorder `taps`): no result file is read back. A missing
+    column is kept and raised by `result()`, never inside the run."""
+
+    def __init__(self, output: str, control: str, reference: str = REFERENCE_COLUMN, settle_band: float = 0.02):
+        self.output, self.control, self.reference = output, control, reference
+        self.accumulator = MetricsAccumulator(settle_band)
+        self.error: KeyError | None = None
+
+    def __call__(self, columns: list[str], block: np.ndarray) -> None:
+        if self.error is not None:
+            return
+        index = {c: i for i, c in enumerate(columns)}
+        for column in ("time", self.output, self.control):
+            if column not in index:
+                self.error = KeyError(f"the result has no column {column!r} (columns: {', '.join(columns)})")
+                return
+        yd = block[:, index[self.reference]] if self.reference in index else None
+        e = block[:, index[self.output]] - (yd if yd is not None else 0.0)
+        self.accumulator.add(block[:, 0], e, block[:, index[self.control]], yd)
+
+    def result(self) -> dict[str, float]:
+        """The metrics ({} for fewer than two rows)."""
+        if self.error is not None:
+            raise self.error
+        return self.accumulator.result() if self.accumulator.rows > 1 else {}
+
+
+class FlagTap:
+    """The first Boolean output column ending in `suffix` that becomes true, and when (`raised`, else None)."""
+
+    def __init__(self, suffix: str = ".fallen"):
+        self.suffix, self.raised = suffix, None
+
+    def __call__(self, columns: list[str], block: np.ndarray) -> None:
+        if self.raised is not None:
+            return
+        flags = [i for i, c in enumerate(columns) if c.endswith(self.suffix)]
+        if flags:
+            up = block[:, flags] > 0.5
+            if up.any():
+                row, col = np.argwhere(up)[0]
+                self.raised = (columns[flags[col]], float(block[row, 0]))
 
 
 class ResultFileError(ValueError):
@@ -177,13 +215,14 @@ def _chunks(path: Path, chunk_rows: int):
 
 
 def metrics_from_csv(path: Path, output: str = "plant.theta", control: str = "controller.u",
-                     reference: str = "reference.y_d", settle_band: float = 0.02,
+                     reference: str = REFERENCE_COLUMN, settle_band: float = 0.02,
                      chunk_rows: int = 8192) -> tuple[dict[str, float], int]:
-    """The metrics of a result file read in chunks (two passes; bounded memory), and its row count. Refuses
+    """The metrics of a result file read in chunks (one pass; bounded memory), and its row count. Refuses
     an empty file, a cut row, a value that is not finite and a time column that does not increase."""
     file = str(path)
-    e0, max_yd, rows, previous_t = None, 0.0, 0, -math.inf
-    for chunk in _chunks(path, chunk_rows):  # pass 1: check every value; the band's scale
+    rows, previous_t = 0, -math.inf
+    acc = MetricsAccumulator(settle_band)
+    for chunk in _chunks(path, chunk_rows):
         for column in ("time", output, control):
             if column not in chunk:
                 raise ResultFileError(file, f"column {column}", f"missing (columns: {', '.join(chunk.columns)})")
@@ -201,28 +240,9 @@ def metrics_from_csv(path: Path, output: str = "plant.theta", control: str = "co
             row = int(np.argmax(steps <= 0))
             raise ResultFileError(file, f"row {rows + row + 1}", "time does not increase")
         previous_t = float(t[-1])
-        e = tracking_error(chunk, output, reference)
-        if e0 is None:
-            e0 = float(e[0])
-        if reference in chunk:
-            max_yd = max(max_yd, float(np.max(np.abs(chunk[reference].to_numpy()))))
+        acc.add(t, tracking_error(chunk, output, reference), chunk[control].to_numpy(),
+                chunk[reference].to_numpy() if reference in chunk else None)
         rows += len(chunk)
     if not rows:
         raise ResultFileError(file, "(content)", "has no rows")
-    acc = MetricsAccumulator(_band(e0, max_yd, settle_band))
-    for chunk in _chunks(path, chunk_rows):  # pass 2: the metrics
-        acc.add(chunk["time"].to_numpy(), tracking_error(chunk, output, reference), chunk[control].to_numpy())
     return acc.result(), rows
-
-
-def first_raised_flag(path: Path, suffix: str = ".fallen", chunk_rows: int = 8192) -> tuple[str, float] | None:
-    """The first Boolean output column ending in `suffix` that becomes true, and when (None if none does)."""
-    columns = [c for c in pd.read_csv(path, nrows=0).columns if c.endswith(suffix)]
-    if not columns:
-        return None
-    for chunk in pd.read_csv(path, usecols=["time", *columns], chunksize=chunk_rows):
-        raised = chunk[columns].to_numpy() > 0.5
-        if raised.any():
-            row, col = np.argwhere(raised)[0]
-            return columns[col], float(chunk["time"].iloc[row])
-    return None
