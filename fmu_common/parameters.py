@@ -64,3 +64,18 @@ def check_values(specs: Iterable[ParamSpec], values: Mapping[str, float]) -> lis
         if spec.max is not None and v > spec.max:
             problems.append(ParameterProblem(name, v, f"must be <= {spec.max:g}"))
     return problems
+
+
+def power_problems(get, powers: Iterable[tuple[str, int]]) -> list[ParameterProblem]:
+    """The parameters whose powers a law computes and that overflow a double: refused by name, not met as
+    an arithmetic error at initialization."""
+    problems = []
+    for name, power in powers:
+        try:
+            ok = math.isfinite(float(get(name)) ** power)
+        except OverflowError:
+            ok = False
+        if not ok:
+            problems.append(ParameterProblem(name, get(name), f"too large: the law computes its power {power}, "
+                                             "which overflows a double"))
+    return problems

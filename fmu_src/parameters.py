@@ -1,6 +1,7 @@
 """The controller's parameters: one table that drives the FMU interface, its model description and validation.
 
-Every parameter is declared once here (name, type, default, unit, range, description). The pythonfmu slave
+Every parameter is declared once: the ones every law shares here, the ones a law adds in its own module
+(`own_parameters`, laws/base.py), collected through the registry. The pythonfmu slave
 registers these, the build step copies units and ranges into modelDescription.xml, and `validate` checks a
 set of values before the control law is built, so an invalid value is reported by name instead of emitting
 garbage.
@@ -12,7 +13,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from ..fmu_common.parameters import ParameterProblem, ParamSpec, check_values
+from ..fmu_common.parameters import ParameterProblem, ParamSpec, check_values, power_problems
 from .laws import registry
 from .laws.registry import LAW_ARBFNN, LAW_DROSMC, LAW_ESO_STA, LAW_PID, LAW_QC, LAW_STA  # noqa: F401
 from .nominal import NOMINAL_CARTPOLE, NOMINAL_CONSTANT, CartPoleModel, nominal_model_from_values
@@ -63,37 +64,6 @@ def parameter_specs(n: int) -> list[ParamSpec]:
     specs += [
         P("eps", 0.01, "epsilon of the bounded cross term R = C s^(r-1) / ((s^(r-1))^2 + eps^2)", min=0.0,
           min_exclusive=True),
-        P("gamma_f", 0.8, "Adaptation gain gamma_f: dW_f/dt = s^(r-1) Psi / gamma_f", min=0.0, min_exclusive=True),
-        P("gamma_g", 0.75, "Adaptation gain gamma_g: dW_g/dt = s^(r-1) Psi u / gamma_g (projected)", min=0.0,
-          min_exclusive=True),
-        P("gamma_delta", 1.0, "Adaptation gain gamma_delta: d varsigma_hat/dt = s^(r-1) / gamma_delta", min=0.0,
-          min_exclusive=True),
-        P("leakage", LEAKAGE_NONE, "Leakage of the estimator states: 0 = none (paper), 1 = sigma-modification, "
-          "2 = e-modification", kind="integer", min=0, max=2, tunable=False),
-        P("g_projection", G_RESCALE, "How g_hat is kept in [g_min, g_max]: 0 = W_g rescaled into the set where it "
-          "holds for every x (default, the tables'), 1 = Euclidean projection of W_g onto that set (the parameter "
-          "projection of adaptive control), 2 = g_hat clipped at the current state only", kind="integer", min=0,
-          max=2, tunable=False),
-        P("reaching_law", REACHING_LINEAR, "Reaching term of the ARBFNN law: 0 = k_r drive (paper), 1 = super-twisting "
-          "on the drive, k_r |drive|^(1/2) sign(drive) + v, v' = sta_beta sign(drive) (not in the paper)",
-          kind="integer", min=0, max=1, tunable=False),
-        P("composite_gain", 0.0, "Composite adaptation gain kappa of the ARBFNN law: the weights and varsigma_hat "
-          "also follow the prediction error of y^(n) (0 = off, the paper's law)", min=0.0),
-        P("composite_filter_s", 0.02, "Time constant of composite adaptation's filters", unit="s", min=0.0,
-          min_exclusive=True),
-        P("uncertainty_estimator", ESTIMATOR_INTEGRAL, "Lumped-uncertainty estimate of the ARBFNN law: 0 = "
-          "varsigma_hat, d/dt = drive / gamma_delta (paper), 1 = an ESO (bandwidth eso_bandwidth) estimating what "
-          "the network leaves of y^(n)", kind="integer", min=0, max=1, tunable=False),
-        P("leakage_gain", 0.01, "Leakage gain (1/s for sigma-modification)", min=0.0),
-        P("sta_beta", 50.0, "Super-twisting integral gain (laws 4, 6): v' = -sta_beta sign(drive); k_r is its "
-          "root gain: -k_r sqrt(abs(drive)) sign(drive) + v", min=0.0),
-        P("qc_alpha", 50.0, "Quasi-continuous HOSM gain (law 5): u = [y_d^(n) - f_n - qc_alpha Psi_{n-1}] / g_n",
-          min=0.0),
-        P("eso_bandwidth", 50.0, "Extended-state observer bandwidth omega_0 (law 6): poles of the observer error "
-          "at -omega_0", unit="1/s", min=0.0, min_exclusive=True),
-        P("kp", 100.0, "PID proportional gain: u = -(kp e + ki I + kd e')", min=0.0),
-        P("ki", 10.0, "PID integral gain", min=0.0),
-        P("kd", 100.0, "PID derivative gain (uses the measured e' = x[2] - yd[2]; ignored when n = 1)", min=0.0),
         P("u_max", 1.0e6, "Actuator saturation: -u_max <= u <= u_max, in the unit of u (default: effectively none, "
           "as in the paper)", min=0.0, min_exclusive=True),
         P("nominal_model", NOMINAL_CARTPOLE if n == 2 else NOMINAL_CONSTANT,
@@ -112,16 +82,13 @@ def parameter_specs(n: int) -> list[ParamSpec]:
         P("g_min", 0.3, "Lower bound kept on g_hat (ARBFNN) and on the nominal g_n (DROSMC)", min=0.0,
           min_exclusive=True),
         P("g_max", 10.0, "Upper bound kept on g_hat and on g_n", min=0.0, min_exclusive=True),
-        P("rbf_inputs", min(n, 2), f"Number of leading state components [y, y', ...] fed to the RBF network "
-          f"(1..{n})", kind="integer", min=1, max=n, tunable=False),
-        P("rbf_per_dim", 5, "RBF centres per input dimension (grid); neurons m = rbf_per_dim^rbf_inputs",
-          kind="integer", min=1, max=50, tunable=False),
-        P("rbf_width", 2.0, "Gaussian width sigma_l of every neuron: psi = exp(-||x - c||^2 / sigma^2); 0 = from "
-          "the operating ranges: the largest rbf_hi[i] - rbf_lo[i]", min=0.0, tunable=False),
     ]
-    for i in range(1, n + 1):
-        specs.append(P(f"rbf_lo[{i}]", -1.0, f"Lowest RBF centre along state component x[{i}]", tunable=False))
-        specs.append(P(f"rbf_hi[{i}]", 1.0, f"Highest RBF centre along state component x[{i}]", tunable=False))
+    declared = {spec.name for spec in specs}
+    for law in registry.LAWS:  # then what each law adds, in the registry's order (laws/base.py)
+        for spec in registry.law_class(law.number).own_parameters(n):
+            if spec.name not in declared:  # a subclass's inherited declaration is its parent's
+                declared.add(spec.name)
+                specs.append(spec)
     return specs
 
 
@@ -139,9 +106,6 @@ def validate(values: Mapping[str, float], n: int) -> list[ParameterProblem]:
     get = lambda name: values.get(name, specs[name].default)  # noqa: E731
     if get("g_min") >= get("g_max"):
         problems.append(ParameterProblem("g_min", get("g_min"), f"must be below g_max = {get('g_max')!r}"))
-    if get("law") == LAW_QC and n > 3:
-        problems.append(ParameterProblem("law", get("law"), f"the quasi-continuous law is written for n <= 3, "
-                                                             f"this FMU has n = {n}"))
     if get("nominal_model") == NOMINAL_CARTPOLE and n != 2:
         problems.append(ParameterProblem("nominal_model", get("nominal_model"),
                                          f"the cart-pole model needs n = 2, this FMU has n = {n}"))
@@ -160,11 +124,8 @@ def validate(values: Mapping[str, float], n: int) -> list[ParameterProblem]:
                                              f"within [g_min, g_max] = [{get('g_min')!r}, {get('g_max')!r}]"))
     elif not get("g_min") <= get("g_0") <= get("g_max"):
         problems.append(ParameterProblem("g_0", get("g_0"), "must lie within [g_min, g_max]"))
-    for i in range(1, n + 1):
-        lo, hi = get(f"rbf_lo[{i}]"), get(f"rbf_hi[{i}]")
-        if lo > hi:
-            problems.append(ParameterProblem(f"rbf_lo[{i}]", lo, f"must not exceed rbf_hi[{i}] = {hi!r}"))
-    overflowing = _overflow_problems(get, n)
+    problems += registry.law_class(int(get("law"))).problems(get, n)  # the chosen law's own checks
+    overflowing = power_problems(get, [("eps", 2), ("surface_pole", n), ("zeta_pole", max(int(get("r")) - 1, 1))])
     if overflowing:  # the checks below compute those powers
         return problems + overflowing
     lambdas, lambda_i = surface_coefficients({**{s.name: s.default for s in specs.values()}, **values}, n)
@@ -182,24 +143,6 @@ def validate(values: Mapping[str, float], n: int) -> list[ParameterProblem]:
         problems.append(ParameterProblem(names[0], get(names[0]), f"the surface filter polynomial p^{r - 1} + ... "
                                          f"with {', '.join(f'{k} = {get(k)!r}' for k in names)} is not Hurwitz: roots "
                                          f"{_roots_text(unstable)}"))
-    return problems
-
-
-def _overflow_problems(get, n: int) -> list[ParameterProblem]:
-    """The parameters whose powers the laws compute and that overflow a double: refused by name, not met as
-    an arithmetic error at initialization. Only where the chosen law uses them."""
-    uses_eso = get("law") == LAW_ESO_STA or (get("law") == LAW_ARBFNN and get("uncertainty_estimator") == 1)
-    powers = [("eps", 2), ("surface_pole", n), ("zeta_pole", max(int(get("r")) - 1, 1))]
-    powers += [("eso_bandwidth", n + 1)] if uses_eso else []
-    problems = []
-    for name, power in powers:
-        try:
-            ok = math.isfinite(float(get(name)) ** power)
-        except OverflowError:
-            ok = False
-        if not ok:
-            problems.append(ParameterProblem(name, get(name), f"too large: the law computes its power {power}, "
-                                             "which overflows a double"))
     return problems
 
 

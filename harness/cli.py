@@ -135,7 +135,7 @@ def _settings(items: list[str] | None) -> dict:
 def _cmd_export_ssp(args) -> int:
     from hosmc.config.scenario import load_scenario
     from hosmc.interop.ssp import write_ssp
-    from hosmc.runner import fmu_paths
+    from hosmc.runner import fmu_paths, with_items_of
 
     scenario = load_scenario(args.scenario)
     out = Path(args.out)
@@ -148,6 +148,7 @@ def _cmd_export_ssp(args) -> int:
               "them", file=sys.stderr)
     # the controller as the build whose law is an Integer: libcosim, the SSP tool this is tested with, drops
     # FMI 2.0 Enumeration variables
+    scenario = with_items_of(scenario, fmu_dir)  # law = "PID": the Integer the SSP's build takes
     print(write_ssp(scenario, fmu_paths(scenario, fmu_dir, enumerations=False), out, fmu_dir))
     return 0
 

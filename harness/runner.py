@@ -5,7 +5,7 @@ import atexit
 import shutil
 import tempfile
 import zipfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from hosmc.builder.package import CONTROLLER, build_controller, build_plant, is_current
@@ -84,6 +84,44 @@ def _type_problem(declared: str, value) -> str | None:
     if declared in ("Integer", "Enumeration") and not isinstance(value, int):
         return f"must be an integer, got {value!r}"
     return None
+
+
+def _item_value(variable, name: str) -> int | None:
+    """The value of the Enumeration item of a variable's type called `name` (case-insensitive), or None."""
+    items = getattr(getattr(variable, "declaredType", None), "items", None) or ()
+    return next((int(item.value) for item in items if item.name.lower() == name.strip().lower()), None)
+
+
+def with_item_values(scenario: Scenario, variables: dict[str, dict]) -> Scenario:
+    """The scenario with every parameter given as the name of an Enumeration item (law = "PID") given its
+    value instead, as the FMUs' model descriptions declare them (`variables`: instance: {name: variable}).
+    A name that is no item of that variable's type is a ScenarioError naming the key and the items."""
+    specs = []
+    for spec in scenario.fmus:
+        values = dict(spec.parameters)
+        for pname, value in spec.parameters.items():
+            var = variables[spec.name].get(pname)
+            if not isinstance(value, str) or var is None or var.causality != "parameter":
+                continue  # no such parameter, or not a name: scenario_problems says why
+            number = _item_value(var, value)
+            items = getattr(getattr(var, "declaredType", None), "items", None) or ()
+            if number is None:
+                choices = ", ".join(f"{item.value} = {item.name!r}" for item in items)
+                raise ScenarioError(scenario.path, f"system.fmus.{spec.name}.parameters.{pname}",
+                                    f"no {pname} {value!r}: one of {choices}" if choices else
+                                    f"must be a number, got {value!r} ({pname} is a {var.type}, with no named items)")
+            values[pname] = number
+        specs.append(replace(spec, parameters=values))
+    return replace(scenario, fmus=tuple(specs))
+
+
+def with_items_of(scenario: Scenario, fmu_dir: Path) -> Scenario:
+    """with_item_values read from the scenario's FMUs (the built-in ones built where needed): for the callers
+    that hand the values to another tool (the SSP export, the libcosim engine) rather than to our master."""
+    from hosmc.master.slave import named_variables
+
+    return with_item_values(scenario, {name: named_variables(path) for name, path in fmu_paths(scenario, fmu_dir)
+                                       .items()})
 
 
 def fmu_paths(scenario: Scenario, fmu_dir: Path, enumerations: bool = True) -> dict[str, Path]:
@@ -264,6 +302,7 @@ def build_execution(scenario: Scenario, paths: dict[str, Path], progress: bool =
     reused across runs; with `sink` (results.CsvStream) the rows are streamed to it, and shown to `taps`."""
     slaves = _load_slaves(scenario, paths, slave_cache, calls_kind)
     by_name = {s.name: s for s in slaves}
+    scenario = with_item_values(scenario, {s.name: s.variables for s in slaves})
     problems = scenario_problems(scenario, by_name, paths)
     if problems:
         raise problems[0]

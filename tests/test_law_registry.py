@@ -10,11 +10,13 @@ import pandas as pd
 import pytest
 from fmpy import read_model_description
 
-from hosmc.api import simulate, with_changes
+from hosmc.api import simulate
 from hosmc.config.scenario import BUILTIN_DIR, load_scenario
 from hosmc.errors import ScenarioError
 from hosmc.fmu_src.laws import LAWS, law_number, make_controller
 from hosmc.fmu_src.parameters import parameter_specs
+from hosmc.master.slave import named_variables
+from hosmc.runner import with_item_values
 from hosmc.studies.sweep import apply
 
 
@@ -57,20 +59,26 @@ def test_names_are_case_insensitive_and_unknown_ones_list_the_choices():
         assert "1 = 'ARBFNN-CROSMC'" in str(err.value)
 
 
-def test_a_scenario_may_name_its_law_and_a_wrong_name_is_refused_by_key(tmp_path):
+def test_a_scenario_may_name_its_law_and_a_wrong_name_is_refused_by_key(tmp_path, controller_fmu):
+    """A law by name stays a name in the scenario; the FMU's Enumeration items give its number (the harness
+    knows no law table of its own)."""
     text = (BUILTIN_DIR / "T1_arbfnn.toml").read_text()
-    (tmp_path / "named.toml").write_text(text.replace("\nlaw = 1\n", '\nlaw = "DROSMC"\n'))
-    assert load_scenario(tmp_path / "named.toml").fmu("controller").parameters["law"] == 2
+    (tmp_path / "named.toml").write_text(text.replace("\nlaw = 1\n", '\nlaw = "drosmc"\n'))
+    named = load_scenario(tmp_path / "named.toml")
+    assert named.fmu("controller").parameters["law"] == "drosmc"
+    variables = {"controller": named_variables(controller_fmu), "plant": {}}
+    assert with_item_values(named, variables).fmu("controller").parameters["law"] == 2
     (tmp_path / "bad.toml").write_text(text.replace("\nlaw = 1\n", '\nlaw = "SMC"\n'))
     with pytest.raises(ScenarioError) as err:
-        load_scenario(tmp_path / "bad.toml")
+        with_item_values(load_scenario(tmp_path / "bad.toml"), variables)
     assert err.value.key == "system.fmus.controller.parameters.law" and "SMC" in str(err.value)
+    assert "2 = 'DROSMC'" in str(err.value)  # the choices, read from the model description
 
 
 def test_a_sweep_may_vary_the_law_by_name():
     scenario = apply({"run": 0, "sample": 0, "seed": 0, "scenario": "T1_arbfnn", "controller.law": "STA"},
                      BUILTIN_DIR)
-    assert scenario.fmu("controller").parameters["law"] == 4
+    assert scenario.fmu("controller").parameters["law"] == "STA"  # resolved against the FMU when it runs
 
 
 @pytest.mark.integration
@@ -78,8 +86,8 @@ def test_a_law_by_name_runs_exactly_as_by_number(fmu_dir):
     by_name = simulate("T1_arbfnn", parameters={"controller.law": "DROSMC"}, stop_time=1.0, fmu_dir=fmu_dir)
     by_number = simulate("T1_arbfnn", parameters={"controller.law": 2}, stop_time=1.0, fmu_dir=fmu_dir)
     pd.testing.assert_frame_equal(by_name, by_number)
-    with pytest.raises(ScenarioError):
-        with_changes(load_scenario("T1_arbfnn"), {"controller.law": "nope"})
+    with pytest.raises(ScenarioError, match="nope"):
+        simulate("T1_arbfnn", parameters={"controller.law": "nope"}, stop_time=0.01, fmu_dir=fmu_dir)
 
 
 @pytest.mark.integration

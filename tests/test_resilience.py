@@ -119,7 +119,9 @@ def test_a_killed_or_interrupted_run_never_leaves_a_result_that_looks_complete(f
         outcomes.add(state.split(":")[0])
         if proc.returncode == 130 and (out / "metrics.json").exists():
             summary = json.loads((out / "metrics.json").read_text())
-            assert summary["scenario"] == "T1-PID" or not summary["completed"]
+            # the earlier run, this one stopped early, or this one complete when the signal came after its commit
+            # (the rows and the summary agree: `consistent` checked them above)
+            assert summary["scenario"] == "T1-PID" or not summary["completed"] or summary["steps"] == 10000
     assert outcomes <= {"complete", "incomplete", "no summary"}
 
 

@@ -48,7 +48,7 @@ def broken(mutate):
     (lambda d: d["events"]["reference"].update(target="nobody"), "events.reference.target"),
     (lambda d: d["events"].update(noise=[{"target": "controller.x[1]", "std": -1.0, "seed": 1}]),
      "events.noise[0].std"),
-    (lambda d: d["system"]["fmus"]["controller"]["parameters"].update(k_2="fast"),
+    (lambda d: d["system"]["fmus"]["controller"]["parameters"].update(k_2="fast()"),
      "system.fmus.controller.parameters.k_2"),
     (lambda d: d["metrics"].update(output="plant"), "metrics.output"),
     (lambda d: d["run"].update(order=["plant"]), "run.order"),
@@ -64,6 +64,10 @@ def test_malformed_scenario_is_refused_naming_the_key(mutate, key):
     (lambda d: d["system"]["fmus"]["controller"]["parameters"].update(k_9=1.0),
      "system.fmus.controller.parameters.k_9"),
     (lambda d: d["system"]["connections"][0].update(to="controller.x[7]"), "system.connections[0].to"),
+    (lambda d: d["system"]["fmus"]["controller"]["parameters"].update(k_2="fast"),  # a name, but k_2 is a Real
+     "system.fmus.controller.parameters.k_2"),
+    (lambda d: d["system"]["fmus"]["controller"]["parameters"].update(law="fast"),  # no such item
+     "system.fmus.controller.parameters.law"),
 ])
 def test_names_unknown_to_the_fmu_are_refused(fmu_dir, mutate, key):
     scenario = parse_scenario(broken(mutate), "bad.toml", builtin_scenarios()[0].parent)

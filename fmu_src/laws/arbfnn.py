@@ -9,10 +9,22 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..parameters import ESTIMATOR_ESO, G_CLIP, G_PROJECT, LEAKAGE_E, REACHING_TWISTING
+from ...fmu_common.parameters import ParameterProblem, power_problems
+from ...fmu_common.parameters import ParamSpec as P
+from ..parameters import (
+    ESTIMATOR_ESO,
+    ESTIMATOR_INTEGRAL,
+    G_CLIP,
+    G_PROJECT,
+    G_RESCALE,
+    LEAKAGE_E,
+    LEAKAGE_NONE,
+    REACHING_LINEAR,
+    REACHING_TWISTING,
+)
 from ..projection import project_onto, rescale_into
 from ..rbf import RbfLayer
-from .base import Command, Controller, ControllerError, root, sign
+from .base import SURFACE_SPACE, Command, Controller, ControllerError, reaching_space, root, sign, twisting_space
 from .registry import LAW_ARBFNN
 
 
@@ -50,6 +62,83 @@ class ArbfnnController(Controller):
     """
 
     law = LAW_ARBFNN
+    # the named variants of `hosmc compare`: on each table's paper gains, and as matched contenders on T1 (their
+    # settings over the paper's law, and the parameters the matched comparison tunes: None = search_space)
+    table_variants = {
+        "ARBFNN-zeta": {"surface_variant": 1, "zeta_pole": 5.0},  # relative degree one
+        "ARBFNN-fast-delta": {"gamma_delta": 0.05},  # 20x faster lumped-uncertainty estimate
+        "ARBFNN-leakage": {"leakage": 1, "leakage_gain": 0.01},  # sigma-modification
+        "ARBFNN-tight-g": {"g_min": 0.6, "g_max": 2.5},  # better-conditioned g_hat
+    }
+    matched_variants = {
+        "ARBFNN-projection": ({"g_projection": 1}, None),
+        "ARBFNN-zeta": ({"g_projection": 1, "surface_variant": 1, "zeta_pole": 5.0},
+                        ["surface_pole", "k_2", "zeta_pole", "gamma_f", "gamma_delta"]),
+        "ARBFNN-twisting": ({"g_projection": 1, "reaching_law": 1, "k_2": 5.0, "sta_beta": 20.0}, None),
+        "ARBFNN-composite": ({"g_projection": 1, "composite_gain": 10.0}, None),
+        "ARBFNN-ESO": ({"g_projection": 1, "uncertainty_estimator": 1, "eso_bandwidth": 20.0}, None),
+    }
+
+    @classmethod
+    def own_parameters(cls, n: int) -> list[P]:
+        specs = [
+            P("gamma_f", 0.8, "Adaptation gain gamma_f: dW_f/dt = s^(r-1) Psi / gamma_f", min=0.0,
+              min_exclusive=True),
+            P("gamma_g", 0.75, "Adaptation gain gamma_g: dW_g/dt = s^(r-1) Psi u / gamma_g (projected)", min=0.0,
+              min_exclusive=True),
+            P("gamma_delta", 1.0, "Adaptation gain gamma_delta: d varsigma_hat/dt = s^(r-1) / gamma_delta", min=0.0,
+              min_exclusive=True),
+            P("leakage", LEAKAGE_NONE, "Leakage of the estimator states: 0 = none (paper), 1 = sigma-modification, "
+              "2 = e-modification", kind="integer", min=0, max=2, tunable=False),
+            P("g_projection", G_RESCALE, "How g_hat is kept in [g_min, g_max]: 0 = W_g rescaled into the set where "
+              "it holds for every x (default, the tables'), 1 = Euclidean projection of W_g onto that set (the "
+              "parameter projection of adaptive control), 2 = g_hat clipped at the current state only",
+              kind="integer", min=0, max=2, tunable=False),
+            P("reaching_law", REACHING_LINEAR, "Reaching term of the ARBFNN law: 0 = k_r drive (paper), 1 = "
+              "super-twisting on the drive, k_r |drive|^(1/2) sign(drive) + v, v' = sta_beta sign(drive) (not in "
+              "the paper)", kind="integer", min=0, max=1, tunable=False),
+            P("composite_gain", 0.0, "Composite adaptation gain kappa of the ARBFNN law: the weights and "
+              "varsigma_hat also follow the prediction error of y^(n) (0 = off, the paper's law)", min=0.0),
+            P("composite_filter_s", 0.02, "Time constant of composite adaptation's filters", unit="s", min=0.0,
+              min_exclusive=True),
+            P("uncertainty_estimator", ESTIMATOR_INTEGRAL, "Lumped-uncertainty estimate of the ARBFNN law: 0 = "
+              "varsigma_hat, d/dt = drive / gamma_delta (paper), 1 = an ESO (bandwidth eso_bandwidth) estimating "
+              "what the network leaves of y^(n)", kind="integer", min=0, max=1, tunable=False),
+            P("leakage_gain", 0.01, "Leakage gain (1/s for sigma-modification)", min=0.0),
+            P("rbf_inputs", min(n, 2), f"Number of leading state components [y, y', ...] fed to the RBF network "
+              f"(1..{n})", kind="integer", min=1, max=n, tunable=False),
+            P("rbf_per_dim", 5, "RBF centres per input dimension (grid); neurons m = rbf_per_dim^rbf_inputs",
+              kind="integer", min=1, max=50, tunable=False),
+            P("rbf_width", 2.0, "Gaussian width sigma_l of every neuron: psi = exp(-||x - c||^2 / sigma^2); 0 = "
+              "from the operating ranges: the largest rbf_hi[i] - rbf_lo[i]", min=0.0, tunable=False),
+        ]
+        for i in range(1, n + 1):
+            specs.append(P(f"rbf_lo[{i}]", -1.0, f"Lowest RBF centre along state component x[{i}]", tunable=False))
+            specs.append(P(f"rbf_hi[{i}]", 1.0, f"Highest RBF centre along state component x[{i}]", tunable=False))
+        return specs
+
+    @classmethod
+    def problems(cls, get, n: int) -> list[ParameterProblem]:
+        problems = [ParameterProblem(f"rbf_lo[{i}]", get(f"rbf_lo[{i}]"), f"must not exceed rbf_hi[{i}] = "
+                                     f"{get(f'rbf_hi[{i}]')!r}")
+                    for i in range(1, n + 1) if get(f"rbf_lo[{i}]") > get(f"rbf_hi[{i}]")]
+        if get("uncertainty_estimator") == ESTIMATOR_ESO:
+            problems += power_problems(get, [("eso_bandwidth", n + 1)])
+        return problems
+
+    @classmethod
+    def search_space(cls, r: int, values: Mapping[str, float]) -> dict[str, tuple[float, float]]:
+        """The surface pole, the reaching gains and the adaptation rates, and the knobs of the variants that
+        `values` switch on."""
+        space = {**SURFACE_SPACE, **reaching_space(r), "gamma_f": (0.01, 10.0), "gamma_delta": (0.005, 10.0)}
+        if values.get("reaching_law", 0) == REACHING_TWISTING:
+            space.update(twisting_space(r))
+        if values.get("composite_gain", 0.0) > 0:
+            space["composite_gain"] = (0.01, 1000.0)
+        if values.get("uncertainty_estimator", 0) == ESTIMATOR_ESO:  # the ESO replaces varsigma_hat: its bandwidth
+            del space["gamma_delta"]
+            space["eso_bandwidth"] = (5.0, 1000.0)
+        return space
 
     def _setup(self, v: Mapping[str, float]) -> None:
         super()._setup(v)

@@ -7,6 +7,15 @@ uncertainty estimate) from t_k to t_k + h by forward Euler with the inputs held 
 While the actuator saturates, the error integral and the adaptation states are held (anti-windup by
 conditional integration); the surface filter keeps running.
 
+What a law declares (class attributes and class methods; parameters.py, `hosmc tune` and `hosmc compare`
+collect them through the registry, so a new law is this module and one registry row):
+- `own_parameters(n)`: the ParamSpec rows of the parameters it adds to the FMU (shared ones, such as the
+  surface, the reaching gains and the nominal model, are the base table's in parameters.py);
+- `problems(get, n)`: its checks that relate several parameters (`get(name)` gives a value);
+- `search_space(r, values)`: the default space of `hosmc tune` (parameter: (low, high), log-scaled);
+- `starting_gains`: its parameters in the comparison's table and matched comparison (laws that the paper's
+  scenario files do not cover); `table_variants` / `matched_variants`: named variants of it there.
+
 What a law implements (the hooks `step` calls, in this order):
 - `_control(x, yd, e, s) -> Command`: the raw control and what the FMU shows of it;
 - `_adapted(h, drive, u, pending, hold) -> object | None`: the law's own states after the step (a
@@ -21,6 +30,7 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any, NamedTuple
 
+from ...fmu_common.parameters import ParameterProblem, ParamSpec, power_problems  # noqa: F401 (for the laws)
 from ..nominal import nominal_model_from_values
 from ..parameters import R_MAX, SURFACE_ZETA, default_values, surface_coefficients, validate
 from ..surface import SlidingSurface
@@ -92,10 +102,38 @@ def root(v: float) -> float:
     return math.copysign(math.sqrt(abs(v)), v) if v else 0.0
 
 
+SURFACE_SPACE = {"surface_pole": (0.2, 20.0)}  # the surface by its pole: the one knob a control engineer turns
+
+
+def reaching_space(r: int) -> dict[str, tuple[float, float]]:
+    """The reaching gains k_1..k_r of the sliding-mode laws' search spaces."""
+    return {f"k_{i}": (1.0, 5000.0) for i in range(1, r + 1)}
+
+
+def twisting_space(r: int) -> dict[str, tuple[float, float]]:
+    """The super-twisting gains (root gain k_r, integral gain sta_beta)."""
+    return {f"k_{r}": (0.1, 500.0), "sta_beta": (0.1, 5000.0)}
+
+
 class Controller:
-    """Common part of the laws (see the module docstring for the hooks a law implements)."""
+    """Common part of the laws (see the module docstring for what a law declares and implements)."""
 
     law = 0
+    starting_gains: dict = {}
+    table_variants: dict = {}
+    matched_variants: dict = {}
+
+    @classmethod
+    def own_parameters(cls, n: int) -> list[ParamSpec]:
+        return []
+
+    @classmethod
+    def problems(cls, get, n: int) -> list[ParameterProblem]:
+        return []
+
+    @classmethod
+    def search_space(cls, r: int, values: Mapping[str, float]) -> dict[str, tuple[float, float]]:
+        return {**SURFACE_SPACE, **reaching_space(r)}
 
     def __init__(self, n: int, values: Mapping[str, float] | None = None):
         merged = default_values(n)

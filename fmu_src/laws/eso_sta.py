@@ -5,6 +5,8 @@ import math
 from collections.abc import Mapping
 from typing import NamedTuple
 
+from ...fmu_common.parameters import ParameterProblem, power_problems
+from ...fmu_common.parameters import ParamSpec as P
 from .registry import LAW_ESO_STA
 from .sta import StaController
 
@@ -20,6 +22,21 @@ class EsoStaController(StaController):
     u = [N - z_{n+1} - reaching - v] / b0."""
 
     law = LAW_ESO_STA
+    starting_gains = {"r": 1, "lambda_0": 5.0, "lambda_I": 0.0, "k_1": 5.0, "sta_beta": 20.0,
+                      "eso_bandwidth": 100.0}  # this project's choice on T1, kept for every table
+
+    @classmethod
+    def own_parameters(cls, n: int) -> list[P]:
+        return [P("eso_bandwidth", 50.0, "Extended-state observer bandwidth omega_0 (law 6): poles of the observer "
+                  "error at -omega_0", unit="1/s", min=0.0, min_exclusive=True)]
+
+    @classmethod
+    def problems(cls, get, n: int) -> list[ParameterProblem]:
+        return power_problems(get, [("eso_bandwidth", n + 1)])
+
+    @classmethod
+    def search_space(cls, r: int, values: Mapping[str, float]) -> dict[str, tuple[float, float]]:
+        return {**super().search_space(r, values), "eso_bandwidth": (5.0, 1000.0)}
 
     def _setup(self, v: Mapping[str, float]) -> None:
         super()._setup(v)

@@ -2,8 +2,10 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
+from ...fmu_common.parameters import ParameterProblem
+from ...fmu_common.parameters import ParamSpec as P
 from .base import Command, Controller, sign
 from .registry import LAW_QC
 
@@ -15,6 +17,23 @@ class QuasiContinuousController(Controller):
                    / [|e''| + 2 (|e'| + |e|^(2/3))^(1/2)]  (0/0 taken as 0). Continuous except at e = e' = 0."""
 
     law = LAW_QC
+    starting_gains = {"qc_alpha": 150.0}  # this project's choice on T1, kept for every table
+
+    @classmethod
+    def own_parameters(cls, n: int) -> list[P]:
+        return [P("qc_alpha", 50.0, "Quasi-continuous HOSM gain (law 5): u = [y_d^(n) - f_n - qc_alpha "
+                  "Psi_{n-1}] / g_n", min=0.0)]
+
+    @classmethod
+    def problems(cls, get, n: int) -> list[ParameterProblem]:
+        if n > 3:
+            return [ParameterProblem("law", get("law"), f"the quasi-continuous law is written for n <= 3, this FMU "
+                                                         f"has n = {n}")]
+        return []
+
+    @classmethod
+    def search_space(cls, r: int, values: Mapping[str, float]) -> dict[str, tuple[float, float]]:
+        return {"qc_alpha": (1.0, 2000.0)}
 
     def _control(self, x, yd, e, s) -> Command:
         psi = quasi_continuous(e)

@@ -28,7 +28,10 @@ LAWS = (
     Law(6, "ESO-STA", "eso_sta", "EsoStaController", "ESO + super-twisting"),
 )
 BY_NUMBER = {law.number: law for law in LAWS}
-LAW_ARBFNN, LAW_DROSMC, LAW_PID, LAW_STA, LAW_QC, LAW_ESO_STA = (law.number for law in LAWS)
+_BY_NAME = {law.name: law.number for law in LAWS}
+# the numbers the laws' own modules and the parameter table name (a new row needs no name here)
+LAW_ARBFNN, LAW_DROSMC, LAW_PID, LAW_STA, LAW_QC, LAW_ESO_STA = (
+    _BY_NAME[name] for name in ("ARBFNN-CROSMC", "DROSMC", "PID", "STA", "QC-HOSM", "ESO-STA"))
 
 
 def law_number(value: int | str) -> int:

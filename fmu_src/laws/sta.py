@@ -4,7 +4,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import NamedTuple
 
-from .base import Command, Controller, root, sign
+from ...fmu_common.parameters import ParamSpec as P
+from .base import SURFACE_SPACE, Command, Controller, root, sign, twisting_space
 from .registry import LAW_STA
 
 
@@ -18,6 +19,16 @@ class StaController(Controller):
     v is integrated with the communication step (forward Euler, held while saturated)."""
 
     law = LAW_STA
+    starting_gains = {"r": 1, "lambda_0": 5.0, "lambda_I": 0.0, "k_1": 15.0, "sta_beta": 300.0}  # tuned on T1
+
+    @classmethod
+    def own_parameters(cls, n: int) -> list[P]:
+        return [P("sta_beta", 50.0, "Super-twisting integral gain (laws 4, 6): v' = -sta_beta sign(drive); k_r is "
+                  "its root gain: -k_r sqrt(abs(drive)) sign(drive) + v", min=0.0)]
+
+    @classmethod
+    def search_space(cls, r: int, values: Mapping[str, float]) -> dict[str, tuple[float, float]]:
+        return {**SURFACE_SPACE, **twisting_space(r)}
 
     def _setup(self, v: Mapping[str, float]) -> None:
         super()._setup(v)

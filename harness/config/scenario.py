@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import math
+import re
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
@@ -18,11 +19,12 @@ from typing import Any
 from hosmc.config.catalog import BUILTIN_FMUS, CONTROLLER
 from hosmc.errors import ScenarioError
 from hosmc.fmu_common.signals import Constant, Pulse, Ramp, Sine, Step, Table
-from hosmc.fmu_src.laws.registry import law_number
 from hosmc.master.algorithms import ALGORITHMS
 from hosmc.master.execution import whole_steps
 
 BUILTIN_DIR = Path(__file__).resolve().parent / "scenarios"
+# what may name an Enumeration item in a scenario (checked against the FMU's items when it runs)
+ITEM_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_.-]{0,63}")
 
 
 @dataclass(frozen=True)
@@ -265,20 +267,10 @@ def is_controller(fmu: str) -> bool:
     return fmu == CONTROLLER or Path(fmu).name == f"{CONTROLLER}.fmu"
 
 
-def parameter_value(fmu: str, name: str, value: Any, file: str, key: str) -> Any:
-    """A scenario's value of an FMU parameter as the FMU takes it: the controller's `law` may be given by its
-    name (law = "PID"); an unknown name is refused naming the key and the laws."""
-    if name == "law" and isinstance(value, str) and is_controller(fmu):
-        try:
-            return law_number(value)
-        except ValueError as err:
-            raise ScenarioError(file, key, str(err)) from None
-    return value
-
-
 def with_parameter(spec: FmuSpec, name: str, value: Any, file: str, key: str) -> FmuSpec:
-    """The FMU spec with one parameter value replaced (a law by name made its number)."""
-    return replace(spec, parameters={**spec.parameters, name: parameter_value(spec.fmu, name, value, file, key)})
+    """The FMU spec with one parameter value replaced. A name for an Enumeration (law = "PID") stays a name
+    until the run reads the FMU's items (runner.with_item_values)."""
+    return replace(spec, parameters={**spec.parameters, name: value})
 
 
 def builtin_scenarios() -> list[Path]:
@@ -348,10 +340,9 @@ def _read_fmus(fmus_sec: _Section, file: str, base: Path) -> list[FmuSpec]:
         fmi = sec.take("fmi", int, None, check=lambda v: None if v in (2, 3) else "must be 2 or 3 (the FMI version)")
         params = sec.take("parameters", dict, {})
         for pname, pvalue in params.items():
-            pvalue = params[pname] = parameter_value(fmu, pname, pvalue, file, f"{sec.key('parameters')}.{pname}")
-            if isinstance(pvalue, (dict, list)) or isinstance(pvalue, str):
-                raise ScenarioError(file, f"{sec.key('parameters')}.{pname}", f"must be a number or a boolean, "
-                                                                              f"got {pvalue!r}")
+            if isinstance(pvalue, (dict, list)) or (isinstance(pvalue, str) and not ITEM_NAME.fullmatch(pvalue)):
+                raise ScenarioError(file, f"{sec.key('parameters')}.{pname}", f"must be a number, a boolean or the "
+                                    f"name of an Enumeration item (law = \"PID\"), got {pvalue!r}")
             if isinstance(pvalue, float) and not math.isfinite(pvalue):
                 raise ScenarioError(file, f"{sec.key('parameters')}.{pname}", f"must be finite, got {pvalue!r}")
         sec.done()

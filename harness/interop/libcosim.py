@@ -13,7 +13,7 @@ import pandas as pd
 from hosmc.config.scenario import Scenario
 from hosmc.errors import ScenarioError
 from hosmc.interop.ssp import signal_components, write_ssp
-from hosmc.runner import REFERENCE_COLUMN, fmu_paths
+from hosmc.runner import REFERENCE_COLUMN, fmu_paths, with_items_of
 
 NANOSECONDS = 1_000_000_000
 
@@ -46,6 +46,7 @@ def run_libcosim(scenario: Scenario, fmu_dir: Path, record: tuple[str, ...] = ()
     with tempfile.TemporaryDirectory(prefix="hosmc_ssp_") as tmp:
         # the self-contained package (the reference and disturbances inside, the step size in its annotation),
         # run as any SSP tool would: from the folder alone
+        scenario = with_items_of(scenario, fmu_dir)  # law = "PID" as the Integer the build below takes
         paths = fmu_paths(scenario, fmu_dir, enumerations=False)  # libcosim drops FMI 2.0 Enumerations
         signals = signal_components(scenario, paths)
         ssp = write_ssp(scenario, paths, Path(tmp) / "system", fmu_dir, signals)

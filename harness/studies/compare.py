@@ -19,25 +19,26 @@ from pathlib import Path
 import pandas as pd
 
 from hosmc.config.scenario import BUILTIN_DIR
+from hosmc.fmu_src.laws.registry import LAWS, law_class
 from hosmc.results import write_csv_atomically
 from hosmc.studies.sweep import run_settings
 
-# the new laws' gains (this project's tuning on T1, kept for every table)
-NEW_LAWS = {
-    "STA": {"controller.law": "STA", "controller.r": 1, "controller.lambda_0": 5.0, "controller.lambda_I": 0.0,
-            "controller.k_1": 15.0, "controller.sta_beta": 300.0},
-    "QC-HOSM": {"controller.law": "QC-HOSM", "controller.qc_alpha": 150.0},
-    "ESO-STA": {"controller.law": "ESO-STA", "controller.r": 1, "controller.lambda_0": 5.0, "controller.lambda_I": 0.0,
-                "controller.k_1": 5.0, "controller.sta_beta": 20.0, "controller.eso_bandwidth": 100.0},
-}
+
+def _as_settings(law: str | None, parameters: dict) -> dict:
+    """A law's declared parameters as sweep settings of the controller instance ("controller.X")."""
+    return {**({"controller.law": law} if law else {}), **{f"controller.{k}": v for k, v in parameters.items()}}
+
+
+# the laws the paper's scenario files do not cover, with the starting gains their modules declare (this
+# project's tuning on T1, kept for every table), in the registry's order
+NEW_LAWS = {law.name: _as_settings(law.name, law_class(law.number).starting_gains) for law in LAWS
+            if law_class(law.number).starting_gains}
 PAPER_LAWS = {"PID": "pid", "DrSMC": "drsmc", "ARBFNN-CrSMC": "arbfnn"}
-# improvements of the ARBFNN law that docs/control-laws.md suggests, as named variants on the paper's gains
-VARIANTS = {
-    "ARBFNN-zeta": {"controller.surface_variant": 1, "controller.zeta_pole": 5.0},  # relative degree one
-    "ARBFNN-fast-delta": {"controller.gamma_delta": 0.05},  # 20x faster lumped-uncertainty estimate
-    "ARBFNN-leakage": {"controller.leakage": 1, "controller.leakage_gain": 0.01},  # sigma-modification
-    "ARBFNN-tight-g": {"controller.g_min": 0.6, "controller.g_max": 2.5},  # better-conditioned g_hat
-}
+# improvements of the laws (docs/control-laws.md suggests the ARBFNN law's) as named variants on the paper's gains
+VARIANTS = {name: _as_settings(None, settings) for law in LAWS
+            for name, settings in law_class(law.number).table_variants.items()}
+
+
 def _settings(index: int, scenario: str, law: str, extra: dict) -> dict:
     fixed = NEW_LAWS.get(law, VARIANTS.get(law, {}))
     return {"run": index, "sample": 0, "seed": 0, "scenario": scenario, "law_name": law, **fixed, **extra}

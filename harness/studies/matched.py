@@ -20,8 +20,9 @@ import pandas as pd
 
 from hosmc.config.scenario import BUILTIN_DIR, load_scenario, read_toml
 from hosmc.config.toml_writer import dumps
+from hosmc.fmu_src.laws.registry import LAWS, law_class
 from hosmc.results import write_csv_atomically
-from hosmc.studies.compare import NEW_LAWS, VARIANTS
+from hosmc.studies.compare import NEW_LAWS
 
 NOISE_LEVELS_RAD = (0.0, 1e-3)  # std of the noise on theta; omega's is ten times it, in rad/s
 RERUNS = {"stable_30s_1ms": (30.0, 0.001), "stable_30s_2ms": (30.0, 0.002)}
@@ -40,12 +41,8 @@ CONTENDERS = {
     "PID": ("T1_pid", {}, None),
     "DROSMC": ("T1_drsmc", {}, None),
     "ARBFNN-CROSMC": ("T1_arbfnn", {}, None),
-    "ARBFNN-projection": ("T1_arbfnn", {"g_projection": 1}, None),
-    "ARBFNN-zeta": ("T1_arbfnn", {"g_projection": 1, **_own(VARIANTS["ARBFNN-zeta"])},
-                    ["surface_pole", "k_2", "zeta_pole", "gamma_f", "gamma_delta"]),
-    "ARBFNN-twisting": ("T1_arbfnn", {"g_projection": 1, "reaching_law": 1, "k_2": 5.0, "sta_beta": 20.0}, None),
-    "ARBFNN-composite": ("T1_arbfnn", {"g_projection": 1, "composite_gain": 10.0}, None),
-    "ARBFNN-ESO": ("T1_arbfnn", {"g_projection": 1, "uncertainty_estimator": 1, "eso_bandwidth": 20.0}, None),
+    **{name: ("T1_arbfnn", settings, params) for law in LAWS  # the variants each law's module declares
+       for name, (settings, params) in law_class(law.number).matched_variants.items()},
     **{name: ("T1_arbfnn", _own(settings), None) for name, settings in NEW_LAWS.items()},  # STA, QC-HOSM, ESO-STA
 }
 
@@ -81,17 +78,20 @@ def stability(path: str, horizon_s: float, step_s: float, fmu_dir: str, budget: 
     """Rerun a scenario over horizon_s at step_s; judge its last 5 s (runs on a Dask worker)."""
     from hosmc.api import with_changes
     from hosmc.runner import run_scenario
-    from hosmc.studies.metrics import total_variation_per_s
+    from hosmc.studies.metrics import compute_metrics
 
     scenario = with_changes(load_scenario(path), stop_time=horizon_s, step_size=step_s)
     result = run_scenario(scenario, Path(fmu_dir))
     frame = result.frame
     fallen = [c for c in frame if c.endswith(".fallen")]
     fell = bool(frame[fallen].to_numpy().any()) if fallen else False
-    last = frame[frame["time"] >= frame["time"].iloc[-1] - 5.0]
+    tail = frame["time"] >= frame["time"].iloc[-1] - 5.0
+    last = frame[tail]
     m = scenario.metrics
     e = (last[m.output] - (last["reference.y_d"] if "reference.y_d" in last else 0.0)).abs().max()
-    tv = total_variation_per_s(last["time"].to_numpy(), last[m.control].to_numpy())
+    # TV(u)/s of the last 5 s: the metrics of the rows from the one before them (whose u they skip)
+    before = frame.iloc[max(int(tail.to_numpy().argmax()) - 1, 0):]
+    tv = compute_metrics(before, m.output, m.control)["tv_u_per_s"]
     stable = bool(result.completed and not fell and e <= STABLE_ERROR_RAD and tv <= 2.0 * budget)
     return {"stable": stable, "tail_max_abs_e": float(e), "tail_tv_u_per_s": tv, "completed": result.completed}
 

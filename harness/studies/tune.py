@@ -9,10 +9,10 @@ A trial is one of: ok (within the budget), over_budget, fell (the plant's `falle
 FMU error, a non-finite state, a run that could not start). Only an ok trial can be the best; the others
 are told to the optimizer as infeasible, so it learns to avoid them. Every trial is recorded.
 
-Search spaces (log-scaled, `LAW_SPACES`): the surface by its pole (all n poles at -p: the one knob a
-control engineer turns; lambda_i and lambda_I follow), the reaching or super-twisting gains, the adaptation
-or observer rates. A range is widened to hold the scenario's own value. `--params` picks other tunable
-real parameters too: their range is a decade either side of the scenario's value.
+Search spaces (log-scaled, each law's `search_space` in its module): the surface by its pole (all n poles
+at -p: the one knob a control engineer turns; lambda_i and lambda_I follow), the reaching or super-twisting
+gains, the adaptation or observer rates. A range is widened to hold the scenario's own value. `--params`
+picks other tunable real parameters too: their range is a decade either side of the scenario's value.
 """
 from __future__ import annotations
 
@@ -28,48 +28,22 @@ import pandas as pd
 from hosmc.config.catalog import CONTROLLER
 from hosmc.config.scenario import Scenario, load_scenario, read_toml, resolve_scenario_path
 from hosmc.errors import ScenarioError
-from hosmc.fmu_src.parameters import (
-    LAW_ARBFNN,
-    LAW_DROSMC,
-    LAW_ESO_STA,
-    LAW_PID,
-    LAW_QC,
-    LAW_STA,
-    default_values,
-    parameter_specs,
-)
+from hosmc.fmu_src.laws.base import SURFACE_SPACE
+from hosmc.fmu_src.laws.registry import law_class, law_number
+from hosmc.fmu_src.parameters import default_values, parameter_specs
 from hosmc.progress import bar
 from hosmc.results import write_csv_atomically
 from hosmc.studies.metrics import METRIC_NAMES
 
 OBJECTIVES = ("IAE", "ITAE", "ISE")
 INFEASIBLE = 1e12  # the value and constraint violation told for a trial that fell or failed
-SURFACE = {"surface_pole": (0.2, 20.0)}
 
 
 def law_space(law: int, r: int, values: Mapping[str, float] | None = None) -> dict[str, tuple[float, float]]:
-    """The default search space of a law (parameter: (low, high), every one log-scaled). `values` (the
-    controller's parameters) add the knobs of the ARBFNN law's variants that are switched on."""
-    v = values or {}
-    twisting = {f"k_{r}": (0.1, 500.0), "sta_beta": (0.1, 5000.0)}
-    reaching = {f"k_{i}": (1.0, 5000.0) for i in range(1, r + 1)}
-    arbfnn = {**SURFACE, **reaching, "gamma_f": (0.01, 10.0), "gamma_delta": (0.005, 10.0)}
-    if v.get("reaching_law", 0) == 1:
-        arbfnn.update(twisting)
-    if v.get("composite_gain", 0.0) > 0:
-        arbfnn["composite_gain"] = (0.01, 1000.0)
-    if v.get("uncertainty_estimator", 0) == 1:  # the ESO replaces varsigma_hat: its bandwidth instead of gamma_delta
-        del arbfnn["gamma_delta"]
-        arbfnn["eso_bandwidth"] = (5.0, 1000.0)
-    spaces = {
-        LAW_ARBFNN: arbfnn,
-        LAW_DROSMC: {**SURFACE, **reaching},
-        LAW_PID: {"kp": (0.1, 5000.0), "ki": (0.01, 2000.0), "kd": (0.1, 2000.0)},
-        LAW_STA: {**SURFACE, **twisting},
-        LAW_QC: {"qc_alpha": (1.0, 2000.0)},
-        LAW_ESO_STA: {**SURFACE, **twisting, "eso_bandwidth": (5.0, 1000.0)},
-    }
-    return dict(spaces[law])
+    """The default search space of a law, as its module declares it (laws/base.py `search_space`: parameter:
+    (low, high), every one log-scaled); `values` (the controller's parameters) add the knobs of the variants
+    that are switched on."""
+    return dict(law_class(law).search_space(r, values or {}))
 
 
 @dataclass(frozen=True)
@@ -98,14 +72,18 @@ def equivalent_pole(values: dict, n: int) -> float:
         return float(values["lambda_I"]) ** (1.0 / n)
     if n >= 2 and values["lambda_0"] > 0:  # lambda_0 = n p^(n-1)
         return (float(values["lambda_0"]) / n) ** (1.0 / (n - 1))
-    return SURFACE["surface_pole"][0]
+    return SURFACE_SPACE["surface_pole"][0]
 
 
 def setup(scenario_path: str | Path, params: list[str] | None = None) -> TuneSetup:
     scenario = load_scenario(scenario_path)
     instance, n = controller_instance(scenario)
     values = {**default_values(n), **scenario.fmu(instance).parameters}
-    space = law_space(int(values["law"]), int(values["r"]), values)
+    try:
+        law = law_number(int(values["law"]) if isinstance(values["law"], float) else values["law"])
+    except ValueError as err:
+        raise ScenarioError(scenario.path, f"system.fmus.{instance}.parameters.law", str(err)) from None
+    space = law_space(law, int(values["r"]), values)
     specs = {s.name: s for s in parameter_specs(n)}
     if params:
         chosen = {}
