@@ -86,7 +86,8 @@ def run(scenario: str | Path | Scenario, out: str | Path, parameters: Mapping[st
 
 def metrics(frame: pd.DataFrame, output: str = "plant.theta", control: str = "controller.u",
             settle_band: float = 0.02) -> dict[str, float]:
-    """IAE, ITAE, ISE, chattering measures, overshoot and settling time of a frame (README "Results")."""
+    """IAE, ITAE, ISE, chattering measures, overshoot and settling time of a frame (docs/guide.md, "Results
+    and metrics")."""
     from hosmc.studies.metrics import compute_metrics
 
     return compute_metrics(frame, output, control, settle_band=settle_band)

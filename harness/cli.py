@@ -1,4 +1,5 @@
-"""The `hosmc` command line (also `python -m harness`)."""
+"""The `hosmc` command line (also `python -m hosmc`): it parses, runs one module's function, prints and
+chooses the exit status."""
 from __future__ import annotations
 
 import argparse
@@ -267,7 +268,7 @@ def make_parser() -> argparse.ArgumentParser:
     formatter = argparse.RawDescriptionHelpFormatter
     parser = argparse.ArgumentParser(
         prog="hosmc", formatter_class=formatter,
-        description="ARBFNN-CROSMC higher-order sliding-mode controller as an FMI 2.0 co-simulation FMU, "
+        description="ARBFNN-CROSMC higher-order sliding-mode controller as an FMI 2.0 and 3.0 co-simulation FMU, "
                     "its cart-pole benchmark and an fmpy master.",
         epilog="example:\n  hosmc reproduce --out results")
     parser.add_argument("--version", action="version", version=f"hosmc {__version__}")
@@ -283,7 +284,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="folder to write the FMUs to")
     p.add_argument("--n", type=int, default=2, help="system order of the controller FMU (default 2)")
     p.add_argument("--fmi", type=int, choices=(2, 3), default=2,
-                   help="FMI version of the FMUs: 2 (default) or 3 (README: which version for which tool)")
+                   help="FMI version of the FMUs: 2 (default) or 3 (docs/guide.md: which version for which tool)")
     _add_progress(p)
     p.set_defaults(func=_cmd_build)
 

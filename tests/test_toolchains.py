@@ -1,5 +1,5 @@
 """Other hosts than our master: a C program with an empty environment, and fmpy's command line, repeated
-(pythonfmu's exit-time defect must not reach users: every process exits with status 0)."""
+(every process exits with status 0: no exit-time abort, the defect pythonfmu's own binary had)."""
 from __future__ import annotations
 
 import shutil

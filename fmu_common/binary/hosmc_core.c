@@ -4,7 +4,7 @@
  * It drives a pythonfmu slave through pythonfmu's Python API, by way of fmu_common/adapter.py (the half that
  * knows the variables). This half owns:
  *   - the interpreter: the host's own when the host is Python, else one found in a documented order
- *     (README "Where Python comes from"), started once per process and finalized once at exit; every call
+ *     (docs/internals.md, "Where Python comes from"), started once per process and finalized once at exit; every call
  *     takes the GIL with PyGILState_Ensure, so instances may be created, stepped and freed in any thread;
  *   - a registry of live instances (a freed or foreign pointer is an error, not a crash) and of FMU states;
  *   - the state machine's mechanics: a call in a state where it is not allowed answers an error naming the
@@ -325,7 +325,7 @@ static int start_python(const Probe *found, char *error, size_t size) {
     return 1;
 }
 
-/* Join the process's interpreter, or find one and start it (README "Where Python comes from"). */
+/* Join the process's interpreter, or find one and start it (docs/internals.md, "Where Python comes from"). */
 static int ensure_python(const char *resources, char *error, size_t size) {
     if (python_ready) return 1;
     int (*initialized)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");

@@ -7,7 +7,7 @@ What an FMU's resources hold:
         <package>/                the slave's own package (fmu_src, plant_fmu, or a user's)
     <id>_<digest>.py              the entry module the binary imports: the slave class with its build
                                   arguments (such as n) and the adapter's open_instance
-    hosmc_python.txt              the interpreter recorded at build (README "Where Python comes from")
+    hosmc_python.txt              the interpreter recorded at build (docs/internals.md, "Where Python comes from")
 Relative imports inside the packages resolve within the parent, so two builds never share modules in one
 process (Python caches modules by name) and no import string is rewritten.
 
@@ -260,7 +260,7 @@ def install_binary(fmu: Path, identifier: str, entry: str, guid: str, binding: b
     (they have the defects this binary exists to fix), and the interpreter record goes into resources. For
     FMI 3.0 the model description is written anew (fmi3_description.py)."""
     if not sys.platform.startswith("linux"):
-        raise BuildError("the hosmc FMU binary is built on Linux only (README: what works where)")
+        raise BuildError("the hosmc FMU binary is built on Linux only (README: What works where)")
     with zipfile.ZipFile(fmu) as archive:
         entries = {info.filename: archive.read(info) for info in archive.infolist()
                    if not info.filename.startswith("binaries/")}

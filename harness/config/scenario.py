@@ -2,7 +2,7 @@
 
 Every key is checked: an unknown key, a missing one or a value of the wrong type is refused with a
 ScenarioError naming the file and the key's full dotted path. Nothing in a scenario is evaluated.
-The format is documented key by key in the README ("Scenario format").
+The format is documented key by key in docs/guide.md ("Scenario format").
 """
 from __future__ import annotations
 

@@ -36,7 +36,7 @@ def whole_steps(horizon_s: float, step_size_s: float) -> int | None:
 @contextmanager
 def frozen_heap(enabled: bool = True):
     """The heap as it is, frozen for the block (gc.freeze): the cyclic collector then scans only what the
-    block allocates, not the whole heap again and again as results grow (the gain: README, "Where the speed
+    block allocates, not the whole heap again and again as results grow (the gain: docs/internals.md, "Where the speed
     comes from"), and a real-time rig pauses less. A caller's own freeze is left alone; `enabled=False` is
     the benchmarks' ablation."""
     frozen = enabled and gc.get_freeze_count() == 0

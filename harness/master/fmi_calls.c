@@ -7,7 +7,7 @@
  * be an array: each direction then has a values vector (`count` values) and the position in it of every value
  * the master exchanges; inputs the master does not drive keep the vector's values (its `template`).
  * send(values), step(t, h) and read() are each one C call from Python: no argument conversion by ctypes,
- * no libffi, no arrays to fill from Python (the gain is in the README, "Where the speed comes from").
+ * no libffi, no arrays to fill from Python (the gain is in docs/internals.md, "Where the speed comes from").
  * The install requires it (setup.py); benchmarks/ctypes_calls.py keeps the ctypes path for the ablation.
  *
  * Any status but fmi2OK calls on_error(function name, status), which raises; its exception propagates.

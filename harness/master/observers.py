@@ -85,7 +85,7 @@ class RealTimePacer:
     an overrun; `lateness_s` keeps how late each one was.
 
     By default it waits by spinning, as a rig's real-time loop does: sleeping between steps leaves a cold
-    core after each sleep, which slows the next doStep and makes overruns (README, "Hardware-in-the-loop
+    core after each sleep, which slows the next doStep and makes overruns (docs/guide.md, "Hardware-in-the-loop
     use"). `busy_wait=False` sleeps and spins only the last 0.2 ms.
     """
 

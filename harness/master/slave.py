@@ -4,7 +4,7 @@ twin, fmi3_slave.Fmi3Slave, for an FMI 3.0 FMU).
 Value references are looked up by name from the model description; every failed call becomes a
 SimulationError naming the instance, the FMI function, the status and the simulation time, with the
 FMU's own last log messages; `close` always terminates and frees the instance and unloads its library
-(which also keeps pythonfmu's exit-time defect away: docs/fmi-notes.md).
+(so that no host process exits with an FMU's library still loaded).
 """
 from __future__ import annotations
 

@@ -165,7 +165,7 @@ def reproduce(out_dir: Path, fmu_dir: Path | None = None, tables=(1, 2, 3, 4), p
                 echo(f"  {name} ({', '.join(f'{k.split(chr(46))[1]} = {v:g}' for k, v in changes.items())}): final "
                      f"offset {variant['final_offset']:+.4g}, IAE {variant['IAE']:.4g}, TV(u)/s "
                      f"{variant['tv_u_per_s']:.4g}, " + ("settles" if variant["settled"] else "does not settle either")
-                     + " (why: README, 'Known deviations')")
+                     + " (why: docs/results.md, 'Known deviations')")
                 all_rows.append({"table": table, "algorithm": name, **variant})
         else:
             for r in rows:
