@@ -103,32 +103,46 @@ def validate(values: Mapping[str, float], n: int) -> list[ParameterProblem]:
     problems = check_values(specs.values(), values)
     if problems:
         return problems
-    get = lambda name: values.get(name, specs[name].default)  # noqa: E731
+    merged = {**{s.name: s.default for s in specs.values()}, **values}
+    get = merged.__getitem__
     if get("g_min") >= get("g_max"):
         problems.append(ParameterProblem("g_min", get("g_min"), f"must be below g_max = {get('g_max')!r}"))
-    if get("nominal_model") == NOMINAL_CARTPOLE and n != 2:
-        problems.append(ParameterProblem("nominal_model", get("nominal_model"),
-                                         f"the cart-pole model needs n = 2, this FMU has n = {n}"))
-    if get("nominal_model") == NOMINAL_CARTPOLE and n == 2:
-        try:
-            g_prior = nominal_model_from_values({**{s.name: s.default for s in specs.values()}, **values}).g0_prior
-        except ArithmeticError:  # masses or length so small that the model's terms underflow to zero
-            g_prior = math.nan
-        if not math.isfinite(g_prior):
-            names = ("nom_cart_mass_kg", "nom_pole_mass_kg", "nom_half_length_m")
-            problems.append(ParameterProblem("nom_half_length_m", get("nom_half_length_m"), "the nominal g_n(0) "
-                                             "cannot be computed from "
-                                             + ", ".join(f"{k} = {get(k)!r}" for k in names)))
-        elif not get("g_min") <= g_prior <= get("g_max"):
-            problems.append(ParameterProblem("g_min", get("g_min"), f"the nominal g_n(0) = {g_prior:.4g} must lie "
-                                             f"within [g_min, g_max] = [{get('g_min')!r}, {get('g_max')!r}]"))
-    elif not get("g_min") <= get("g_0") <= get("g_max"):
-        problems.append(ParameterProblem("g_0", get("g_0"), "must lie within [g_min, g_max]"))
+    problems += _nominal_problems(get, merged, n)
     problems += registry.law_class(int(get("law"))).problems(get, n)  # the chosen law's own checks
     overflowing = power_problems(get, [("eps", 2), ("surface_pole", n), ("zeta_pole", max(int(get("r")) - 1, 1))])
     if overflowing:  # the checks below compute those powers
         return problems + overflowing
-    lambdas, lambda_i = surface_coefficients({**{s.name: s.default for s in specs.values()}, **values}, n)
+    return problems + _hurwitz_problems(get, merged, n)
+
+
+def _nominal_problems(get, merged: Mapping[str, float], n: int) -> list[ParameterProblem]:
+    """The nominal model: the cart-pole needs n = 2 and a computable g_n(0) within [g_min, g_max]; the constant
+    gain g_0 must lie within them."""
+    if get("nominal_model") != NOMINAL_CARTPOLE:
+        if not get("g_min") <= get("g_0") <= get("g_max"):
+            return [ParameterProblem("g_0", get("g_0"), "must lie within [g_min, g_max]")]
+        return []
+    if n != 2:
+        return [ParameterProblem("nominal_model", get("nominal_model"),
+                                 f"the cart-pole model needs n = 2, this FMU has n = {n}")]
+    try:
+        g_prior = nominal_model_from_values(merged).g0_prior
+    except ArithmeticError:  # masses or length so small that the model's terms underflow to zero
+        g_prior = math.nan
+    if not math.isfinite(g_prior):
+        names = ("nom_cart_mass_kg", "nom_pole_mass_kg", "nom_half_length_m")
+        return [ParameterProblem("nom_half_length_m", get("nom_half_length_m"), "the nominal g_n(0) cannot be "
+                                 "computed from " + ", ".join(f"{k} = {get(k)!r}" for k in names))]
+    if not get("g_min") <= g_prior <= get("g_max"):
+        return [ParameterProblem("g_min", get("g_min"), f"the nominal g_n(0) = {g_prior:.4g} must lie within "
+                                 f"[g_min, g_max] = [{get('g_min')!r}, {get('g_max')!r}]")]
+    return []
+
+
+def _hurwitz_problems(get, merged: Mapping[str, float], n: int) -> list[ParameterProblem]:
+    """The surface polynomial (unless surface_pole places it) and the surface filter must be Hurwitz."""
+    problems = []
+    lambdas, lambda_i = surface_coefficients(merged, n)
     unstable = unstable_roots([1.0, *reversed(lambdas), lambda_i])
     if unstable and get("surface_pole") == 0:
         names = [f"lambda_{i}" for i in range(n - 1)] + ["lambda_I"]
@@ -136,10 +150,9 @@ def validate(values: Mapping[str, float], n: int) -> list[ParameterProblem]:
                                          f"{', '.join(f'{k} = {get(k)!r}' for k in names)} is not Hurwitz: roots "
                                          f"{_roots_text(unstable)} (set surface_pole > 0 for all poles at -p)"))
     r = int(get("r"))
-    alphas = [get(f"alpha_{j}") for j in range(r - 1)]
-    unstable = unstable_roots([1.0, *reversed(alphas)])
+    names = [f"alpha_{j}" for j in range(r - 1)]
+    unstable = unstable_roots([1.0, *reversed([get(k) for k in names])])
     if r >= 2 and unstable:
-        names = [f"alpha_{j}" for j in range(r - 1)]
         problems.append(ParameterProblem(names[0], get(names[0]), f"the surface filter polynomial p^{r - 1} + ... "
                                          f"with {', '.join(f'{k} = {get(k)!r}' for k in names)} is not Hurwitz: roots "
                                          f"{_roots_text(unstable)}"))

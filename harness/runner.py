@@ -187,12 +187,10 @@ def _connection_problems(scenario: Scenario, by_name: dict, paths: dict[str, Pat
     return problems
 
 
-def _qualified_problems(scenario: Scenario, by_name: dict, paths: dict[str, Path]) -> list[ScenarioError]:
-    """The recorded columns, event targets and parameter changes that the FMUs do not have (or have with the
-    wrong causality or type)."""
+def _column_problems(scenario: Scenario, by_name: dict, paths: dict[str, Path]) -> list[ScenarioError]:
+    """Recorded columns (run.record, the metrics') that are no output or input of their FMU."""
     problems = []
-    run = scenario.run
-    columns = [(f"run.record[{i}]", name) for i, name in enumerate(run.record or ())] + \
+    columns = [(f"run.record[{i}]", name) for i, name in enumerate(scenario.run.record or ())] + \
         [("metrics.output", scenario.metrics.output), ("metrics.control", scenario.metrics.control)]
     for key, qualified in columns:  # recorded columns are outputs, and inputs the master sets
         inst, _, var = qualified.partition(".")
@@ -202,6 +200,12 @@ def _qualified_problems(scenario: Scenario, by_name: dict, paths: dict[str, Path
         if found is None or found.causality not in ("output", "input"):
             problems.append(ScenarioError(scenario.path, key, f"{qualified!r} is not a column a run records: "
                             f"{paths[inst].name if inst in by_name else inst} has no output or input {var!r}"))
+    return problems
+
+
+def _event_problems(scenario: Scenario, by_name: dict, paths: dict[str, Path]) -> list[ScenarioError]:
+    """Disturbance and noise targets that are no Real input, a reference target without yd[1]."""
+    problems = []
     targets = [(f"events.disturbances[{i}].target", d.target) for i, d in enumerate(scenario.disturbances)] + \
         [(f"events.noise[{i}].target", n.target) for i, n in enumerate(scenario.noise)]
     for key, qualified in targets:
@@ -212,6 +216,12 @@ def _qualified_problems(scenario: Scenario, by_name: dict, paths: dict[str, Path
     if scenario.reference is not None and reference_width(by_name[scenario.reference.target]) == 0:
         problems.append(ScenarioError(scenario.path, "events.reference.target",
                                       f"{scenario.reference.target} has no yd[1] input"))
+    return problems
+
+
+def _change_problems(scenario: Scenario, by_name: dict, paths: dict[str, Path]) -> list[ScenarioError]:
+    """Parameter changes whose target is no parameter or input, or a parameter FMI 2.0 keeps fixed."""
+    problems = []
     for i, c in enumerate(scenario.parameter_changes):
         inst, _, pname = c.target.partition(".")
         var, key = by_name[inst].variables.get(pname), f"events.parameter_changes[{i}].target"
@@ -243,8 +253,8 @@ def _parameter_problems(scenario: Scenario, by_name: dict, paths: dict[str, Path
 def scenario_problems(scenario: Scenario, slaves: dict, paths: dict[str, Path]) -> list[ScenarioError]:
     """Every problem of a scenario against its loaded FMUs (slaves by instance name), in the order of the
     file's sections; empty when the scenario can run. No FMU code runs."""
-    return _connection_problems(scenario, slaves, paths) + _parameter_problems(scenario, slaves, paths) + \
-        _qualified_problems(scenario, slaves, paths)
+    checks = (_connection_problems, _parameter_problems, _column_problems, _event_problems, _change_problems)
+    return [problem for check in checks for problem in check(scenario, slaves, paths)]
 
 
 def reference_width(slave) -> int:
