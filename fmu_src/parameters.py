@@ -66,9 +66,9 @@ def parameter_specs(n: int) -> list[ParamSpec]:
           min_exclusive=True),
         P("u_max", 1.0e6, "Actuator saturation: -u_max <= u <= u_max, in the unit of u (default: effectively none, "
           "as in the paper)", min=0.0, min_exclusive=True),
-        P("nominal_model", NOMINAL_CARTPOLE if n == 2 else NOMINAL_CONSTANT,
-          "Nominal model for DROSMC and for the ARBFNN prior g_0: "
-          "0 = constant gain (f_n = 0, g_n = g_0), 1 = cart-pole of docs/plant-and-scenarios.md (needs n = 2)",
+        P("nominal_model", NOMINAL_CONSTANT,
+          "Nominal model for DROSMC and for the ARBFNN prior g_0: 0 = constant gain (f_n = 0, g_n = g_0; the "
+          "default: the controller assumes no plant), 1 = cart-pole of docs/plant-and-scenarios.md (needs n = 2)",
           kind="integer", min=0, max=1, tunable=False),
         P("g_0", 1.463, "Constant nominal input gain g_n (used when nominal_model = 0)", min=0.0, min_exclusive=True),
         P("nom_cart_mass_kg", CartPoleModel.cart_mass_kg, "Nominal cart mass m_c of the cart-pole model", unit="kg",

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import hashlib
+import math
 import os
 import sys
 from collections.abc import Iterable, Mapping
@@ -12,7 +13,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from hosmc.config.scenario import Scenario, load_scenario, with_parameter
+from hosmc.config.scenario import Scenario, did_you_mean, load_scenario, with_parameter
 from hosmc.errors import ScenarioError
 from hosmc.master.execution import whole_steps
 
@@ -27,28 +28,43 @@ def default_fmu_dir() -> Path:
         f"{sys.implementation.cache_tag}-{interpreter}"
 
 
+API_NAMES = {"parameters": "parameters[{}]", "stop_time": "stop_time", "step_size": "step_size",
+             "record": "record"}  # how a refusal names an argument of simulate/run
+
+
 def with_changes(scenario: Scenario, parameters: Mapping[str, float] | None = None, stop_time: float | None = None,
-                 step_size: float | None = None, record: Iterable[str] | None = None) -> Scenario:
+                 step_size: float | None = None, record: Iterable[str] | None = None,
+                 names: Mapping[str, str] = API_NAMES, where: str = "(hosmc API)") -> Scenario:
     """The scenario with parameters ("instance.parameter": value), stop time, step size or recorded columns
-    replaced; an unknown instance is a ScenarioError naming it."""
+    replaced. A refusal names the change where it was made (`where`: "(command line)", and the option in
+    `names`), also when it is found later against the FMUs (Scenario.origins)."""
     fmus = {f.name: f for f in scenario.fmus}
+    origins = dict(scenario.origins)
     for qualified, value in (parameters or {}).items():
         inst, _, name = qualified.partition(".")
+        option = names["parameters"].format(qualified)
         if inst not in fmus or not name:
-            raise ScenarioError(scenario.path, qualified, f"names no parameter of an instance (have "
-                                                          f"{', '.join(fmus)}): use instance.parameter")
+            raise ScenarioError(where, option, f"names no parameter of an instance (have {', '.join(fmus)}"
+                                f"{did_you_mean(inst, fmus, ' as the instance')}): use instance.parameter")
         fmus[inst] = with_parameter(fmus[inst], name, value, scenario.path, qualified)
+        origins[f"system.fmus.{inst}.parameters.{name}"] = (where, option)
     run = scenario.run
+    for option, value in (("step_size", step_size), ("stop_time", stop_time)):
+        if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise ScenarioError(where, names[option], f"must be a finite positive number of seconds, got {value!r}")
     if step_size is not None:
         run = replace(run, step_size_s=float(step_size))
     if stop_time is not None:
         run = replace(run, horizon_s=float(stop_time) - run.start_time_s)
     if record is not None:
         run = replace(run, record=tuple(record))
+        origins.update({f"run.record[{i}]": (where, names["record"]) for i in range(len(run.record))})
     if not run.horizon_s > 0 or whole_steps(run.horizon_s, run.step_size_s) is None:
-        raise ScenarioError(scenario.path, "run.horizon_s", f"{run.horizon_s!r} s is not a positive whole number "
-                                                            f"of steps of {run.step_size_s!r} s")
-    return replace(scenario, fmus=tuple(fmus[f.name] for f in scenario.fmus), run=run)
+        changed = [names[o] for o, v in (("stop_time", stop_time), ("step_size", step_size)) if v is not None]
+        file, key = (where, " and ".join(changed)) if changed else (scenario.path, "run.horizon_s")
+        raise ScenarioError(file, key, f"the horizon {run.horizon_s!r} s is not a positive whole number of steps "
+                                       f"of {run.step_size_s!r} s")
+    return replace(scenario, fmus=tuple(fmus[f.name] for f in scenario.fmus), run=run, origins=origins)
 
 
 def simulate(scenario: str | Path | Scenario, parameters: Mapping[str, float] | None = None,
@@ -60,8 +76,10 @@ def simulate(scenario: str | Path | Scenario, parameters: Mapping[str, float] | 
     from hosmc.runner import run_scenario
 
     base = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-    result = run_scenario(with_changes(base, parameters, stop_time, step_size, record),
-                          Path(fmu_dir) if fmu_dir is not None else default_fmu_dir())
+    scenario_run = with_changes(base, parameters, stop_time, step_size, record)
+    result = run_scenario(scenario_run, Path(fmu_dir) if fmu_dir is not None else default_fmu_dir())
+    m = scenario_run.metrics
+    result.frame.attrs["metrics_columns"] = {"output": m.output, "control": m.control, "settle_band": m.settle_band}
     if not result.completed:
         result.failure.frame = result.frame
         raise result.failure
@@ -84,13 +102,24 @@ def run(scenario: str | Path | Scenario, out: str | Path, parameters: Mapping[st
     return write_run(prepared, folder).summary
 
 
-def metrics(frame: pd.DataFrame, output: str = "plant.theta", control: str = "controller.u",
-            settle_band: float = 0.02) -> dict[str, float]:
+def metrics(frame: pd.DataFrame, scenario: str | Path | Scenario | None = None, output: str | None = None,
+            control: str | None = None, settle_band: float | None = None) -> dict[str, float]:
     """IAE, ITAE, ISE, chattering measures, overshoot and settling time of a frame (docs/guide.md, "Results
-    and metrics")."""
+    and metrics"). The columns are the scenario's ([metrics], else what feeds its controller): from
+    `scenario`, else from the frame itself when `simulate` made it; `output`, `control`, `settle_band` override
+    them. No plant's column is assumed: without any of these it is a ValueError saying what to give."""
     from hosmc.studies.metrics import compute_metrics
 
-    return compute_metrics(frame, output, control, settle_band=settle_band)
+    chosen = dict(frame.attrs.get("metrics_columns", {}))
+    if scenario is not None:
+        spec = (scenario if isinstance(scenario, Scenario) else load_scenario(scenario)).metrics
+        chosen = {"output": spec.output, "control": spec.control, "settle_band": spec.settle_band}
+    chosen.update({k: v for k, v in (("output", output), ("control", control), ("settle_band", settle_band))
+                   if v is not None})
+    if "output" not in chosen or "control" not in chosen:
+        raise ValueError("hosmc.metrics: which columns? Give scenario= (its [metrics] or its connections say), or "
+                         "output= and control= (the frame has " + ", ".join(frame.columns) + ")")
+    return compute_metrics(frame, chosen["output"], chosen["control"], settle_band=chosen.get("settle_band", 0.02))
 
 
 def build(out_dir: str | Path | None = None, n: int = 2, fmi: int = 2) -> tuple[Path, Path]:

@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 from hosmc import __version__
-from hosmc.errors import ScenarioError
+from hosmc.errors import DeadlineOverruns, ScenarioError
 
 
 def _fmu_dir(args) -> Path:
@@ -54,6 +54,10 @@ def _add_progress(parser) -> None:
 
 
 EXIT_FELL = 3  # the run completed, but the plant reported that it fell
+EXIT_OVERRUNS = 4  # a real-time run missed more deadlines than --max-overruns allows
+
+
+CLI_NAMES = {"parameters": "--set {}", "stop_time": "--stop-time", "step_size": "--step-size", "record": "--record"}
 
 
 def _check_run_options(args) -> None:
@@ -61,6 +65,10 @@ def _check_run_options(args) -> None:
     if args.real_time and args.engine == "libcosim":
         raise ScenarioError("(command line)", "--real-time", "the libcosim engine does not pace its steps; "
                                                              "use --engine fmpy for real time")
+    if args.max_overruns is not None and not args.real_time:
+        raise ScenarioError("(command line)", "--max-overruns", "goes with --real-time")
+    if args.max_overruns is not None and args.max_overruns < 0:
+        raise ScenarioError("(command line)", "--max-overruns", f"must be 0 or more, got {args.max_overruns}")
     if not (math.isfinite(args.rt_factor) and args.rt_factor > 0):
         raise ScenarioError("(command line)", "--rt-factor", f"must be a finite positive number, got {args.rt_factor}")
 
@@ -73,14 +81,14 @@ def _cmd_run(args) -> int:
 
     _check_run_options(args)
     scenario = with_changes(load_scenario(args.scenario), _settings(args.set), args.stop_time, args.step_size,
-                            args.record.split(",") if args.record else None)
+                            args.record.split(",") if args.record else None, names=CLI_NAMES, where="(command line)")
     out = Path(args.out) if args.out else Path("hosmc_runs") / Path(scenario.path).stem
     out.mkdir(parents=True, exist_ok=True)
     fmu_dir, pacer = _fmu_dir(args), None
     if args.real_time:
         from hosmc.master.observers import RealTimePacer
 
-        pacer = RealTimePacer(args.rt_factor, busy_wait=not args.rt_sleep)
+        pacer = RealTimePacer(args.rt_factor, busy_wait=not args.rt_sleep, max_overruns=args.max_overruns)
     prepared = prepare_run(scenario, fmu_dir, progress=args.progress, pacer=pacer)  # every check, no FMU code run
     print("running FMUs (an FMU is code: run only FMUs you trust): "
           + ", ".join(f"{slave.name} = {slave.fmu_path}" for slave in prepared.execution.slaves), file=sys.stderr)
@@ -107,7 +115,12 @@ def _cmd_run(args) -> int:
         where = f"at t = {result.stopped_at_s:.6g} s" if result.stopped_at_s is not None else "after the run"
         print(f"error: the run stopped {where}: {summary['error']}; the {rows} rows recorded until then are "
               "in result.csv", file=sys.stderr)
+        if isinstance(result.failure, DeadlineOverruns):
+            return EXIT_OVERRUNS
         return 130 if isinstance(result.failure, KeyboardInterrupt) or "Ctrl-C" in summary["error"] else 2
+    if "real_time" in summary and summary["real_time"]["overruns"] > 0.01 * max(result.steps, 1):
+        print(f"warning: {summary['real_time']['overruns']} of {result.steps} steps missed their deadline (the "
+              "run is not real time on this machine; --max-overruns N makes that an error)", file=sys.stderr)
     if "verdict" in summary:
         print(f"verdict: the plant fell: {summary['verdict']['signal']} became true at t = "
               f"{summary['verdict']['at_s']:.6g} s (results written; exit status {EXIT_FELL})", file=sys.stderr)
@@ -231,14 +244,67 @@ def _cmd_reproduce(args) -> int:
 
 def _cmd_metrics(args) -> int:
     from hosmc.results import strict
-    from hosmc.studies.metrics import metrics_from_csv
+    from hosmc.studies.metrics import columns_beside, metrics_from_csv
 
-    metrics, _ = metrics_from_csv(Path(args.result), args.output, args.control, settle_band=args.settle_band)
+    chosen = {}
+    if args.scenario:
+        from hosmc.config.scenario import load_scenario
+
+        m = load_scenario(args.scenario).metrics
+        chosen = {"output": m.output, "control": m.control, "settle_band": m.settle_band}
+    else:
+        chosen = columns_beside(Path(args.result)) or {}
+    chosen.update({k: v for k, v in (("output", args.output), ("control", args.control),
+                                     ("settle_band", args.settle_band)) if v is not None})
+    if "output" not in chosen or "control" not in chosen:
+        raise ScenarioError("(command line)", "--output", f"which columns of {args.result}? No metrics.json beside it "
+                            "names them: give --scenario SCENARIO (its [metrics] or connections), or --output and "
+                            "--control")
+    metrics, _ = metrics_from_csv(Path(args.result), chosen["output"], chosen["control"],
+                                  settle_band=chosen.get("settle_band", 0.02))
     if args.json:
         print(json.dumps(strict(metrics), indent=2, allow_nan=False))
     else:
         for key, value in metrics.items():
             print(f"{key:>16} = {value:.6g}")
+    return 0
+
+
+def _cmd_params(args) -> int:
+    """Every variable of an FMU (a built-in one by name, built if needed, or a file): what a scenario may set."""
+    from hosmc.config.catalog import BUILTIN_FMUS
+    from hosmc.config.scenario import did_you_mean
+    from hosmc.master.slave import named_variables
+    from hosmc.runner import builtin_fmu_path
+
+    if args.fmu in BUILTIN_FMUS:
+        path = builtin_fmu_path(_fmu_dir(args), args.fmu, args.n, fmi=args.fmi)
+    else:
+        path = Path(args.fmu)
+        if not path.is_file():
+            raise ScenarioError("(command line)", "FMU", f"{args.fmu} is no file and no built-in FMU"
+                                + did_you_mean(args.fmu, BUILTIN_FMUS) + " (`hosmc list` shows the built-in ones)")
+    rows = []
+    for name, v in named_variables(path).items():
+        if args.causality and v.causality != args.causality:
+            continue
+        items = getattr(getattr(v, "declaredType", None), "items", None) or ()
+        rows.append({"name": name, "causality": v.causality, "variability": v.variability, "type": v.type,
+                     "unit": v.unit or getattr(getattr(v, "declaredType", None), "unit", None) or "",
+                     "start": v.start if v.start is not None else "", "min": v.min if v.min is not None else "",
+                     "max": v.max if v.max is not None else "",
+                     "items": ", ".join(f"{i.value} = {i.name}" for i in items),
+                     "description": v.description or ""})
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    print(f"{path} ({len(rows)} variables)")
+    for r in rows:
+        span = f"[{r['min']}, {r['max']}]" if r["min"] != "" or r["max"] != "" else ""
+        unit = f" {r['unit']}" if r["unit"] else ""
+        print(f"  {r['name']:<24} {r['causality']:<10} {r['variability']:<10} {r['type']:<11} "
+              f"start {str(r['start']) + unit:<14} {span:<16} {r['description']}"
+              + (f" ({r['items']})" if r["items"] else ""))
     return 0
 
 
@@ -278,6 +344,19 @@ def make_parser() -> argparse.ArgumentParser:
                        epilog="example:\n  hosmc list")
     p.set_defaults(func=_cmd_list)
 
+    p = sub.add_parser("params", help="every variable of an FMU: causality, variability, type, unit, start, "
+                       "range, description", formatter_class=formatter,
+                       epilog="examples:\n  hosmc params ArbfnnHosmc --causality parameter\n"
+                              "  hosmc params my_plant.fmu --json")
+    p.add_argument("fmu", help="a built-in FMU by name (ArbfnnHosmc, CartPole, Duffing) or a .fmu file")
+    p.add_argument("--causality", choices=("parameter", "input", "output", "local", "independent"),
+                   help="only the variables of this causality")
+    p.add_argument("--n", type=int, default=2, help="the controller's system order, for the built-in ArbfnnHosmc")
+    p.add_argument("--fmi", type=int, choices=(2, 3), default=2, help="FMI version of a built-in FMU (default 2)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    _add_fmu_dir(p)
+    p.set_defaults(func=_cmd_params)
+
     p = sub.add_parser("build", help="build ArbfnnHosmc.fmu and the plant FMUs (CartPole.fmu, Duffing.fmu)",
                        formatter_class=formatter,
                        epilog="examples:\n  hosmc build --out fmus --n 2\n  hosmc build --out fmus3 --fmi 3")
@@ -305,6 +384,9 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--real-time", action="store_true",
                    help="pace every step to the wall clock; report overruns and doStep latency percentiles")
     p.add_argument("--rt-factor", type=float, default=1.0, help="with --real-time: simulated s per wall s")
+    p.add_argument("--max-overruns", type=int, metavar="N",
+                   help=f"with --real-time: end the run after more than N missed deadlines (exit status "
+                        f"{EXIT_OVERRUNS}); default: no limit, a warning above 1 %% of the steps")
     p.add_argument("--rt-sleep", action="store_true",
                    help="with --real-time: sleep between steps instead of spinning (frees the core, more jitter)")
     p.add_argument("--engine", choices=("fmpy", "libcosim"), default="fmpy",
@@ -374,11 +456,14 @@ def make_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_reproduce)
 
     p = sub.add_parser("metrics", help="the metrics of a saved result.csv", formatter_class=formatter,
-                       epilog="example:\n  hosmc metrics out/t1/result.csv --json")
+                       epilog="examples:\n  hosmc metrics out/t1/result.csv --json\n"
+                              "  hosmc metrics elsewhere.csv --scenario T1_arbfnn")
     p.add_argument("result", help="a result.csv written by `hosmc run`")
-    p.add_argument("--output", default="plant.theta", help="the controlled output column (default plant.theta)")
-    p.add_argument("--control", default="controller.u", help="the control column (default controller.u)")
-    p.add_argument("--settle-band", type=float, default=0.02, help="settling band, relative (default 0.02)")
+    p.add_argument("--scenario", help="the scenario the run came from: its [metrics] (or connections) name the "
+                                      "columns (default: the metrics.json beside RESULT)")
+    p.add_argument("--output", help="the controlled output column (default: the scenario's)")
+    p.add_argument("--control", help="the control column (default: the scenario's)")
+    p.add_argument("--settle-band", type=float, help="settling band, relative (default: the scenario's, 0.02)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=_cmd_metrics)
     return parser

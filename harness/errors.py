@@ -19,5 +19,15 @@ class SimulationError(RuntimeError):
         self.instance, self.function, self.status, self.time_s, self.detail = instance, function, status, time_s, detail
 
 
+class DeadlineOverruns(SimulationError):
+    """A real-time run that missed more deadlines than it was allowed (`--max-overruns`)."""
+
+    def __init__(self, overruns: int, limit: int, time_s: float):
+        RuntimeError.__init__(self, f"{overruns} deadline overruns by t = {time_s:.6g} s, more than the "
+                                    f"{limit} allowed (--max-overruns)")
+        self.instance, self.function, self.status, self.time_s = "(real time)", "deadline", "overrun", time_s
+        self.detail, self.overruns, self.limit = "", overruns, limit
+
+
 class BuildError(RuntimeError):
     """An FMU could not be built (no C compiler, no Python headers, a slave that does not load)."""

@@ -11,7 +11,7 @@ from pathlib import Path
 from hosmc.builder.package import CONTROLLER, build_controller, build_plant, is_current
 from hosmc.builder.unpack import safe_extract
 from hosmc.config.catalog import BUILTIN_FMUS
-from hosmc.config.scenario import Scenario
+from hosmc.config.scenario import Scenario, did_you_mean
 from hosmc.errors import ScenarioError
 from hosmc.master.algorithms import ALGORITHMS
 from hosmc.master.execution import Connection, Execution, RunResult
@@ -240,14 +240,24 @@ def _parameter_problems(scenario: Scenario, by_name: dict, paths: dict[str, Path
         for pname, value in spec.parameters.items():
             var, key = by_name[spec.name].variables.get(pname), f"system.fmus.{spec.name}.parameters.{pname}"
             if var is None or var.causality != "parameter":
-                problems.append(ScenarioError(scenario.path, key, f"{paths[spec.name].name} has no parameter "
-                                                                  f"{pname!r}"))
+                problems.append(ScenarioError(scenario.path, key, _no_parameter(spec, pname, by_name, paths)))
                 continue
             problem = _type_problem(var.type, value)
             if problem:
                 problems.append(ScenarioError(scenario.path, key, f"{problem} ({paths[spec.name].name} declares "
                                                                   f"{pname} {var.type})"))
     return problems
+
+
+def _no_parameter(spec, pname: str, by_name: dict, paths: dict[str, Path]) -> str:
+    """Why an FMU has no such parameter, with the nearest names and where to see them all."""
+    fmu = paths[spec.name].name
+    if pname == "n" and spec.fmu == CONTROLLER:
+        return (f"n, the system order, is a build argument of {fmu}, not a parameter: set `n = N` in the "
+                f"scenario's [system.fmus.{spec.name}] table (or `hosmc build --n N`)")
+    names = [name for name, v in by_name[spec.name].variables.items() if v.causality == "parameter"]
+    listing = spec.fmu if spec.fmu in BUILTIN_FMUS else str(paths[spec.name])
+    return f"{fmu} has no parameter {pname!r}{did_you_mean(pname, names)} (`hosmc params {listing}` lists them)"
 
 
 def scenario_problems(scenario: Scenario, slaves: dict, paths: dict[str, Path]) -> list[ScenarioError]:
@@ -312,10 +322,13 @@ def build_execution(scenario: Scenario, paths: dict[str, Path], progress: bool =
     reused across runs; with `sink` (results.CsvStream) the rows are streamed to it, and shown to `taps`."""
     slaves = _load_slaves(scenario, paths, slave_cache, calls_kind)
     by_name = {s.name: s for s in slaves}
-    scenario = with_item_values(scenario, {s.name: s.variables for s in slaves})
+    try:
+        scenario = with_item_values(scenario, {s.name: s.variables for s in slaves})
+    except ScenarioError as err:
+        raise scenario.refusal(err) from None
     problems = scenario_problems(scenario, by_name, paths)
     if problems:
-        raise problems[0]
+        raise scenario.refusal(problems[0])
     run = scenario.run
     record = None if run.record is None else set(run.record) | {scenario.metrics.output, scenario.metrics.control}
     execution = Execution(slaves, [Connection(s, t) for s, t in scenario.connections],
@@ -449,7 +462,8 @@ def write_run(prepared: PreparedRun, out: Path, fmu_dir: Path | None = None, eng
             rows = sink.rows
         summary = {"scenario": scenario.name, "completed": result.completed, "steps": result.steps,
                    "step_size_s": scenario.run.step_size_s, "horizon_s": scenario.run.horizon_s,
-                   "wall_time_s": result.wall_time_s, "metrics": {}}
+                   "wall_time_s": result.wall_time_s, "metrics": {},
+                   "metrics_columns": {"output": m.output, "control": m.control, "settle_band": m.settle_band}}
         if not result.completed:
             summary["error"] = str(result.failure) or type(result.failure).__name__
             summary["stopped_at_s"] = result.stopped_at_s

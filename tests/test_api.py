@@ -26,7 +26,10 @@ def test_simulate_returns_the_frame_hosmc_run_writes(fmu_dir, tmp_path):
     assert done.returncode == 0, done.stderr
     written = pd.read_csv(tmp_path / "out" / "result.csv", engine="python")  # exact floats
     assert len(frame) == 501 and frame.equals(written)
-    assert hosmc.metrics(frame) == compute_metrics(frame)
+    assert hosmc.metrics(frame) == compute_metrics(frame, "plant.theta", "controller.u")  # the frame knows its columns
+    with pytest.raises(ValueError, match="scenario="):  # a frame read from disk does not: no pendulum is assumed
+        hosmc.metrics(written)
+    assert hosmc.metrics(written, scenario=scenario) == hosmc.metrics(frame)
 
 
 def test_parameters_and_times_equal_the_edited_scenario(fmu_dir):

@@ -14,7 +14,7 @@ def scored(t, e, u=None, yd=None, band=0.02):
     frame = pd.DataFrame({"time": t, "plant.theta": e + (0 if yd is None else np.asarray(yd, float)),
                           "controller.u": np.zeros_like(t) if u is None else np.asarray(u, float),
                           "reference.y_d": np.zeros_like(t) if yd is None else np.asarray(yd, float)})
-    return compute_metrics(frame, settle_band=band)
+    return compute_metrics(frame, "plant.theta", "controller.u", settle_band=band)
 
 
 def test_integrals_of_a_constant_error():
@@ -32,7 +32,7 @@ def test_integrals_use_the_absolute_value_and_time_from_the_start():
 def test_chattering_measures_skip_the_row_before_the_first_step():
     frame = pd.DataFrame({"time": [0.0, 1.0, 2.0, 3.0], "plant.theta": [1.0, 0.5, -0.2, 0.1],
                           "controller.u": [0.0, 1.0, -1.0, 0.0], "reference.y_d": [0.0] * 4})
-    m = compute_metrics(frame)
+    m = compute_metrics(frame, "plant.theta", "controller.u")
     assert m["tv_u_per_s"] == 1.5  # |-1 - 1| + |0 - -1| over 2 s
     assert m["rms_du_dt"] == pytest.approx(math.sqrt((4 + 1) / 2))
     assert m["max_abs_u"] == 1.0
@@ -64,9 +64,9 @@ def test_overshoot_against_the_initial_error():
 def test_reference_is_subtracted_and_missing_columns_named():
     frame = pd.DataFrame({"time": [0.0, 1.0], "plant.theta": [1.0, 1.0], "controller.u": [0.0, 0.0],
                           "reference.y_d": [1.0, 0.0]})
-    assert compute_metrics(frame)["IAE"] == 0.5
+    assert compute_metrics(frame, "plant.theta", "controller.u")["IAE"] == 0.5
     with pytest.raises(KeyError, match="controller.v"):
-        compute_metrics(frame, control="controller.v")
+        compute_metrics(frame, "plant.theta", "controller.v")
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -97,7 +97,7 @@ def test_the_tap_scores_blocks_of_rows_and_reports_a_missing_column_after_the_ru
     tap = MetricsTap("plant.theta", "controller.u")
     tap(columns, rows[:3])
     tap(columns, rows[3:])
-    assert tap.result() == compute_metrics(pd.DataFrame(rows, columns=columns))
+    assert tap.result() == compute_metrics(pd.DataFrame(rows, columns=columns), "plant.theta", "controller.u")
     wrong = MetricsTap("plant.x", "controller.u")
     wrong(columns, rows)  # never raises inside a run
     with pytest.raises(KeyError, match="plant.x"):

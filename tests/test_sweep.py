@@ -51,7 +51,7 @@ def test_reused_instances_give_what_fresh_ones_give(fmu_dir, one_worker):
         fresh = run_scenario(apply(settings, SMALL.parent), fmu_dir)
         from hosmc.studies.metrics import compute_metrics
 
-        assert compute_metrics(fresh.frame)["IAE"] == row["IAE"]
+        assert compute_metrics(fresh.frame, "plant.theta", "controller.u")["IAE"] == row["IAE"]
 
 
 def free_port() -> int:

@@ -109,6 +109,16 @@ class Scenario:
     noise: tuple
     parameter_changes: tuple
     metrics: MetricsSpec
+    # keys whose value came from elsewhere than the file (an option, an API argument): key -> (where, what), so
+    # that a refusal names the place the mistake was made
+    origins: Mapping[str, tuple[str, str]] = field(default_factory=dict)
+
+    def refusal(self, err: ScenarioError) -> ScenarioError:
+        """The error as the user made it: blamed on the option or argument that set the key, if one did."""
+        if err.key in self.origins:
+            where, what = self.origins[err.key]
+            return ScenarioError(where, what, err.message)
+        return err
 
     def fmu(self, name: str) -> FmuSpec:
         return next(f for f in self.fmus if f.name == name)
@@ -256,10 +266,26 @@ def load_scenario(path: str | Path) -> Scenario:
 
 
 def resolve_scenario_path(path: str | Path) -> Path:
+    """A scenario file, or the built-in scenario of that name. A name that is neither is a ScenarioError with
+    the nearest built-in names."""
     p = Path(path)
-    if not p.exists() and p.suffix != ".toml" and (BUILTIN_DIR / f"{p.name}.toml").exists():
+    if p.exists() or p.suffix == ".toml" and p.parent != Path("."):
+        return p
+    if p.suffix != ".toml" and (BUILTIN_DIR / f"{p.name}.toml").exists():
         return BUILTIN_DIR / f"{p.name}.toml"
-    return p
+    builtin = [f.stem for f in builtin_scenarios()]
+    raise ScenarioError(str(path), "(file)", "no such file, and no built-in scenario of that name"
+                        + did_you_mean(p.stem, builtin) + " (`hosmc list` shows the built-in ones)")
+
+
+def did_you_mean(name: str, choices, what: str = "") -> str:
+    """ " (did you mean 'k_2'?)" for the nearest of `choices`, or "" when none is near."""
+    import difflib
+
+    near = difflib.get_close_matches(name, list(choices), n=3, cutoff=0.6)
+    if not near:
+        return ""
+    return f" (did you mean {' or '.join(repr(n) for n in near)}{what}?)"
 
 
 def is_controller(fmu: str) -> bool:

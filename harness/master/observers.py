@@ -10,6 +10,8 @@ from typing import Protocol
 import numpy as np
 import pandas as pd
 
+from hosmc.errors import DeadlineOverruns
+
 
 class Observer(Protocol):
     """What the Execution tells an observer: a run starts (after initialization, at t_0), a step ended at t.
@@ -89,10 +91,11 @@ class RealTimePacer:
     use"). `busy_wait=False` sleeps and spins only the last 0.2 ms.
     """
 
-    def __init__(self, factor: float = 1.0, busy_wait: bool = True):
+    def __init__(self, factor: float = 1.0, busy_wait: bool = True, max_overruns: int | None = None):
         if not factor > 0:
             raise ValueError(f"the real-time factor must be positive, got {factor!r}")
         self.factor, self.spin_s = factor, float("inf") if busy_wait else 2e-4
+        self.max_overruns = max_overruns  # more than this: the run ends (DeadlineOverruns)
         self.overruns, self.lateness_s, self._start = 0, [], 0.0
 
     def simulation_initialized(self, execution, t: float) -> None:
@@ -105,6 +108,8 @@ class RealTimePacer:
         if now > deadline:
             self.overruns += 1
             self.lateness_s.append(now - deadline)
+            if self.max_overruns is not None and self.overruns > self.max_overruns:
+                raise DeadlineOverruns(self.overruns, self.max_overruns, t)
             return
         if deadline - now > self.spin_s:
             time.sleep(deadline - now - self.spin_s)

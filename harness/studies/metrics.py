@@ -139,7 +139,7 @@ class MetricsAccumulator:
                 "settling_time_s": self._settling_time()}
 
 
-def compute_metrics(frame: pd.DataFrame, output: str = "plant.theta", control: str = "controller.u",
+def compute_metrics(frame: pd.DataFrame, output: str, control: str,
                     reference: str = REFERENCE_COLUMN, settle_band: float = 0.02) -> dict[str, float]:
     """Every metric of a run's rows in memory. The settling band is settle_band times max(|e(0)|, max |y_d|)."""
     for column in ("time", output, control):
@@ -197,6 +197,19 @@ class FlagTap:
                 self.raised = (columns[flags[col]], float(block[row, 0]))
 
 
+def columns_beside(path: Path) -> dict | None:
+    """The metrics' columns (output, control, settle_band) that the metrics.json beside a result file names,
+    or None when there is none (or it names none)."""
+    import json
+
+    summary = Path(path).with_name("metrics.json")
+    try:
+        columns = json.loads(summary.read_text(encoding="utf-8")).get("metrics_columns")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return columns if isinstance(columns, dict) and {"output", "control"} <= set(columns) else None
+
+
 class ResultFileError(ValueError):
     """A result file that cannot be scored: names the file and what is wrong with it."""
 
@@ -214,7 +227,7 @@ def _chunks(path: Path, chunk_rows: int):
         raise ResultFileError(str(path), "(content)", f"is not a table of numbers: {err}") from None
 
 
-def metrics_from_csv(path: Path, output: str = "plant.theta", control: str = "controller.u",
+def metrics_from_csv(path: Path, output: str, control: str,
                      reference: str = REFERENCE_COLUMN, settle_band: float = 0.02,
                      chunk_rows: int = 8192) -> tuple[dict[str, float], int]:
     """The metrics of a result file read in chunks (one pass; bounded memory), and its row count. Refuses

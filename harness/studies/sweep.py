@@ -90,8 +90,20 @@ def load_sweep(path: str | Path) -> Sweep:
             raise ScenarioError(file, f"random.{key}", "needs exactly one of uniform = [lo, hi] or "
                                                        "normal = [mean, std], and optionally min, max")
         pair = spec[kinds[0]]
-        if not (isinstance(pair, list) and len(pair) == 2 and all(isinstance(v, (int, float)) for v in pair)):
-            raise ScenarioError(file, f"random.{key}.{kinds[0]}", "must be a list of two numbers")
+        where = f"random.{key}.{kinds[0]}"
+        if not (isinstance(pair, list) and len(pair) == 2
+                and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in pair)):
+            raise ScenarioError(file, where, "must be a list of two finite numbers")
+        if kinds[0] == "uniform" and pair[0] > pair[1]:
+            raise ScenarioError(file, where, f"the bounds are reversed: [{pair[0]!r}, {pair[1]!r}] (low first)")
+        if kinds[0] == "normal" and pair[1] < 0:
+            raise ScenarioError(file, where, f"the standard deviation {pair[1]!r} is negative")
+        for bound in ("min", "max"):
+            if bound in spec and not (isinstance(spec[bound], (int, float)) and not isinstance(spec[bound], bool)
+                                      and math.isfinite(spec[bound])):
+                raise ScenarioError(file, f"random.{key}.{bound}", "must be a finite number")
+        if "min" in spec and "max" in spec and spec["min"] > spec["max"]:
+            raise ScenarioError(file, f"random.{key}.min", f"is above max = {spec['max']!r}")
     seed, samples = data.get("seed", 0), data.get("samples", 1)
     for key, value in (("seed", seed), ("samples", samples)):
         if isinstance(value, bool) or not isinstance(value, int) or value < (1 if key == "samples" else 0):
