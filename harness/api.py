@@ -73,13 +73,12 @@ def simulate(scenario: str | Path | Scenario, parameters: Mapping[str, float] | 
     """Run a scenario (a built-in name such as "T1_arbfnn", a .toml path, or a Scenario) in the fmpy master
     and return its rows. A run that stops early raises its SimulationError, with the rows recorded until
     then as its `frame`."""
-    from hosmc.runner import run_scenario
+    from hosmc.runner import metrics_columns, run_scenario
 
     base = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     scenario_run = with_changes(base, parameters, stop_time, step_size, record)
     result = run_scenario(scenario_run, Path(fmu_dir) if fmu_dir is not None else default_fmu_dir())
-    m = scenario_run.metrics
-    result.frame.attrs["metrics_columns"] = {"output": m.output, "control": m.control, "settle_band": m.settle_band}
+    result.frame.attrs["metrics_columns"] = metrics_columns(scenario_run.metrics)
     if not result.completed:
         result.failure.frame = result.frame
         raise result.failure
@@ -108,18 +107,20 @@ def metrics(frame: pd.DataFrame, scenario: str | Path | Scenario | None = None, 
     and metrics"). The columns are the scenario's ([metrics], else what feeds its controller): from
     `scenario`, else from the frame itself when `simulate` made it; `output`, `control`, `settle_band` override
     them. No plant's column is assumed: without any of these it is a ValueError saying what to give."""
+    from hosmc.runner import metrics_columns
     from hosmc.studies.metrics import compute_metrics
 
     chosen = dict(frame.attrs.get("metrics_columns", {}))
     if scenario is not None:
-        spec = (scenario if isinstance(scenario, Scenario) else load_scenario(scenario)).metrics
-        chosen = {"output": spec.output, "control": spec.control, "settle_band": spec.settle_band}
+        chosen = metrics_columns((scenario if isinstance(scenario, Scenario) else load_scenario(scenario)).metrics)
     chosen.update({k: v for k, v in (("output", output), ("control", control), ("settle_band", settle_band))
                    if v is not None})
     if "output" not in chosen or "control" not in chosen:
         raise ValueError("hosmc.metrics: which columns? Give scenario= (its [metrics] or its connections say), or "
                          "output= and control= (the frame has " + ", ".join(frame.columns) + ")")
-    return compute_metrics(frame, chosen["output"], chosen["control"], settle_band=chosen.get("settle_band", 0.02))
+    step = tuple(chosen["step"]) if chosen.get("step") else None
+    return compute_metrics(frame, chosen["output"], chosen["control"], settle_band=chosen.get("settle_band", 0.02),
+                           step=step)
 
 
 def build(out_dir: str | Path | None = None, n: int = 2, fmi: int = 2) -> tuple[Path, Path]:

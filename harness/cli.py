@@ -154,12 +154,14 @@ def _cmd_export_ssp(args) -> int:
     scenario = load_scenario(args.scenario)
     out = Path(args.out)
     fmu_dir = _fmu_dir(args)
-    from hosmc.interop.ssp import unexported
+    from hosmc.interop.ssp import stepping_note, unexported
 
     left = unexported(scenario)
     if left:
         print(f"note: the SSP cannot carry {', '.join(left)} of {scenario.path}: an SSP tool runs the system without "
               "them", file=sys.stderr)
+    if stepping_note(scenario):
+        print(f"note: {stepping_note(scenario)}", file=sys.stderr)
     # the controller as the build whose law is an Integer: libcosim, the SSP tool this is tested with, drops
     # FMI 2.0 Enumeration variables
     scenario = with_items_of(scenario, fmu_dir)  # law = "PID": the Integer the SSP's build takes
@@ -249,9 +251,9 @@ def _cmd_metrics(args) -> int:
     chosen = {}
     if args.scenario:
         from hosmc.config.scenario import load_scenario
+        from hosmc.runner import metrics_columns
 
-        m = load_scenario(args.scenario).metrics
-        chosen = {"output": m.output, "control": m.control, "settle_band": m.settle_band}
+        chosen = metrics_columns(load_scenario(args.scenario).metrics)
     else:
         chosen = columns_beside(Path(args.result)) or {}
     chosen.update({k: v for k, v in (("output", args.output), ("control", args.control),
@@ -261,7 +263,8 @@ def _cmd_metrics(args) -> int:
                             "names them: give --scenario SCENARIO (its [metrics] or connections), or --output and "
                             "--control")
     metrics, _ = metrics_from_csv(Path(args.result), chosen["output"], chosen["control"],
-                                  settle_band=chosen.get("settle_band", 0.02))
+                                  settle_band=chosen.get("settle_band", 0.02),
+                                  step=tuple(chosen["step"]) if chosen.get("step") else None)
     if args.json:
         print(json.dumps(strict(metrics), indent=2, allow_nan=False))
     else:

@@ -67,8 +67,11 @@ def strict(value: Any) -> Any:
 def dumps_strict(summary: dict) -> str:
     """Strict JSON of a summary; each metric that is not finite is null and named in `not_finite`."""
     metrics = summary.get("metrics", {})
-    missing = {k: ("never settled within the band" if k == "settling_time_s" else "not finite")
-               for k, v in metrics.items() if isinstance(v, float) and not math.isfinite(v)}
+    reasons = {"settling_time_s": "never settled within the band", "step_settling_time_s": "never settled within "
+               "the band", "overshoot": "no initial error to overshoot (a step reference has step_overshoot_percent)",
+               "step_rise_time_s": "never reached 90 % of the step"}
+    missing = {k: reasons.get(k, "not finite") for k, v in metrics.items()
+               if isinstance(v, float) and not math.isfinite(v)}
     if missing:
         summary = {**summary, "not_finite": missing}
     return json.dumps(strict(summary), indent=2, allow_nan=False) + "\n"

@@ -11,7 +11,7 @@ from pathlib import Path
 from hosmc.builder.package import CONTROLLER, build_controller, build_plant, is_current
 from hosmc.builder.unpack import safe_extract
 from hosmc.config.catalog import BUILTIN_FMUS
-from hosmc.config.scenario import Scenario, did_you_mean
+from hosmc.config.scenario import Scenario, did_you_mean, is_controller
 from hosmc.errors import ScenarioError
 from hosmc.master.algorithms import ALGORITHMS
 from hosmc.master.execution import Connection, Execution, RunResult
@@ -196,6 +196,11 @@ def _column_problems(scenario: Scenario, by_name: dict, paths: dict[str, Path]) 
         inst, _, var = qualified.partition(".")
         if qualified == REFERENCE_COLUMN and key.startswith("metrics"):
             continue
+        if not qualified and key.startswith("metrics"):
+            problems.append(ScenarioError(scenario.path, key, "is not given, and no controller's x[1] is connected to "
+                            "take it from: say which columns the metrics score, [metrics] output = "
+                            "\"instance.output\" and control = \"instance.input_or_output\""))
+            continue
         found = by_name[inst].variables.get(var) if inst in by_name else None
         if found is None or found.causality not in ("output", "input"):
             problems.append(ScenarioError(scenario.path, key, f"{qualified!r} is not a column a run records: "
@@ -233,6 +238,37 @@ def _change_problems(scenario: Scenario, by_name: dict, paths: dict[str, Path]) 
     return problems
 
 
+def _unit(variable) -> str:
+    """The unit a variable declares (its own, or its type's), "" for none."""
+    return getattr(variable, "unit", None) or getattr(getattr(variable, "declaredType", None), "unit", None) or ""
+
+
+def _wiring_problems(scenario: Scenario, by_name: dict, paths: dict[str, Path]) -> list[ScenarioError]:
+    """Every measurement input x[1..n] of a controller is driven (connected, or disturbed) unless
+    `system.unconnected` lists it; the two ends of a connection declare the same unit where both declare one
+    (the controller declares none: it is unit-free), unless the connection says `units_differ = true`."""
+    problems = []
+    driven = {target for _, target in scenario.connections} | {d.target for d in scenario.disturbances}
+    for spec in scenario.fmus:
+        if not is_controller(spec.fmu):
+            continue
+        for name, var in by_name[spec.name].variables.items():
+            qualified = f"{spec.name}.{name}"
+            if var.causality == "input" and name.startswith("x[") and qualified not in driven \
+                    and qualified not in scenario.unconnected:
+                problems.append(ScenarioError(scenario.path, "system.connections", f"{qualified} (a measured "
+                                f"state the law needs) is not connected: connect it, or list it in "
+                                f"system.unconnected = [\"{qualified}\"] to run with it held at its start value"))
+    for i, (source, target) in enumerate(scenario.connections):
+        (si, _, sv), (ti, _, tv) = source.partition("."), target.partition(".")
+        a, b = _unit(by_name[si].variables.get(sv)), _unit(by_name[ti].variables.get(tv))
+        if a and b and a != b and (source, target) not in scenario.units_differ:
+            problems.append(ScenarioError(scenario.path, f"system.connections[{i}]", f"{source} is in {a} and "
+                            f"{target} in {b}: connect quantities of one unit, or say `units_differ = true` in "
+                            "this connection if the conversion is meant"))
+    return problems
+
+
 def _parameter_problems(scenario: Scenario, by_name: dict, paths: dict[str, Path]) -> list[ScenarioError]:
     """The start values that name no parameter of their FMU, or do not fit its type."""
     problems = []
@@ -263,7 +299,8 @@ def _no_parameter(spec, pname: str, by_name: dict, paths: dict[str, Path]) -> st
 def scenario_problems(scenario: Scenario, slaves: dict, paths: dict[str, Path]) -> list[ScenarioError]:
     """Every problem of a scenario against its loaded FMUs (slaves by instance name), in the order of the
     file's sections; empty when the scenario can run. No FMU code runs."""
-    checks = (_connection_problems, _parameter_problems, _column_problems, _event_problems, _change_problems)
+    checks = (_connection_problems, _parameter_problems, _column_problems, _event_problems, _change_problems,
+              _wiring_problems)
     return [problem for check in checks for problem in check(scenario, slaves, paths)]
 
 
@@ -424,6 +461,12 @@ def real_time_report(pacer, result: RunResult) -> dict:
             "do_step_us_per_instance": per_instance}
 
 
+def metrics_columns(m) -> dict:
+    """What metrics.json says of the metrics' columns (what `hosmc metrics FILE` reads back)."""
+    return {"output": m.output, "control": m.control, "settle_band": m.settle_band,
+            **({"step": list(m.step)} if m.step is not None else {})}
+
+
 @dataclass
 class WrittenRun:
     """A run committed to its folder: result.csv and metrics.json (`summary`), and what the run returned."""
@@ -442,11 +485,11 @@ def write_run(prepared: PreparedRun, out: Path, fmu_dir: Path | None = None, eng
     results cannot be written (the partial file removed, earlier results kept). `engine="libcosim"` runs the
     exported SSP in libcosim instead (the checks of `prepare_run` done all the same)."""
     from hosmc.results import PARTIAL, CsvStream, commit, write_frame
-    from hosmc.studies.metrics import FlagTap, MetricsTap, compute_metrics
+    from hosmc.studies.metrics import FlagTap, MetricsTap, scored
 
     scenario, m = prepared.scenario, prepared.scenario.metrics
     out = Path(out)
-    metrics, flags, sink = MetricsTap(m.output, m.control, settle_band=m.settle_band), FlagTap(), None
+    metrics, flags, sink = MetricsTap.of(m), FlagTap(), None
     try:
         if engine == "libcosim":
             from hosmc.interop.libcosim import run_libcosim
@@ -463,14 +506,13 @@ def write_run(prepared: PreparedRun, out: Path, fmu_dir: Path | None = None, eng
         summary = {"scenario": scenario.name, "completed": result.completed, "steps": result.steps,
                    "step_size_s": scenario.run.step_size_s, "horizon_s": scenario.run.horizon_s,
                    "wall_time_s": result.wall_time_s, "metrics": {},
-                   "metrics_columns": {"output": m.output, "control": m.control, "settle_band": m.settle_band}}
+                   "metrics_columns": metrics_columns(m)}
         if not result.completed:
             summary["error"] = str(result.failure) or type(result.failure).__name__
             summary["stopped_at_s"] = result.stopped_at_s
         try:
             if sink is None:
-                summary["metrics"] = compute_metrics(result.frame, m.output, m.control, settle_band=m.settle_band) \
-                    if rows > 1 else {}
+                summary["metrics"] = scored(result.frame, m) if rows > 1 else {}
             else:
                 summary["metrics"] = metrics.result()
         except KeyError as err:

@@ -101,7 +101,7 @@ def test_every_resource_uri_form_instantiates_and_steps(host, controller, form):
 @pytest.mark.parametrize("command,uri,message", [
     ("inst", "file:///no/such/folder", "resources folder /no/such/folder .* does not exist"),
     ("inst", "file://server/share/resources", "names the host 'server'"),
-    ("inst", "http://localhost/resources", "is not a file URI"),
+    ("inst", "http://localhost/resources", "fmuResourceLocation http://localhost/resources is neither a file URI"),
     ("inst", "file:///tmp", "lacks the slave module"),
     ("inst-guid={0000}", None, r"GUID \{0000\} does not match"),
     ("inst-me", None, "co-simulation only, and fmuType 0 \\(Model Exchange\\)"),
@@ -312,3 +312,22 @@ def test_a_moved_build_venv_is_replaced_in_the_documented_order(host, tmp_path):
     assert "Set HOSMC_PYTHON to a Python" in done.stderr and done.stderr.count("\n") == 1
     lines, _ = run(host, plant, *INIT, "step=0,0.001", "free", env={"HOSMC_PYTHON": str(moved / "bin" / "python")})
     assert statuses(lines) == [0, 0, 0, 0, 0]
+
+
+@pytest.mark.parametrize("script,reason", [
+    ("exit 3", r"exit code 3\)"),
+    ("kill -SEGV $$", r"killed by signal 11, Segmentation fault"),
+    ("exec /no/such/program", r"exit code 127: it cannot be run"),
+])
+def test_a_candidate_python_that_cannot_run_is_reported_by_exit_code_or_signal(host, plant_fmu, tmp_path, script,
+                                                                                reason):
+    """Not a raw wait status (a Python that cannot start was reported as "exit status 32512")."""
+    fake = tmp_path / "python3"
+    fake.write_text(f"#!/bin/sh\n{script}\n")
+    fake.chmod(0o755)
+    plant = Unpacked(plant_fmu, tmp_path / "plant")
+    (plant.folder / "resources" / "hosmc_python.txt").write_text("executable=/no/such/python\n")
+    done = subprocess.run([str(host), str(plant.binary), plant.guid, plant.uri, "inst"], capture_output=True,
+                          text=True, timeout=120, env={"HOSMC_PYTHON": str(fake), "PATH": "/nonexistent"})
+    assert done.returncode == 0 and "inst NULL" in done.stdout
+    assert re.search(reason, done.stderr) and "exit status" not in done.stderr, done.stderr

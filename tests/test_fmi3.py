@@ -257,6 +257,14 @@ def _host_args(c_host3: Path, fmu: Path, folder: Path, steps: int, x: str) -> li
             str(folder / "resources") + "/", md.guid, str(steps), str(vr["u"]), str(vr["x"]), x]
 
 
+def test_an_empty_resource_path_is_refused_in_fmi3_words(c_host3, fmu3_dir, tmp_path):
+    args = _host_args(c_host3, fmu3_dir / "ArbfnnHosmc.fmu", tmp_path / "fmu", 1, "0.1,-0.2")
+    args[2] = ""
+    done = subprocess.run(args, env={}, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 5 and "no resourcePath was given" in done.stderr, done.stderr
+    assert "fmuResourceLocation" not in done.stderr
+
+
 @pytest.mark.parametrize("unload", [True, False])
 def test_a_c_host_steps_the_fmi3_controller_with_an_empty_environment(c_host3, fmu3_dir, tmp_path, unload):
     """No PYTHONPATH, no HOSMC_PYTHON, no PATH: the binary finds the interpreter recorded at build, and the

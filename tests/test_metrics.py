@@ -102,3 +102,30 @@ def test_the_tap_scores_blocks_of_rows_and_reports_a_missing_column_after_the_ru
     wrong(columns, rows)  # never raises inside a run
     with pytest.raises(KeyError, match="plant.x"):
         wrong.result()
+
+
+@pytest.mark.parametrize("zeta,t_step,initial,amplitude", [(0.3, 0.0, 0.0, 1.0), (0.5, 2.0, 0.2, -0.7),
+                                                           (0.9, 1.234, -1.0, 2.5), (0.15, 0.5, 0.0, 1.0)])
+def test_step_metrics_are_python_controls(zeta, t_step, initial, amplitude):
+    """A second-order step response that starts after t = 0 from a non-zero level: overshoot in percent of the
+    step, rise time (10-90 %) and 2 % settling time, measured from the step's instant, equal step_info's."""
+    import control  # python-control, a test dependency ([test] extra)
+
+    w = 4.0
+    t = np.round(np.arange(0.0, t_step + 12.0, 0.001), 9)
+    sys2 = control.tf([w * w], [1.0, 2 * zeta * w, w * w])
+    after = t[t + 1e-9 >= t_step] - t_step
+    _, step = control.step_response(sys2, after)
+    y = np.concatenate((np.full(len(t) - len(after), initial), initial + amplitude * step))
+    yd = np.where(t + 1e-9 >= t_step, initial + amplitude, initial)
+    frame = pd.DataFrame({"time": t, "plant.y": y, "controller.u": np.zeros_like(t), "reference.y_d": yd})
+    ours = compute_metrics(frame, "plant.y", "controller.u", step=(t_step, initial, amplitude))
+    theirs = control.step_info(y[-len(after):] - initial, after, yfinal=amplitude, SettlingTimeThreshold=0.02)
+    assert ours["step_overshoot_percent"] == pytest.approx(theirs["Overshoot"], rel=1e-9, abs=1e-9)
+    assert ours["step_rise_time_s"] == pytest.approx(theirs["RiseTime"], abs=1e-9)
+    assert ours["step_settling_time_s"] == pytest.approx(theirs["SettlingTime"], abs=1e-9)
+    assert ours["step_settling_band"] == 0.02
+    if zeta < 0.5:
+        assert ours["step_overshoot_percent"] > 10  # the case the old measure reported as the step itself
+    if t_step > 0:
+        assert math.isnan(ours["overshoot"])  # e(0) = 0: no initial error to overshoot

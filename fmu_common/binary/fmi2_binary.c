@@ -57,7 +57,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     if (!guid || strcmp(guid, HOSMC_GUID) != 0)
         REFUSE("%s: fmi2Instantiate: GUID %s does not match this FMU's %s (FMI 2.0, 2.1.5: it must be identical)",
                label, guid ? guid : "(NULL)", HOSMC_GUID);
-    if (!resource_folder(location, folder, sizeof folder, error, sizeof error))
+    if (!resource_folder(location, "fmuResourceLocation", folder, sizeof folder, error, sizeof error))
         REFUSE("%s: fmi2Instantiate: %s", label, error);
 #undef REFUSE
     return open_instance_core(&FMI2, &host, name, folder, visible, logging_on);

@@ -96,7 +96,7 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String name, fmi3String token, fmi3
     if (!resource_path)
         REFUSE("%s: fmi3InstantiateCoSimulation: resourcePath is NULL, and this FMU cannot work without its "
                "resources folder (the slave's Python lives there)", label);
-    if (!resource_folder(resource_path, folder, sizeof folder, error, sizeof error))
+    if (!resource_folder(resource_path, "resourcePath", folder, sizeof folder, error, sizeof error))
         REFUSE("%s: fmi3InstantiateCoSimulation: %s", label, error);
 #undef REFUSE
     return open_instance_core(&FMI3, &host, name, folder, visible, logging_on);

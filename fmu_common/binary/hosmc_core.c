@@ -209,7 +209,16 @@ static int probe(const char *executable, Probe *out, char *why, size_t size) {
     text[length] = '\0';
     if (!WIFEXITED(status) || WEXITSTATUS(status) != 0) {
         free(text);
-        snprintf(why, size, "it did not answer (exit status %d)", status);
+        if (WIFSIGNALED(status))
+            snprintf(why, size, "it did not answer (killed by signal %d, %s)", WTERMSIG(status),
+                     strsignal(WTERMSIG(status)));
+        else if (WIFEXITED(status) && WEXITSTATUS(status) == 127)
+            snprintf(why, size, "it did not answer (exit code 127: it cannot be run, or a library it needs is "
+                                "missing)");
+        else if (WIFEXITED(status))
+            snprintf(why, size, "it did not answer (exit code %d)", WEXITSTATUS(status));
+        else
+            snprintf(why, size, "it did not answer (it was stopped)");
         return 0;
     }
     size_t path_length = 0;
@@ -610,8 +619,9 @@ static int hex_value(char ch) {
 
 /* The local folder of a file URI (RFC 8089): file:/p, file:///p, file://localhost/p; a plain absolute path
  * is taken as it is. Percent-encoded octets are decoded; 0 with a reason when it is not a local folder. */
-int resource_folder(const char *uri, char *out, size_t size, char *why, size_t why_size) {
-    if (!uri || !*uri) { snprintf(why, why_size, "no fmuResourceLocation was given"); return 0; }
+int resource_folder(const char *uri, const char *argument, char *out, size_t size, char *why,
+                    size_t why_size) {
+    if (!uri || !*uri) { snprintf(why, why_size, "no %s was given", argument); return 0; }
     const char *p = uri;
     if (strncasecmp(p, "file:", 5) == 0) {
         p += 5;
@@ -620,25 +630,25 @@ int resource_folder(const char *uri, char *out, size_t size, char *why, size_t w
             const char *end = strchr(p, '/');
             size_t authority = end ? (size_t)(end - p) : strlen(p);
             if (authority != 0 && !(authority == 9 && strncasecmp(p, "localhost", 9) == 0)) {
-                snprintf(why, why_size, "the resource URI %s names the host '%.*s': only local files are supported",
-                         uri, (int)authority, p);
+                snprintf(why, why_size, "the %s %s names the host '%.*s': only local files are supported",
+                         argument, uri, (int)authority, p);
                 return 0;
             }
             p += authority;
         }
     } else if (uri[0] != '/') {
-        snprintf(why, why_size, "the resource location %s is not a file URI", uri);
+        snprintf(why, why_size, "the %s %s is neither a file URI nor an absolute path", argument, uri);
         return 0;
     }
-    if (*p != '/') { snprintf(why, why_size, "the resource URI %s has no absolute path", uri); return 0; }
+    if (*p != '/') { snprintf(why, why_size, "the %s %s has no absolute path", argument, uri); return 0; }
     size_t j = 0;
     int is_uri = p != uri;
     for (; *p && j + 1 < size; p++) {
         if (is_uri && *p == '%') {
             int hi = hex_value(p[1]), lo = hi < 0 ? -1 : hex_value(p[2]);
-            if (lo < 0) { snprintf(why, why_size, "the resource URI %s has a malformed %%-escape", uri); return 0; }
+            if (lo < 0) { snprintf(why, why_size, "the %s %s has a malformed %%-escape", argument, uri); return 0; }
             char decoded = (char)(hi * 16 + lo);
-            if (!decoded) { snprintf(why, why_size, "the resource URI %s encodes a NUL byte", uri); return 0; }
+            if (!decoded) { snprintf(why, why_size, "the %s %s encodes a NUL byte", argument, uri); return 0; }
             out[j++] = decoded;
             p += 2;
         } else if (is_uri && (*p == '?' || *p == '#')) {

@@ -150,7 +150,8 @@ void free_instance_core(void *c, const char *function);
  * reads a location: a file URI (RFC 8089, percent-decoded: FMI 2.0's form) or an absolute path taken as it is
  * (FMI 3.0's form, 2.3.1). */
 int check_resources(const char *folder, const char *origin, char *why, size_t size);
-int resource_folder(const char *location, char *out, size_t size, char *why, size_t why_size);
+int resource_folder(const char *location, const char *argument, char *out, size_t size, char *why,
+                    size_t why_size); /* argument: the standard's name of it, for the messages */
 
 /* calls into the adapter (with the GIL) */
 int invoke(Instance *inst, const char *method, PyObject *args, PyObject **payload);

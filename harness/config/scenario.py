@@ -89,9 +89,10 @@ class Reference:
 
 @dataclass(frozen=True)
 class MetricsSpec:
-    output: str = "plant.theta"
-    control: str = "controller.u"
+    output: str  # "" when neither [metrics] nor a controller's x[1] connection names it: refused at the run
+    control: str
     settle_band: float = 0.02
+    step: tuple | None = None  # (time_s, initial, amplitude) when the reference is a step: step metrics too
 
 
 @dataclass(frozen=True)
@@ -109,6 +110,10 @@ class Scenario:
     noise: tuple
     parameter_changes: tuple
     metrics: MetricsSpec
+    # wiring the author meant: inputs of a controller left unconnected on purpose, and connections between
+    # declared units that differ on purpose (`units_differ = true`): the wiring checks let them pass
+    unconnected: tuple = ()
+    units_differ: frozenset = frozenset()
     # keys whose value came from elsewhere than the file (an option, an API argument): key -> (where, what), so
     # that a refusal names the place the mistake was made
     origins: Mapping[str, tuple[str, str]] = field(default_factory=dict)
@@ -176,6 +181,10 @@ def _coerce(file: str, key: str, value: Any, kind) -> Any:
     if kind is str:
         if not isinstance(value, str):
             raise ScenarioError(file, key, f"must be a string, got {value!r}")
+        return value
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise ScenarioError(file, key, f"must be true or false, got {value!r}")
         return value
     if kind is list:
         if not isinstance(value, list):
@@ -305,12 +314,13 @@ def builtin_scenarios() -> list[Path]:
 
 def default_metrics(connections: list[tuple[str, str]]) -> MetricsSpec:
     """With no [metrics] section: the output is what feeds a controller's x[1], the control that
-    controller's u (else the pendulum's columns; a column that does not exist is refused at load)."""
+    controller's u. No plant's column is assumed: without such a connection both are "", which the run
+    refuses naming the [metrics] keys to give."""
     for source, target in connections:
         inst, _, var = target.partition(".")
         if var == "x[1]":
             return MetricsSpec(output=source, control=f"{inst}.u")
-    return MetricsSpec()
+    return MetricsSpec(output="", control="")
 
 
 def parse_scenario(data: dict, file: str, base: Path) -> Scenario:
@@ -331,15 +341,23 @@ def parse_scenario(data: dict, file: str, base: Path) -> Scenario:
         inst = qualified.partition(".")[0]
         return None if inst in names else f"no instance {inst!r} in system.fmus (have {', '.join(sorted(names))})"
 
-    connections = _read_connections(system, file, known_instance)
+    connections, units_differ = _read_connections(system, file, known_instance)
+    unconnected = tuple(system.take("unconnected", list, []))
+    for i, qualified in enumerate(unconnected):
+        problem = known_instance(qualified) if isinstance(qualified, str) else "must be a string instance.input"
+        if problem:
+            raise ScenarioError(file, f"system.unconnected[{i}]", problem)
     system.done()
     run = _read_run(top.section("run", None), file, names, known_instance)
     reference, disturbances, noise, changes = _read_events(top.section("events", None), file, base, names,
                                                            known_instance)
     metrics = _read_metrics(top.section("metrics", None), connections, known_instance)
+    if reference is not None and isinstance(reference.signal, Step):  # a step response: python-control's terms
+        metrics = replace(metrics, step=(reference.signal.time_s, reference.signal.initial,
+                                         reference.signal.amplitude))
     top.done()
     return Scenario(file, name, description, table, label, tuple(fmus), tuple(connections), run, reference,
-                    tuple(disturbances), tuple(noise), tuple(changes), metrics)
+                    tuple(disturbances), tuple(noise), tuple(changes), metrics, unconnected, frozenset(units_differ))
 
 
 def _read_fmus(fmus_sec: _Section, file: str, base: Path) -> list[FmuSpec]:
@@ -379,14 +397,17 @@ def _read_fmus(fmus_sec: _Section, file: str, base: Path) -> list[FmuSpec]:
     return fmus
 
 
-def _read_connections(system: _Section, file: str, known_instance) -> list[tuple[str, str]]:
-    """[[system.connections]]: from = "instance.output", to = "instance.input"."""
-    connections = []
+def _read_connections(system: _Section, file: str, known_instance) -> tuple[list[tuple[str, str]], set]:
+    """[[system.connections]]: from = "instance.output", to = "instance.input", and `units_differ = true` where
+    the two declared units differ on purpose. The connections, and those that may differ in unit."""
+    connections, units_differ = [], set()
     for i, raw in enumerate(system.take("connections", list, [])):
         sec = _Section(file, f"system.connections[{i}]", raw)
         connections.append((sec.take("from", str, check=known_instance), sec.take("to", str, check=known_instance)))
+        if sec.take("units_differ", bool, False):
+            units_differ.add(connections[-1])
         sec.done()
-    return connections
+    return connections, units_differ
 
 
 def _read_run(run_sec: _Section | None, file: str, names: set[str], known_instance) -> RunSpec:

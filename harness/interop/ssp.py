@@ -10,6 +10,7 @@ Sensor noise and parameter changes have no such form: `unexported` names them.
 """
 from __future__ import annotations
 
+import re
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
@@ -72,6 +73,23 @@ def unexported(scenario: Scenario) -> list[str]:
         [f"events.parameter_changes[{i}]" for i in range(len(scenario.parameter_changes))]
 
 
+def stepping_note(scenario: Scenario) -> str | None:
+    """Why the exported system will not step as the scenario does, or None. SSP 1.0 carries no stepping order
+    and libcosim (the SSP engine this is tested with) steps Jacobi: a Gauss-Seidel scenario is exported as
+    its Jacobi twin, every connection one step late."""
+    if scenario.run.algorithm == "jacobi":
+        return None
+    return (f"{scenario.path} steps Gauss-Seidel (run.algorithm); an SSP carries no stepping order and libcosim "
+            "steps Jacobi, so the package runs as the scenario would with run.algorithm = \"jacobi\" (every "
+            "connection one step late)")
+
+
+def identifier(name: str) -> str:
+    """A C identifier made of a name (the SSD's own names: some importers, OMSimulator's, take no other)."""
+    text = re.sub(r"\W", "_", name, flags=re.ASCII)
+    return text if text and not text[0].isdigit() else f"_{text}"
+
+
 def _component(elements, name: str, source: str, md, parameters: dict) -> None:
     component = ET.SubElement(elements, _q("ssd", "Component"), name=name, source=source,
                               type="application/x-fmu-sharedlibrary")
@@ -106,8 +124,8 @@ def system_structure(scenario: Scenario, paths: dict[str, Path], signals: list |
     signal components `signals` (see signal_components) whose FMUs are at `signal_paths`."""
     for prefix, uri in NS.items():
         ET.register_namespace(prefix, uri)
-    root = ET.Element(_q("ssd", "SystemStructureDescription"), version="1.0", name=scenario.name)
-    system = ET.SubElement(root, _q("ssd", "System"), name=scenario.name)
+    root = ET.Element(_q("ssd", "SystemStructureDescription"), version="1.0", name=identifier(scenario.name))
+    system = ET.SubElement(root, _q("ssd", "System"), name=identifier(scenario.name))
     elements = ET.SubElement(system, _q("ssd", "Elements"))
     for spec in scenario.fmus:
         _component(elements, spec.name, f"resources/{spec.name}.fmu", read_model_description(str(paths[spec.name])),

@@ -66,12 +66,12 @@ def scenario_file(name: str, level: float, folder: Path) -> Path:
 
 def _metrics_of(path: Path, fmu_dir: Path) -> dict:
     from hosmc.runner import run_scenario
-    from hosmc.studies.metrics import compute_metrics
+    from hosmc.studies.metrics import scored
 
     scenario = load_scenario(path)
     result = run_scenario(scenario, fmu_dir)
     m = scenario.metrics
-    return compute_metrics(result.frame, m.output, m.control, settle_band=m.settle_band)
+    return scored(result.frame, m)
 
 
 def stability(path: str, horizon_s: float, step_s: float, fmu_dir: str, budget: float) -> dict:

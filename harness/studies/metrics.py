@@ -36,17 +36,66 @@ def tracking_error(frame: pd.DataFrame, output: str, reference: str = REFERENCE_
     return y - yd
 
 
+STEP_NAMES = ("step_overshoot_percent", "step_rise_time_s", "step_settling_time_s", "step_settling_band")
+
+
+class StepResponse:
+    """python-control's step_info, streamed, for a step of the reference from `initial` by `amplitude` at
+    `time_s`, measured from that instant on z = y - initial: overshoot in percent of the step, rise time
+    from 10 % to 90 % of it, settling time to stay within `band` (relative to the step) to the end."""
+
+    def __init__(self, time_s: float, initial: float, amplitude: float, band: float = 0.02):
+        self.time_s, self.initial, self.amplitude, self.band = time_s, initial, amplitude, band
+        self.sign = 1.0 if amplitude > 0 else -1.0
+        self.t_low = self.t_high = None  # the first samples at 10 % and 90 % of the step
+        self.peak = -math.inf  # max of sign * z
+        self.settle: float | None = 0.0  # None: the latest sample seen is outside the band
+        self.seen = False
+
+    def add(self, t: np.ndarray, y: np.ndarray) -> None:
+        on = t + 1e-9 >= self.time_s  # the Step signal's own switching rule, to a tolerance
+        if not on.any():
+            return
+        t, z = t[on], y[on] - self.initial
+        if self.settle is None:
+            self.settle = float(t[0]) - self.time_s
+        self.seen = True
+        a, s = self.amplitude, self.sign
+        for name, fraction in (("t_low", 0.1), ("t_high", 0.9)):
+            if getattr(self, name) is None:
+                reached = np.nonzero(s * (z - fraction * a) >= 0)[0]
+                if len(reached):
+                    setattr(self, name, float(t[reached[0]]))
+        self.peak = max(self.peak, float(np.max(s * z)))
+        outside = np.nonzero(np.abs(z / a - 1.0) >= self.band)[0]
+        if len(outside):
+            last = outside[-1]
+            self.settle = float(t[last + 1]) - self.time_s if last + 1 < len(t) else None
+
+    def result(self) -> dict[str, float]:
+        if not self.seen:
+            return {name: math.nan for name in STEP_NAMES[:-1]} | {"step_settling_band": self.band}
+        excess = abs(self.peak) - abs(self.amplitude)
+        rise = self.t_high - self.t_low if self.t_low is not None and self.t_high is not None else math.nan
+        return {"step_overshoot_percent": abs(100.0 * excess / self.amplitude) if excess > 0 else 0.0,
+                "step_rise_time_s": rise,
+                "step_settling_time_s": math.nan if self.settle is None else self.settle,
+                "step_settling_band": self.band}
+
+
 class MetricsAccumulator:
     """Every metric over consecutive blocks of rows (t, e, u, y_d), carrying the last sample across blocks, so
     that a long result is scored in bounded memory. One block gives the same numbers as the whole arrays."""
 
-    def __init__(self, settle_band: float = 0.02):
+    def __init__(self, settle_band: float = 0.02, step: tuple | None = None):
         self.settle_band = settle_band
+        # a step reference (time_s, initial, amplitude): python-control's step metrics beside (StepResponse)
+        self.step = StepResponse(*step, band=settle_band) if step is not None and step[2] != 0 else None
         self.t0 = self.e0 = self.t1 = None
         self.last = None  # (t, e, u) of the previous block's last row
         self.sums = dict(IAE=0.0, ITAE=0.0, ISE=0.0, tv=0.0, rate2=0.0)
         self.rates = 0
-        self.max_u, self.excursion, self.max_e, self.max_yd = 0.0, 0.0, 0.0, 0.0
+        self.max_u, self.excursion, self.max_yd = 0.0, 0.0, 0.0
         self.t_end = None
         # the samples that may be the last one outside the band: |e| strictly above every later |e| (and above
         # the smallest band possible so far), with the time of the sample after each (None: there is none yet)
@@ -81,9 +130,12 @@ class MetricsAccumulator:
         self._peaks = [p for p in self._peaks if len(p)]
         self._after = [a for a in self._after if len(a)]
 
-    def add(self, t: np.ndarray, e: np.ndarray, u: np.ndarray, yd: np.ndarray | None = None) -> None:
+    def add(self, t: np.ndarray, e: np.ndarray, u: np.ndarray, yd: np.ndarray | None = None,
+            y: np.ndarray | None = None) -> None:
         if not len(t):
             return
+        if self.step is not None:
+            self.step.add(t, y if y is not None else e + (yd if yd is not None else 0.0))
         if self.t0 is None:
             self.t0, self.e0 = float(t[0]), float(e[0])
             tu, uu = t[1:], u[1:]  # row 0's u was never applied
@@ -107,7 +159,6 @@ class MetricsAccumulator:
             self.rates += len(rate)
         if len(u if self.last is not None else u[1:]):
             self.max_u = max(self.max_u, float(np.max(np.abs(u if self.last is not None else u[1:]))))
-        self.max_e = max(self.max_e, float(np.max(np.abs(e))))
         self.excursion = max(self.excursion, float(np.max(-np.sign(self.e0) * e)))
         self._keep_peaks(t, np.abs(e))
         self.last = (float(t[-1]), float(e[-1]), float(u[-1]))
@@ -135,30 +186,40 @@ class MetricsAccumulator:
                 "tv_u_per_s": self.sums["tv"] / span if span > 0 else 0.0,
                 "rms_du_dt": math.sqrt(self.sums["rate2"] / self.rates) if self.rates else 0.0,
                 "max_abs_u": self.max_u,
-                "overshoot": self.max_e if self.e0 == 0 else max(0.0, self.excursion),
-                "settling_time_s": self._settling_time()}
+                # past the reference against the sign of e(0); with no initial error there is none to overshoot (a
+                # step of the reference has the step_* metrics instead)
+                "overshoot": math.nan if self.e0 == 0 else max(0.0, self.excursion),
+                "settling_time_s": self._settling_time(),
+                **(self.step.result() if self.step is not None else {})}
 
 
-def compute_metrics(frame: pd.DataFrame, output: str, control: str,
-                    reference: str = REFERENCE_COLUMN, settle_band: float = 0.02) -> dict[str, float]:
+def compute_metrics(frame: pd.DataFrame, output: str, control: str, reference: str = REFERENCE_COLUMN,
+                    settle_band: float = 0.02, step: tuple | None = None) -> dict[str, float]:
     """Every metric of a run's rows in memory. The settling band is settle_band times max(|e(0)|, max |y_d|)."""
     for column in ("time", output, control):
         if column not in frame:
             raise KeyError(f"the result has no column {column!r} (columns: {', '.join(frame.columns)})")
-    acc = MetricsAccumulator(settle_band)
+    acc = MetricsAccumulator(settle_band, step)
     acc.add(frame["time"].to_numpy(dtype=float), tracking_error(frame, output, reference),
             frame[control].to_numpy(dtype=float),
-            frame[reference].to_numpy(dtype=float) if reference in frame else None)
+            frame[reference].to_numpy(dtype=float) if reference in frame else None,
+            frame[output].to_numpy(dtype=float))
     return acc.result()
+
+
+def scored(frame: pd.DataFrame, spec) -> dict[str, float]:
+    """The metrics of a run's rows as its scenario's MetricsSpec (config/scenario.py) says to score them."""
+    return compute_metrics(frame, spec.output, spec.control, settle_band=spec.settle_band, step=spec.step)
 
 
 class MetricsTap:
     """The metrics of a run as its rows stream by (Recorder `taps`): no result file is read back. A missing
     column is kept and raised by `result()`, never inside the run."""
 
-    def __init__(self, output: str, control: str, reference: str = REFERENCE_COLUMN, settle_band: float = 0.02):
+    def __init__(self, output: str, control: str, reference: str = REFERENCE_COLUMN, settle_band: float = 0.02,
+                 step: tuple | None = None):
         self.output, self.control, self.reference = output, control, reference
-        self.accumulator = MetricsAccumulator(settle_band)
+        self.accumulator = MetricsAccumulator(settle_band, step)
         self.error: KeyError | None = None
 
     def __call__(self, columns: list[str], block: np.ndarray) -> None:
@@ -170,8 +231,13 @@ class MetricsTap:
                 self.error = KeyError(f"the result has no column {column!r} (columns: {', '.join(columns)})")
                 return
         yd = block[:, index[self.reference]] if self.reference in index else None
-        e = block[:, index[self.output]] - (yd if yd is not None else 0.0)
-        self.accumulator.add(block[:, 0], e, block[:, index[self.control]], yd)
+        y = block[:, index[self.output]]
+        self.accumulator.add(block[:, 0], y - (yd if yd is not None else 0.0), block[:, index[self.control]], yd, y)
+
+    @classmethod
+    def of(cls, spec) -> MetricsTap:
+        """The tap for a scenario's MetricsSpec."""
+        return cls(spec.output, spec.control, settle_band=spec.settle_band, step=spec.step)
 
     def result(self) -> dict[str, float]:
         """The metrics ({} for fewer than two rows)."""
@@ -229,12 +295,12 @@ def _chunks(path: Path, chunk_rows: int):
 
 def metrics_from_csv(path: Path, output: str, control: str,
                      reference: str = REFERENCE_COLUMN, settle_band: float = 0.02,
-                     chunk_rows: int = 8192) -> tuple[dict[str, float], int]:
+                     chunk_rows: int = 8192, step: tuple | None = None) -> tuple[dict[str, float], int]:
     """The metrics of a result file read in chunks (one pass; bounded memory), and its row count. Refuses
     an empty file, a cut row, a value that is not finite and a time column that does not increase."""
     file = str(path)
     rows, previous_t = 0, -math.inf
-    acc = MetricsAccumulator(settle_band)
+    acc = MetricsAccumulator(settle_band, step)
     for chunk in _chunks(path, chunk_rows):
         for column in ("time", output, control):
             if column not in chunk:
@@ -254,7 +320,7 @@ def metrics_from_csv(path: Path, output: str, control: str,
             raise ResultFileError(file, f"row {rows + row + 1}", "time does not increase")
         previous_t = float(t[-1])
         acc.add(t, tracking_error(chunk, output, reference), chunk[control].to_numpy(),
-                chunk[reference].to_numpy() if reference in chunk else None)
+                chunk[reference].to_numpy() if reference in chunk else None, chunk[output].to_numpy())
         rows += len(chunk)
     if not rows:
         raise ResultFileError(file, "(content)", "has no rows")

@@ -12,7 +12,7 @@ from hosmc.config.scenario import load_scenario
 from hosmc.progress import bar
 from hosmc.runner import run_scenario
 from hosmc.studies.compare import VARIANTS
-from hosmc.studies.metrics import compute_metrics
+from hosmc.studies.metrics import scored
 from hosmc.studies.paper import PAPER_METRICS, PAPER_TABLES
 
 CONTROLLERS = ("pid", "drsmc", "arbfnn")  # built-in scenario suffixes, in the paper's row order
@@ -43,7 +43,7 @@ def run_row(scenario, fmu_dir: Path) -> tuple[dict, pd.DataFrame]:
     frame, m = result.frame, scenario.metrics
     row = {"final_offset": math.nan, "settled": False, **{k: math.nan for k in TABLE_COLUMNS[2:10]}}
     if len(frame) > 1:
-        row.update(compute_metrics(frame, m.output, m.control, settle_band=m.settle_band))
+        row.update(scored(frame, m))
         error = frame[m.output] - (frame["reference.y_d"] if "reference.y_d" in frame else 0.0)
         row.update(final_offset=float(error.iloc[-1]), settled=bool(math.isfinite(row["settling_time_s"])))
     row.update(step_s=scenario.run.step_size_s, horizon_s=scenario.run.horizon_s, completed=result.completed)

@@ -48,7 +48,7 @@ from hosmc.fmu_common.signals import Step
 from hosmc.master.execution import whole_steps
 from hosmc.progress import bar
 from hosmc.results import strict
-from hosmc.studies.metrics import METRIC_NAMES, compute_metrics
+from hosmc.studies.metrics import METRIC_NAMES, scored
 
 BUILTIN_SWEEPS = Path(__file__).resolve().parent.parent / "config" / "sweeps"
 
@@ -187,7 +187,7 @@ def run_one(settings: dict, base_dir: str, fmu_dir: str) -> dict:
         result = run_scenario(scenario, Path(fmu_dir), slave_cache=_WORKER_SLAVES)
         m = scenario.metrics
         if len(result.frame) > 1:
-            row.update(compute_metrics(result.frame, m.output, m.control, settle_band=m.settle_band))
+            row.update(scored(result.frame, m))
             fallen = [c for c in result.frame if c.endswith(".fallen")]  # the plant says the pole fell
             row["fell"] = bool(fallen) and bool(result.frame[fallen].to_numpy().any())
         row["status"] = "ok" if result.completed else "failed"
