@@ -312,7 +312,11 @@ def _cmd_params(args) -> int:
 
 
 def _cmd_list(args) -> int:
-    """What is built in: scenarios, sweeps, FMUs, and the controller's laws by number and name."""
+    """What is built in: scenarios, sweeps, FMUs, and the controller's laws by number and name; with an FMU,
+    its variables (`hosmc params`)."""
+    if args.fmu:
+        args.causality, args.n, args.fmi, args.json = None, 2, 2, False
+        return _cmd_params(args)
     from hosmc.config.catalog import BUILTIN_FMUS
     from hosmc.config.scenario import builtin_scenarios, read_toml
     from hosmc.fmu_src.laws import LAWS
@@ -344,7 +348,9 @@ def make_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("list", help="the built-in scenarios, sweeps, FMUs and laws", formatter_class=formatter,
-                       epilog="example:\n  hosmc list")
+                       epilog="examples:\n  hosmc list\n  hosmc list ArbfnnHosmc   (its variables: hosmc params)")
+    p.add_argument("fmu", nargs="?", help="an FMU (built-in name or file): list its variables, as `hosmc params`")
+    _add_fmu_dir(p)
     p.set_defaults(func=_cmd_list)
 
     p = sub.add_parser("params", help="every variable of an FMU: causality, variability, type, unit, start, "

@@ -8,8 +8,42 @@ import pandas as pd
 from hosmc.config.scenario import Scenario
 
 
-def _label(name: str, unit: str) -> str:
-    return f"{name} [{unit}]" if unit else f"{name} [1]"
+def axis_label(name: str, unit: str) -> str:
+    """An axis label with its unit, or the name alone where none is declared (no "[1]")."""
+    return f"{name} [{unit}]" if unit else name
+
+
+def moving_average(u, steps: int | None = None):
+    """u averaged over an even number of steps (a law that switches every step averages out), and the count."""
+    window = steps or 2 * max(1, min(50, len(u) // 200))
+    return pd.Series(u).rolling(window, center=True, min_periods=1).mean().to_numpy(), window
+
+
+def mark_instants(axes, instants, t0: float, t1: float) -> None:
+    """A dotted line at each (time, what) on every axis, named on the first."""
+    for ax in axes:
+        for instant, what in instants:
+            if t0 <= instant <= t1:
+                ax.axvline(instant, color="gray", ls=":", lw=1.0)
+                if ax is axes[0]:
+                    ax.annotate(what, (instant, 1.0), xycoords=("data", "axes fraction"), xytext=(3, -12),
+                                textcoords="offset points", fontsize=8, color="gray")
+
+
+def disturbance_instants(scenario: Scenario) -> list[tuple[float, str]]:
+    """When each of a scenario's disturbances starts, and what it acts on."""
+    return [(d.signal.time_s, f"disturbance on {d.target}") for d in scenario.disturbances
+            if getattr(d.signal, "time_s", None) is not None]
+
+
+def overrides_text(scenario: Scenario) -> str:
+    """The parameters the command line or the API changed, for a figure's title ("" when none was)."""
+    changed = []
+    for key in scenario.origins:
+        if key.startswith("system.fmus.") and ".parameters." in key:
+            instance, name = key[len("system.fmus."):].split(".parameters.", 1)
+            changed.append(f"{instance}.{name} = {scenario.fmu(instance).parameters[name]!r}")
+    return ("; set " + ", ".join(changed)) if changed else ""
 
 
 def response_figure(result_csv: Path, scenario: Scenario, units: dict[str, str], out_png: Path) -> Path:
@@ -29,26 +63,19 @@ def response_figure(result_csv: Path, scenario: Scenario, units: dict[str, str],
     top.plot(t, frame[m.output], lw=1.4, label=f"y = {m.output}")
     if "reference.y_d" in frame:
         top.plot(t, frame["reference.y_d"], "--", lw=1.1, label="y_d (reference)")
-    top.set_ylabel(_label("y", units.get(m.output, "")))
+    top.set_ylabel(axis_label("y", units.get(m.output, "")))
     u = frame[m.control].to_numpy()[1:]  # row 0's u was never applied
-    window = 2 * max(1, min(50, len(u) // 200))  # even: a law switching every step averages out
-    smooth = pd.Series(u).rolling(window, center=True, min_periods=1).mean().to_numpy()
+    smooth, window = moving_average(u)
     bottom.plot(t[1:], u, lw=0.5, alpha=0.35, color="tab:orange", label=f"u = {m.control}")
     bottom.plot(t[1:], smooth, lw=1.2, color="tab:red", label=f"u, moving average of {window} steps")
     driven = [target for source, target in scenario.connections if source == m.control]  # a plant-agnostic u
-    bottom.set_ylabel(_label("u", units.get(m.control) or next((units.get(d, "") for d in driven), "")))
+    bottom.set_ylabel(axis_label("u", units.get(m.control) or next((units.get(d, "") for d in driven), "")))
     bottom.set_xlabel("t [s]")
+    mark_instants([top, bottom], disturbance_instants(scenario), t[0], t[-1])
     for ax in (top, bottom):
-        for d in scenario.disturbances:
-            instant = getattr(d.signal, "time_s", None)
-            if instant is not None and t[0] <= instant <= t[-1]:
-                ax.axvline(instant, color="gray", ls=":", lw=1.0)
-                if ax is top:
-                    ax.annotate(f"disturbance on {d.target}", (instant, 1.0), xycoords=("data", "axes fraction"),
-                                xytext=(3, -12), textcoords="offset points", fontsize=8, color="gray")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="upper right")
-    top.set_title(f"{scenario.label}: {scenario.name}", fontsize=10)
+    top.set_title(f"{scenario.label}: {scenario.name}{overrides_text(scenario)}", fontsize=10)
     fig.tight_layout()
     fig.savefig(out_png, dpi=110)
     plt.close(fig)

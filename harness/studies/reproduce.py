@@ -14,6 +14,7 @@ from hosmc.runner import run_scenario
 from hosmc.studies.compare import VARIANTS
 from hosmc.studies.metrics import scored
 from hosmc.studies.paper import PAPER_METRICS, PAPER_TABLES
+from hosmc.studies.plots import disturbance_instants, mark_instants, moving_average
 
 CONTROLLERS = ("pid", "drsmc", "arbfnn")  # built-in scenario suffixes, in the paper's row order
 CHATTERING_RATIO_REQUIRED = 100.0
@@ -102,7 +103,9 @@ def figure_name(table: int) -> str:
     return f"table{table}_{FIGURE_TASKS[table]}.png"
 
 
-def plot_table(table: int, frames: dict, path: Path) -> None:
+def plot_table(table: int, frames: dict, path: Path, instants=()) -> None:
+    """The table's runs: y and u of each law (a switching law's u as its moving average over a faint band),
+    the disturbance's instant marked (`instants`: (time, what))."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -113,24 +116,29 @@ def plot_table(table: int, frames: dict, path: Path) -> None:
     for label, (frame, m) in frames.items():
         ax_y.plot(frame["time"], frame[m.output], label=label, lw=1.0, color=colours[label])
     travel = {label: frame[m.control].diff().abs().sum() for label, (frame, m) in frames.items()}
-    for label in sorted(frames, key=travel.get, reverse=True):  # the most chattering at the back, faded
+    switching = [k for k in frames if travel[k] >= 100 * min(travel.values())]
+    for label in sorted(frames, key=travel.get, reverse=True):  # the most chattering first, at the back
         frame, m = frames[label]
-        faded = travel[label] >= 100 * min(travel.values())
-        ax_u.plot(frame["time"].iloc[1:], frame[m.control].iloc[1:], label=label, lw=0.6, color=colours[label],
-                  alpha=0.25 if faded else 1.0, zorder=1 if faded else 2)
-    smooth = [frames[k][0][frames[k][1].control].iloc[1:] for k in frames if travel[k] < 100 * min(travel.values())]
-    if len(smooth) < len(frames):  # scale to the continuous laws; the switching one runs off the axis
+        t, u = frame["time"].iloc[1:].to_numpy(), frame[m.control].iloc[1:].to_numpy()  # row 0's u: never applied
+        if label in switching:  # its raw u is a band: a faint one behind, its moving average drawn as its curve
+            smooth, window = moving_average(u, 100)
+            ax_u.plot(t, u, lw=0.4, color=colours[label], alpha=0.12, zorder=1)
+            ax_u.plot(t, smooth, lw=1.0, color=colours[label], zorder=2, label=f"{label} (moving average of "
+                      f"{window} steps; raw: the faint band)")
+        else:
+            ax_u.plot(t, u, lw=0.8, color=colours[label], zorder=3, label=label)
+    smooth = [frames[k][0][frames[k][1].control].iloc[1:] for k in frames if k not in switching]
+    if switching and smooth:  # scale to the continuous laws; the switching one's band runs off the axis
         low, high = min(u.min() for u in smooth), max(u.max() for u in smooth)
         pad = 0.15 * (high - low or 1.0)
         ax_u.set_ylim(low - pad, high + pad)
-        ax_u.text(0.01, 0.03, "faded: switching law, clipped to the others' range", transform=ax_u.transAxes,
-                  fontsize=8)
     ax_u.legend(loc="upper right", fontsize=8)
     first = next(iter(frames.values()))
     ax_y.plot(first[0]["time"], first[0]["reference.y_d"], "k--", lw=0.8, label="reference")
-    ax_y.set_ylabel("theta (rad)")
-    ax_u.set_ylabel("u = F (N)")
-    ax_u.set_xlabel("time (s)")
+    mark_instants([ax_y, ax_u], instants, first[0]["time"].iloc[0], first[0]["time"].iloc[-1])
+    ax_y.set_ylabel("theta [rad]")
+    ax_u.set_ylabel("u = F [N]")
+    ax_u.set_xlabel("t [s]")
     ax_y.set_title(f"Table {table} scenario ({FIGURE_TASKS[table].replace('_', ', ')}): pendulum angle and control")
     ax_y.legend(loc="upper right", fontsize=8)
     ax_y.grid(alpha=0.3)
@@ -172,7 +180,8 @@ def reproduce(out_dir: Path, fmu_dir: Path | None = None, tables=(1, 2, 3, 4), p
                 if not r["completed"]:
                     echo(f"  {r['algorithm']} stopped early: {r['error']}")
         if plots:
-            plot_table(table, frames, out_dir / figure_name(table))
+            plot_table(table, frames, out_dir / figure_name(table),
+                       disturbance_instants(load_scenario(f"T{table}_{CONTROLLERS[0]}")))
         echo("")
     frame = pd.DataFrame(all_rows)
     frame[[c for c in TABLE_COLUMNS if c in frame] + [c for c in frame if c not in TABLE_COLUMNS]].to_csv(

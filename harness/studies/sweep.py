@@ -409,12 +409,24 @@ def plot_sweep(frame: pd.DataFrame, sweep: Sweep, out_dir: Path) -> list[Path]:
     written = []
     ok = frame[frame["status"] == "ok"]
     labels = list(dict.fromkeys(frame.get("label", pd.Series(dtype=str)).dropna()))
+    numeric = [k for k in sweep.grid if k != "scenario" and all(isinstance(v, (int, float)) for v in sweep.grid[k])]
     if labels and len(ok):
         fig, axes = plt.subplots(1, 3, figsize=(13, 4))
         for ax, metric in zip(axes, ("IAE", "ISE", "tv_u_per_s")):
-            data = [ok[ok["label"] == label][metric].dropna() for label in labels]
-            ax.boxplot(data, showfliers=True)
-            ax.set_xticks(range(1, len(labels) + 1), labels, rotation=15, fontsize=8)
+            if numeric and numeric[0] in ok:  # a grid: the metric against the swept parameter, per law
+                axis = numeric[0]
+                for label in labels:
+                    group = ok[ok["label"] == label].groupby(axis)[metric]
+                    line = ax.plot(group.median().index, group.median().to_numpy(), marker="o", label=label)
+                    if sweep.samples > 1:  # the spread over the random draws at each grid point
+                        ax.fill_between(group.min().index, group.min().to_numpy(), group.max().to_numpy(),
+                                        color=line[0].get_color(), alpha=0.15)
+                ax.set_xlabel(axis + (" (median, min-max band over the samples)" if sweep.samples > 1 else ""))
+                ax.legend(fontsize=7)
+            else:  # random draws only: their distribution per law
+                data = [ok[ok["label"] == label][metric].dropna() for label in labels]
+                ax.boxplot(data, showfliers=True)
+                ax.set_xticks(range(1, len(labels) + 1), labels, rotation=15, fontsize=8)
             ax.set_yscale("log")
             ax.set_title(metric)
             ax.grid(alpha=0.3)
@@ -426,7 +438,6 @@ def plot_sweep(frame: pd.DataFrame, sweep: Sweep, out_dir: Path) -> list[Path]:
         written.append(out_dir / "distributions.png")
         fig.savefig(written[-1], dpi=100)
         plt.close(fig)
-    numeric = [k for k in sweep.grid if k != "scenario" and all(isinstance(v, (int, float)) for v in sweep.grid[k])]
     if len(numeric) >= 2:  # a stability map: accuracy and chattering over the first two numeric axes
         x_key, y_key = numeric[0], numeric[1]
         xs, ys = sorted(set(sweep.grid[x_key])), sorted(set(sweep.grid[y_key]))

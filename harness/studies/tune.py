@@ -280,20 +280,25 @@ def plot_response(start: Path, tuned: Path, fmu_dir: Path, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from hosmc.runner import REFERENCE_COLUMN, run_scenario
+    from hosmc.runner import REFERENCE_COLUMN, column_units, prepare_run, run_prepared
+    from hosmc.studies.plots import axis_label, disturbance_instants, mark_instants
 
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True)
     for label, scenario_path, colour in (("start", start, "tab:grey"), ("tuned", tuned, "tab:blue")):
         scenario = load_scenario(scenario_path)
-        frame = run_scenario(scenario, fmu_dir).frame
+        prepared = prepare_run(scenario, fmu_dir)
+        units = column_units(prepared)
+        frame = run_prepared(prepared).frame
         m = scenario.metrics
         top.plot(frame["time"], frame[m.output], color=colour, label=f"{label}: {m.output}")
         bottom.plot(frame["time"], frame[m.control], color=colour, lw=0.8, label=f"{label}: {m.control}")
     if REFERENCE_COLUMN in frame:
         top.plot(frame["time"], frame[REFERENCE_COLUMN], "--", color="tab:orange", label="reference")
-    top.set_ylabel(m.output)
-    bottom.set_ylabel(m.control)
+    driven = [target for source, target in scenario.connections if source == m.control]  # a unit-free u
+    top.set_ylabel(axis_label(m.output, units.get(m.output, "")))
+    bottom.set_ylabel(axis_label(m.control, units.get(m.control) or next((units.get(d, "") for d in driven), "")))
     bottom.set_xlabel("t [s]")
+    mark_instants([top, bottom], disturbance_instants(scenario), frame["time"].iloc[0], frame["time"].iloc[-1])
     for ax in (top, bottom):
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
