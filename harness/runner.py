@@ -244,21 +244,28 @@ def _unit(variable) -> str:
 
 
 def _wiring_problems(scenario: Scenario, by_name: dict, paths: dict[str, Path]) -> list[ScenarioError]:
-    """Every measurement input x[1..n] of a controller is driven (connected, or disturbed) unless
-    `system.unconnected` lists it; the two ends of a connection declare the same unit where both declare one
-    (the controller declares none: it is unit-free), unless the connection says `units_differ = true`."""
+    """Every input a controller needs is driven unless `system.unconnected` lists it: its measurements x[1..n]
+    (connected, or disturbed) and its reference yd[1..n+1] (connected, or [events.reference]). The two ends of
+    a connection declare the same unit where both declare one (the controller declares none: it is
+    unit-free), unless the connection says `units_differ = true`."""
     problems = []
     driven = {target for _, target in scenario.connections} | {d.target for d in scenario.disturbances}
     for spec in scenario.fmus:
         if not is_controller(spec.fmu):
             continue
+        referenced = scenario.reference is not None and scenario.reference.target == spec.name
         for name, var in by_name[spec.name].variables.items():
             qualified = f"{spec.name}.{name}"
-            if var.causality == "input" and name.startswith("x[") and qualified not in driven \
-                    and qualified not in scenario.unconnected:
+            if var.causality != "input" or qualified in driven or qualified in scenario.unconnected:
+                continue
+            if name.startswith("x["):
                 problems.append(ScenarioError(scenario.path, "system.connections", f"{qualified} (a measured "
                                 f"state the law needs) is not connected: connect it, or list it in "
                                 f"system.unconnected = [\"{qualified}\"] to run with it held at its start value"))
+            elif name.startswith("yd[") and not referenced:
+                problems.append(ScenarioError(scenario.path, "events.reference", f"{qualified} (the reference "
+                                f"the law tracks) is neither connected nor given by [events.reference] (target = "
+                                f"\"{spec.name}\"): give one, or list it in system.unconnected to track 0"))
     for i, (source, target) in enumerate(scenario.connections):
         (si, _, sv), (ti, _, tv) = source.partition("."), target.partition(".")
         a, b = _unit(by_name[si].variables.get(sv)), _unit(by_name[ti].variables.get(tv))

@@ -148,3 +148,25 @@ def test_a_step_reference_is_scored_as_a_step_response(fmu_dir, tmp_path):
     assert m["step_settling_band"] == 0.02 and summary["metrics_columns"]["step"] == [1.0, 0.0, 0.5]
     printed = cli("metrics", tmp_path / "s" / "result.csv", "--json")
     assert json.loads(printed.stdout)["step_rise_time_s"] == m["step_rise_time_s"]
+
+
+def test_a_controller_without_a_reference_is_refused_unless_listed(fmu_dir):
+    data = read_toml(BUILTIN_DIR / "T1_pid.toml")
+    del data["events"]["reference"]
+    with pytest.raises(ScenarioError) as err:
+        prepare_run(parse_scenario(data, "noref.toml", BUILTIN_DIR), fmu_dir)
+    assert err.value.key == "events.reference" and "controller.yd[1]" in err.value.message
+    data["system"]["unconnected"] = ["controller.yd[1]", "controller.yd[2]", "controller.yd[3]"]
+    assert prepare_run(parse_scenario(data, "noref.toml", BUILTIN_DIR), fmu_dir).execution is not None
+
+
+def test_the_ssp_export_says_how_a_gauss_seidel_scenario_runs_and_names_identifiers(fmu_dir, tmp_path):
+    import xml.etree.ElementTree as ET
+    import zipfile
+
+    done = cli("export-ssp", "T1_arbfnn", "--out", tmp_path / "t1.ssp", "--fmu-dir", fmu_dir)
+    assert done.returncode == 0, done.stderr
+    assert "Gauss-Seidel" in done.stderr and 'run.algorithm = "jacobi"' in done.stderr
+    ssd = ET.fromstring(zipfile.ZipFile(tmp_path / "t1.ssp").read("SystemStructure.ssd"))
+    names = [ssd.get("name")] + [e.get("name") for e in ssd.iter() if e.tag.endswith("}System")]
+    assert names == ["T1_ARBFNN_C2SMC", "T1_ARBFNN_C2SMC"] and all(n.isidentifier() for n in names)

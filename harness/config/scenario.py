@@ -178,23 +178,14 @@ def _coerce(file: str, key: str, value: Any, kind) -> Any:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ScenarioError(file, key, f"must be an integer, got {value!r}")
         return value
-    if kind is str:
-        if not isinstance(value, str):
-            raise ScenarioError(file, key, f"must be a string, got {value!r}")
-        return value
-    if kind is bool:
-        if not isinstance(value, bool):
-            raise ScenarioError(file, key, f"must be true or false, got {value!r}")
-        return value
-    if kind is list:
-        if not isinstance(value, list):
-            raise ScenarioError(file, key, f"must be a list, got {value!r}")
-        return value
-    if kind is dict:
-        if not isinstance(value, dict):
-            raise ScenarioError(file, key, f"must be a table, got {value!r}")
-        return value
-    raise TypeError(kind)  # pragma: no cover
+    if kind not in _PLAIN:  # pragma: no cover
+        raise TypeError(kind)
+    if not isinstance(value, kind):
+        raise ScenarioError(file, key, f"must be {_PLAIN[kind]}, got {value!r}")
+    return value
+
+
+_PLAIN = {str: "a string", bool: "true or false", list: "a list", dict: "a table"}  # the kinds taken as they are
 
 
 def _positive(v: float) -> str | None:
