@@ -250,6 +250,6 @@ def test_a_nominal_model_that_cannot_be_computed_is_refused_by_name(controller_f
     from tests.conftest import opened
 
     with pytest.raises(SimulationError) as err:
-        with opened(controller_fmu, {"nom_pole_mass_kg": 5.0, "nom_half_length_m": 5e-324}):
+        with opened(controller_fmu, {"nominal_model": 1, "nom_pole_mass_kg": 5.0, "nom_half_length_m": 5e-324}):
             pass
     assert "parameter nom_half_length_m = " in err.value.detail and "cannot be computed" in err.value.detail

@@ -245,7 +245,7 @@ def test_a_csv_signal_with_a_short_row_is_refused(tmp_path, capsys):
 def test_hosmc_metrics_refuses_malformed_results(tmp_path, capsys, content, problem):
     path = tmp_path / "result.csv"
     path.write_text(content)
-    assert main(["metrics", str(path)]) == 2
+    assert main(["metrics", str(path), "--output", "plant.theta", "--control", "controller.u"]) == 2
     err = capsys.readouterr().err
     assert err.startswith(f"error: {path}: ") and len(err.strip().splitlines()) == 1
     assert any(p in err for p in problem.split("|")), err
