@@ -105,6 +105,27 @@ case("x read back", lambda: s.getFloat64([vr["x"]], 2))
 case("x and u together", lambda: s.getFloat64([vr["x"], vr["u"]], 3))
 case("a step", lambda: s.doStep(0.25, 1e-3))
 case("time after the step", lambda: s.getFloat64([vr["time"]]))
+
+
+
+def canaried(vrs: list, n_values: int) -> dict:
+    """fmi3GetFloat64, in an instance of its own, into an array of 4 doubles of which only n_values may be
+    written: the rest are canaries."""
+    other = fresh("step")
+    values = (ctypes.c_double * 4)(*([-7.5] * 4))
+    refs = (ctypes.c_uint32 * len(vrs))(*vrs)
+    try:
+        status = other.fmi3GetFloat64(other.component, refs, len(vrs), values, n_values)
+    except FMICallException as err:
+        status = err.status
+    other.freeInstance()
+    return {"status": status, "untouched": [v == -7.5 for v in list(values)[n_values:]], "first": values[0]}
+
+
+for name, (vrs, n_values) in {"time x3, nValues 1": ([vr["time"]] * 3, 1), "time, nValues 0": ([vr["time"]], 0),
+                              "time and x, nValues 2": ([vr["time"], vr["x"]], 2),
+                              "time and x, nValues 3": ([vr["time"], vr["x"]], 3)}.items():
+    results[f"canary: {name}"] = canaried(vrs, n_values)
 state = s.getFMUState()
 size = ctypes.c_size_t()
 s.fmi3SerializedFMUStateSize(s.component, state, ctypes.byref(size))

@@ -237,6 +237,12 @@ def test_the_fmi3_error_paths_in_a_process_of_their_own(fmu3_dir, tmp_path):
     assert r["a freed instance"]["status"] == 3  # an error (on stderr: the logger may be gone), not a crash
     assert "fmi3DoStep called with a component pointer, not a live instance" in done.stderr
     refused("exit with law out of range", "law = 99")
+    # fmi3GetFloat64 with time: nValues checked against every value reference before anything is written
+    for case in ("time x3, nValues 1", "time, nValues 0", "time and x, nValues 2"):
+        c = r[f"canary: {case}"]
+        assert c["status"] == 3 and all(c["untouched"]), (case, c)  # refused, and no double past nValues
+    ok = r["canary: time and x, nValues 3"]
+    assert ok["status"] == 0 and ok["first"] == pytest.approx(0.251, abs=1e-15) and all(ok["untouched"])
 
 
 @pytest.fixture(scope="module")

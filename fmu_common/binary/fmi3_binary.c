@@ -292,10 +292,20 @@ static fmi3Status with_time(Instance *inst, fmi3Instance c, const char *function
             "fmi3GetFloat64 and never set", inst->name, function, (unsigned)HOSMC_TIME_VR);
         return finish(c, fmi3Error);
     }
+    size_t total = 0; /* every count first: nothing is written unless the host's array holds them all */
+    for (size_t i = 0; i < nvr; i++) {
+        if (vr[i] != HOSMC_TIME_VR && (vr[i] >= inst->extent_count || inst->extent[vr[i]] == 0))
+            return values(c, function, 0, kind, ctype, bind_kind, &vr[i], 1, NULL, out, 0); /* says which */
+        total += vr[i] == HOSMC_TIME_VR ? 1 : inst->extent[vr[i]];
+    }
+    if (total != nvalues) {
+        say(inst, ST_ERROR, "%s: %s: nValues is %zu, but the %zu value references name %zu values (time counts "
+            "one); nothing was written", inst->name, function, nvalues, nvr, total);
+        return finish(c, fmi3Error);
+    }
     size_t at = 0;
     for (size_t i = 0; i < nvr; i++) {
-        size_t count = vr[i] == HOSMC_TIME_VR ? 1 : vr[i] < inst->extent_count ? inst->extent[vr[i]] : 0;
-        if (at + count > nvalues) count = nvalues - at; /* the single call below reports the mismatch */
+        size_t count = vr[i] == HOSMC_TIME_VR ? 1 : inst->extent[vr[i]];
         if (vr[i] == HOSMC_TIME_VR) {
             ((double *)out)[at] = inst->time;
         } else {
@@ -304,11 +314,6 @@ static fmi3Status with_time(Instance *inst, fmi3Instance c, const char *function
             if (status > fmi3Warning) return status;
         }
         at += count;
-    }
-    if (at != nvalues) {
-        say(inst, ST_ERROR, "%s: %s: nValues is %zu, but the %zu value references hold %zu values", inst->name,
-            function, nvalues, nvr, at);
-        return finish(c, fmi3Error);
     }
     return fmi3OK;
 }
