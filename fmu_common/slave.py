@@ -156,7 +156,7 @@ class HosmcSlave(Fmi2Slave):
         saved = self._get_fmu_state()
         try:
             self._restore_state(state)
-        except (KeyError, TypeError, ValueError, IndexError, AttributeError) as err:
+        except Exception as err:  # all or nothing: whatever a field's restore met, every field goes back
             self._restore_state(saved)
             self._fail(f"FMU state refused: {err!r} (the previous state is kept)")
 
@@ -177,8 +177,14 @@ class HosmcSlave(Fmi2Slave):
         def refuse(token: str) -> float:
             raise ValueError(f"{token} is not a finite number")
 
+        def integer(text: str) -> int:  # every number of a state is a double or a small count
+            if len(text.lstrip("-")) > 18:
+                raise ValueError(f"the integer {text[:24]}{'...' if len(text) > 24 else ''} is too large for a "
+                                 "state's number")
+            return int(text)
+
         text = bytes(state).decode("utf-8")
-        value = json.loads(text, parse_float=finite, parse_constant=refuse)
+        value = json.loads(text, parse_float=finite, parse_int=integer, parse_constant=refuse)
         if not isinstance(value, dict):
             raise ValueError(f"not a JSON object but a {type(value).__name__}")
         return value

@@ -224,3 +224,42 @@ def test_the_law_in_process_refuses_by_name_or_runs_finite(params, steps):
             continue
         assert all(math.isfinite(v) for v in (out.u, out.e, out.sigma, out.drive, out.f_hat, out.g_hat,
                                                out.varsigma_hat))
+
+
+@pytest.mark.parametrize("fmu_name", ["ArbfnnHosmc", "CartPole", "Duffing"])
+def test_a_state_refused_midway_leaves_nothing_restored(fmu_dir, fmu_name):
+    """Issue 29, M9: an integer too large for a double deep in a crafted state (after fields the restore sets
+    first) is refused, and the instance steps on exactly as an untouched twin does."""
+    import json
+
+    fmu = fmu_dir / f"{fmu_name}.fmu"
+    with opened(fmu, name="a") as a, opened(fmu, name="b") as b:
+        inputs = [n for n, v in a.variables.items() if v.causality == "input" and v.type == "Real"]
+        for slave in (a, b):
+            slave.set_real([slave.vr(inputs[0])], [0.1])
+            slave.step(0.0, 1e-3)
+        state = json.loads(a.serialize_state(a.get_state()).decode())
+        crafted = json.loads(json.dumps(state))
+        first = next(iter(crafted))  # the field restored first: changed, so a half restore would show
+        crafted[first] = 7 if isinstance(crafted[first], (int, float)) else type(crafted[first])()
+
+        def leaves(node, path=()):  # the numbers of the state, in the order the restore meets them
+            items = node.items() if isinstance(node, dict) else enumerate(node) if isinstance(node, list) else ()
+            for key, value in items:
+                if isinstance(value, (int, float)) and not isinstance(value, bool):
+                    yield (*path, key)
+                yield from leaves(value, (*path, key))
+
+        *parents, last = list(leaves(crafted))[-1]
+        holder = crafted
+        for key in parents:
+            holder = holder[key]
+        holder[last] = 1.2345678e-301  # a marker, then written as an integer no double holds
+        text = json.dumps(crafted).replace("1.2345678e-301", str(10 ** 400))
+        assert str(10 ** 400) in text
+        with pytest.raises(SimulationError) as err:
+            a.set_state(a.deserialize_state(text.encode()))
+        assert err.value.status == "error" and "state refused" in err.value.detail
+        for slave in (a, b):
+            slave.step(1e-3, 1e-3)
+        assert a.read() == b.read()
