@@ -48,6 +48,15 @@ def with_changes(scenario: Scenario, parameters: Mapping[str, float] | None = No
                                 f"{did_you_mean(inst, fmus, ' as the instance')}): use instance.parameter")
         fmus[inst] = with_parameter(fmus[inst], name, value, scenario.path, qualified)
         origins[f"system.fmus.{inst}.parameters.{name}"] = (where, option)
+    run = _changed_run(scenario, stop_time, step_size, names, where)
+    if record is not None:
+        run = replace(run, record=tuple(record))
+        origins.update({f"run.record[{i}]": (where, names["record"]) for i in range(len(run.record))})
+    return replace(scenario, fmus=tuple(fmus[f.name] for f in scenario.fmus), run=run, origins=origins)
+
+
+def _changed_run(scenario: Scenario, stop_time, step_size, names: Mapping[str, str], where: str):
+    """The run section with a new stop time or step; a bad one is blamed on the option that gave it."""
     run = scenario.run
     for option, value in (("step_size", step_size), ("stop_time", stop_time)):
         if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -56,15 +65,12 @@ def with_changes(scenario: Scenario, parameters: Mapping[str, float] | None = No
         run = replace(run, step_size_s=float(step_size))
     if stop_time is not None:
         run = replace(run, horizon_s=float(stop_time) - run.start_time_s)
-    if record is not None:
-        run = replace(run, record=tuple(record))
-        origins.update({f"run.record[{i}]": (where, names["record"]) for i in range(len(run.record))})
     if not run.horizon_s > 0 or whole_steps(run.horizon_s, run.step_size_s) is None:
         changed = [names[o] for o, v in (("stop_time", stop_time), ("step_size", step_size)) if v is not None]
         file, key = (where, " and ".join(changed)) if changed else (scenario.path, "run.horizon_s")
         raise ScenarioError(file, key, f"the horizon {run.horizon_s!r} s is not a positive whole number of steps "
                                        f"of {run.step_size_s!r} s")
-    return replace(scenario, fmus=tuple(fmus[f.name] for f in scenario.fmus), run=run, origins=origins)
+    return run
 
 
 def simulate(scenario: str | Path | Scenario, parameters: Mapping[str, float] | None = None,
@@ -73,7 +79,8 @@ def simulate(scenario: str | Path | Scenario, parameters: Mapping[str, float] | 
     """Run a scenario (a built-in name such as "T1_arbfnn", a .toml path, or a Scenario) in the fmpy master
     and return its rows. A run that stops early raises its SimulationError, with the rows recorded until
     then as its `frame`."""
-    from hosmc.runner import metrics_columns, run_scenario
+    from hosmc.results import metrics_columns
+    from hosmc.runner import run_scenario
 
     base = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     scenario_run = with_changes(base, parameters, stop_time, step_size, record)
@@ -91,7 +98,8 @@ def run(scenario: str | Path | Scenario, out: str | Path, parameters: Mapping[st
     """Run a scenario into the folder `out` exactly as `hosmc run` does (result.csv and metrics.json, streamed
     to disk and committed together) and return the summary metrics.json holds. A run that stops midway is
     written too: the summary says `completed: false` and why."""
-    from hosmc.runner import prepare_run, write_run
+    from hosmc.results import write_run
+    from hosmc.runner import prepare_run
 
     base = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     folder = Path(out)
@@ -107,7 +115,7 @@ def metrics(frame: pd.DataFrame, scenario: str | Path | Scenario | None = None, 
     and metrics"). The columns are the scenario's ([metrics], else what feeds its controller): from
     `scenario`, else from the frame itself when `simulate` made it; `output`, `control`, `settle_band` override
     them. No plant's column is assumed: without any of these it is a ValueError saying what to give."""
-    from hosmc.runner import metrics_columns
+    from hosmc.results import metrics_columns
     from hosmc.studies.metrics import compute_metrics
 
     chosen = dict(frame.attrs.get("metrics_columns", {}))

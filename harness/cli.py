@@ -77,7 +77,8 @@ def _cmd_run(args) -> int:
     """Parse, run (runner.write_run: the one code path of `hosmc.run` too), print, choose the exit status."""
     from hosmc.api import with_changes
     from hosmc.config.scenario import load_scenario
-    from hosmc.runner import prepare_run, write_run
+    from hosmc.results import write_run
+    from hosmc.runner import prepare_run
 
     _check_run_options(args)
     scenario = with_changes(load_scenario(args.scenario), _settings(args.set), args.stop_time, args.step_size,
@@ -251,7 +252,7 @@ def _cmd_metrics(args) -> int:
     chosen = {}
     if args.scenario:
         from hosmc.config.scenario import load_scenario
-        from hosmc.runner import metrics_columns
+        from hosmc.results import metrics_columns
 
         chosen = metrics_columns(load_scenario(args.scenario).metrics)
     else:

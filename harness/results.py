@@ -14,11 +14,18 @@ import os
 import signal
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
+
+from hosmc.studies.metrics import REFERENCE_COLUMN
+
+if TYPE_CHECKING:  # the runner imports nothing of this module at its top; this one takes the runner lazily
+    from hosmc.master.execution import RunResult
+    from hosmc.runner import PreparedRun
 
 PARTIAL = ".result.csv.partial"
 
@@ -126,3 +133,110 @@ def write_csv_atomically(frame: pd.DataFrame, path: Path) -> None:
     partial = path.with_name(f".{path.name}.partial")
     frame.to_csv(partial, index=False)
     os.replace(partial, path)
+
+
+# --- a run committed to its folder: the one code path of `hosmc run` and `hosmc.run` ----------------------
+def column_units(prepared: PreparedRun) -> dict[str, str]:
+    """The unit of every result column, from the FMUs' model descriptions ("" where they declare none)."""
+    execution = prepared.execution
+    units = {"time": "s"}
+    for column in execution.output_columns() + execution.input_columns():
+        inst, _, name = column.partition(".")
+        slave = execution.by_name[inst].slave
+        units[column] = getattr(slave.variables.get(name), "unit", None) or ""
+    units.update({column: "" for column in prepared.recorder.signals})
+    if prepared.scenario.reference is not None:  # the reference is in the unit of the output it is for
+        units[REFERENCE_COLUMN] = units.get(prepared.scenario.metrics.output, "")
+    return units
+
+
+def real_time_report(pacer, result: RunResult) -> dict:
+    """Overruns and the doStep latency percentiles (microseconds) of every instance."""
+    import numpy as np
+
+    def percentiles(samples):
+        if not samples:
+            return {}
+        us = np.asarray(samples) * 1e6
+        return {"p50": float(np.percentile(us, 50)), "p99": float(np.percentile(us, 99)),
+                "p99.9": float(np.percentile(us, 99.9)), "max": float(us.max())}
+
+    per_instance = {name: percentiles(times) for name, times in result.step_times_s.items()}
+    return {"factor": pacer.factor, "overruns": pacer.overruns,
+            "max_lateness_us": max(pacer.lateness_s, default=0.0) * 1e6,
+            "do_step_us": per_instance.get("controller", next(iter(per_instance.values()), {})),
+            "do_step_us_per_instance": per_instance}
+
+
+def metrics_columns(m) -> dict:
+    """What metrics.json says of the metrics' columns (what `hosmc metrics FILE` reads back)."""
+    return {"output": m.output, "control": m.control, "settle_band": m.settle_band,
+            **({"step": list(m.step)} if m.step is not None else {})}
+
+
+@dataclass
+class WrittenRun:
+    """A run committed to its folder: result.csv and metrics.json (`summary`), and what the run returned."""
+
+    out: Path
+    summary: dict
+    rows: int
+    result: RunResult
+
+
+def write_run(prepared: PreparedRun, out: Path, fmu_dir: Path | None = None, engine: str = "fmpy",
+              pacer=None) -> WrittenRun:
+    """Run a prepared scenario into `out`: rows streamed to disk as they are made, the metrics and the fall
+    verdict computed as they stream by (nothing read back), then result.csv and metrics.json committed
+    together (results.commit). A run that stops midway is committed too, with its error. OSError when the
+    results cannot be written (the partial file removed, earlier results kept). `engine="libcosim"` runs the
+    exported SSP in libcosim instead (the checks of `prepare_run` done all the same)."""
+    from hosmc.master.execution import RunResult
+    from hosmc.runner import run_prepared
+    from hosmc.studies.metrics import FlagTap, MetricsTap, scored
+
+    scenario, m = prepared.scenario, prepared.scenario.metrics
+    out = Path(out)
+    metrics, flags, sink = MetricsTap.of(m), FlagTap(), None
+    try:
+        if engine == "libcosim":
+            from hosmc.interop.libcosim import run_libcosim
+
+            frame = run_libcosim(scenario, fmu_dir)
+            result = RunResult(frame, steps=len(frame) - 1)
+            rows = len(frame)
+        else:
+            sink = CsvStream(out / PARTIAL)
+            prepared.stream_to(sink, taps=(metrics, flags))
+            result = run_prepared(prepared)
+            sink.close()
+            rows = sink.rows
+        summary = {"scenario": scenario.name, "completed": result.completed, "steps": result.steps,
+                   "step_size_s": scenario.run.step_size_s, "horizon_s": scenario.run.horizon_s,
+                   "wall_time_s": result.wall_time_s, "metrics": {},
+                   "metrics_columns": metrics_columns(m)}
+        if not result.completed:
+            summary["error"] = str(result.failure) or type(result.failure).__name__
+            summary["stopped_at_s"] = result.stopped_at_s
+        try:
+            if sink is None:
+                summary["metrics"] = scored(result.frame, m) if rows > 1 else {}
+            else:
+                summary["metrics"] = metrics.result()
+        except KeyError as err:
+            summary.update(completed=False, error=f"the metrics could not be computed: {err}")
+        if sink is not None:
+            summary["units"] = column_units(prepared)
+        if flags.raised is not None:
+            summary["verdict"] = {"fell": True, "signal": flags.raised[0], "at_s": flags.raised[1]}
+        if pacer is not None and engine == "fmpy":
+            summary["real_time"] = real_time_report(pacer, result)
+        if sink is None:
+            write_frame(out, result.frame, summary)
+        else:
+            commit(out, out / PARTIAL, summary)
+    except OSError:
+        if sink is not None:
+            sink.abandon()
+        raise
+    return WrittenRun(out, summary, rows, result)

@@ -11,12 +11,12 @@ import pytest
 from fmpy import read_model_description
 
 from hosmc.api import simulate
+from hosmc.config.checks import with_item_values
 from hosmc.config.scenario import BUILTIN_DIR, load_scenario
 from hosmc.errors import ScenarioError
 from hosmc.fmu_src.laws import LAWS, law_number, make_controller
 from hosmc.fmu_src.parameters import parameter_specs
 from hosmc.master.slave import named_variables
-from hosmc.runner import with_item_values
 from hosmc.studies.sweep import apply
 
 

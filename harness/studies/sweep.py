@@ -63,6 +63,34 @@ class Sweep:
     random: dict
 
 
+def _finite(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _check_random(file: str, key: str, spec) -> None:
+    """One [random] entry: uniform = [lo, hi] (lo <= hi) or normal = [mean, std] (std >= 0), with finite
+    numbers, and optional finite min <= max."""
+    _check_key(file, f"random.{key}", key)
+    if key == "scenario" or not isinstance(spec, dict):
+        raise ScenarioError(file, f"random.{key}", "must be a table such as { uniform = [lo, hi] }")
+    kinds = [k for k in spec if k in ("uniform", "normal")]
+    if len(kinds) != 1 or set(spec) - {"uniform", "normal", "min", "max"}:
+        raise ScenarioError(file, f"random.{key}", "needs exactly one of uniform = [lo, hi] or "
+                                                   "normal = [mean, std], and optionally min, max")
+    pair, where = spec[kinds[0]], f"random.{key}.{kinds[0]}"
+    if not (isinstance(pair, list) and len(pair) == 2 and all(_finite(v) for v in pair)):
+        raise ScenarioError(file, where, "must be a list of two finite numbers")
+    if kinds[0] == "uniform" and pair[0] > pair[1]:
+        raise ScenarioError(file, where, f"the bounds are reversed: [{pair[0]!r}, {pair[1]!r}] (low first)")
+    if kinds[0] == "normal" and pair[1] < 0:
+        raise ScenarioError(file, where, f"the standard deviation {pair[1]!r} is negative")
+    for bound in ("min", "max"):
+        if bound in spec and not _finite(spec[bound]):
+            raise ScenarioError(file, f"random.{key}.{bound}", "must be a finite number")
+    if "min" in spec and "max" in spec and spec["min"] > spec["max"]:
+        raise ScenarioError(file, f"random.{key}.min", f"is above max = {spec['max']!r}")
+
+
 def load_sweep(path: str | Path) -> Sweep:
     p = Path(path)
     if not p.exists() and (BUILTIN_SWEEPS / f"{p.stem}.toml").exists():
@@ -81,29 +109,7 @@ def load_sweep(path: str | Path) -> Sweep:
             raise ScenarioError(file, f"grid.{key}", "must be a non-empty list")
         _check_key(file, f"grid.{key}", key)
     for key, spec in random_.items():
-        _check_key(file, f"random.{key}", key)
-        if key == "scenario" or not isinstance(spec, dict):
-            raise ScenarioError(file, f"random.{key}", "must be a table such as { uniform = [lo, hi] }")
-        kinds = [k for k in spec if k in ("uniform", "normal")]
-        extra = set(spec) - {"uniform", "normal", "min", "max"}
-        if len(kinds) != 1 or extra:
-            raise ScenarioError(file, f"random.{key}", "needs exactly one of uniform = [lo, hi] or "
-                                                       "normal = [mean, std], and optionally min, max")
-        pair = spec[kinds[0]]
-        where = f"random.{key}.{kinds[0]}"
-        if not (isinstance(pair, list) and len(pair) == 2
-                and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in pair)):
-            raise ScenarioError(file, where, "must be a list of two finite numbers")
-        if kinds[0] == "uniform" and pair[0] > pair[1]:
-            raise ScenarioError(file, where, f"the bounds are reversed: [{pair[0]!r}, {pair[1]!r}] (low first)")
-        if kinds[0] == "normal" and pair[1] < 0:
-            raise ScenarioError(file, where, f"the standard deviation {pair[1]!r} is negative")
-        for bound in ("min", "max"):
-            if bound in spec and not (isinstance(spec[bound], (int, float)) and not isinstance(spec[bound], bool)
-                                      and math.isfinite(spec[bound])):
-                raise ScenarioError(file, f"random.{key}.{bound}", "must be a finite number")
-        if "min" in spec and "max" in spec and spec["min"] > spec["max"]:
-            raise ScenarioError(file, f"random.{key}.min", f"is above max = {spec['max']!r}")
+        _check_random(file, key, spec)
     seed, samples = data.get("seed", 0), data.get("samples", 1)
     for key, value in (("seed", seed), ("samples", samples)):
         if isinstance(value, bool) or not isinstance(value, int) or value < (1 if key == "samples" else 0):
@@ -399,6 +405,18 @@ def _base_point(sweep: Sweep, *keys: str) -> tuple[float, ...] | None:
     return tuple(values)
 
 
+def _against_parameter(ax, ok: pd.DataFrame, labels: list, axis: str, metric: str, samples: int) -> None:
+    """A metric's median against a swept parameter, one line per law, with the min-max band of the samples."""
+    for label in labels:
+        group = ok[ok["label"] == label].groupby(axis)[metric]
+        line = ax.plot(group.median().index, group.median().to_numpy(), marker="o", label=label)
+        if samples > 1:  # the spread over the random draws at each grid point
+            ax.fill_between(group.min().index, group.min().to_numpy(), group.max().to_numpy(),
+                            color=line[0].get_color(), alpha=0.15)
+    ax.set_xlabel(axis + (" (median, min-max band over the samples)" if samples > 1 else ""))
+    ax.legend(fontsize=7)
+
+
 def plot_sweep(frame: pd.DataFrame, sweep: Sweep, out_dir: Path) -> list[Path]:
     """Metric distributions per controller, and a stability map when the grid has two numeric axes."""
     import matplotlib
@@ -414,18 +432,9 @@ def plot_sweep(frame: pd.DataFrame, sweep: Sweep, out_dir: Path) -> list[Path]:
         fig, axes = plt.subplots(1, 3, figsize=(13, 4))
         for ax, metric in zip(axes, ("IAE", "ISE", "tv_u_per_s")):
             if numeric and numeric[0] in ok:  # a grid: the metric against the swept parameter, per law
-                axis = numeric[0]
-                for label in labels:
-                    group = ok[ok["label"] == label].groupby(axis)[metric]
-                    line = ax.plot(group.median().index, group.median().to_numpy(), marker="o", label=label)
-                    if sweep.samples > 1:  # the spread over the random draws at each grid point
-                        ax.fill_between(group.min().index, group.min().to_numpy(), group.max().to_numpy(),
-                                        color=line[0].get_color(), alpha=0.15)
-                ax.set_xlabel(axis + (" (median, min-max band over the samples)" if sweep.samples > 1 else ""))
-                ax.legend(fontsize=7)
+                _against_parameter(ax, ok, labels, numeric[0], metric, sweep.samples)
             else:  # random draws only: their distribution per law
-                data = [ok[ok["label"] == label][metric].dropna() for label in labels]
-                ax.boxplot(data, showfliers=True)
+                ax.boxplot([ok[ok["label"] == label][metric].dropna() for label in labels], showfliers=True)
                 ax.set_xticks(range(1, len(labels) + 1), labels, rotation=15, fontsize=8)
             ax.set_yscale("log")
             ax.set_title(metric)

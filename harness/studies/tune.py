@@ -280,7 +280,8 @@ def plot_response(start: Path, tuned: Path, fmu_dir: Path, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from hosmc.runner import REFERENCE_COLUMN, column_units, prepare_run, run_prepared
+    from hosmc.results import column_units
+    from hosmc.runner import REFERENCE_COLUMN, prepare_run, run_prepared
     from hosmc.studies.plots import axis_label, disturbance_instants, mark_instants
 
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True)
