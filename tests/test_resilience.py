@@ -276,3 +276,18 @@ def test_metrics_json_is_strict(fmu_dir, tmp_path):
     raw = (out / "metrics.json").read_text()
     summary = json.loads(raw, parse_constant=lambda c: pytest.fail(f"{c} in metrics.json"))
     assert summary["metrics"]["settling_time_s"] is None and "settling_time_s" in summary["not_finite"]
+
+
+def test_hosmc_metrics_refuses_values_whose_integrals_overflow(tmp_path, capsys):
+    path = tmp_path / "result.csv"
+    path.write_text("time,plant.theta,controller.u\n0,1e308,0\n1,-1e308,1\n2,1e308,0\n")
+    assert main(["metrics", str(path), "--output", "plant.theta", "--control", "controller.u"]) == 2
+    err = capsys.readouterr().err
+    assert "column plant.theta" in err and "overflows" in err and len(err.strip().splitlines()) == 1
+
+
+def test_an_integer_parameter_outside_int32_is_refused_not_wrapped(fmu_dir, tmp_path, capsys):
+    assert main(["run", "T1_arbfnn", "--out", str(tmp_path / "o"), "--fmu-dir", str(fmu_dir), "--stop-time", "0.01",
+                 "--set", "controller.law=4294967298"]) == 2
+    err = capsys.readouterr().err
+    assert "--set controller.law" in err and "32-bit" in err

@@ -21,6 +21,8 @@ def _type_problem(declared: str, value) -> str | None:
         return f"must be a number, got {value!r}"
     if declared in ("Integer", "Enumeration") and not isinstance(value, int):
         return f"must be an integer, got {value!r}"
+    if declared in ("Integer", "Enumeration") and not -2 ** 31 <= value < 2 ** 31:
+        return f"{value!r} does not fit a 32-bit integer (FMI 2.0's Integer; it would wrap around)"
     return None
 
 

@@ -319,9 +319,15 @@ def metrics_from_csv(path: Path, output: str, control: str,
             row = int(np.argmax(steps <= 0))
             raise ResultFileError(file, f"row {rows + row + 1}", "time does not increase")
         previous_t = float(t[-1])
-        acc.add(t, tracking_error(chunk, output, reference), chunk[control].to_numpy(),
-                chunk[reference].to_numpy() if reference in chunk else None, chunk[output].to_numpy())
+        with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused below, by name
+            acc.add(t, tracking_error(chunk, output, reference), chunk[control].to_numpy(),
+                    chunk[reference].to_numpy() if reference in chunk else None, chunk[output].to_numpy())
         rows += len(chunk)
     if not rows:
         raise ResultFileError(file, "(content)", "has no rows")
-    return acc.result(), rows
+    result = acc.result()
+    for name, column in (("IAE", output), ("ISE", output), ("tv_u_per_s", control)):
+        if not math.isfinite(result[name]):  # finite values whose integral overflows a double
+            raise ResultFileError(file, f"column {column}", f"its values are so large that {name} overflows a "
+                                  "double: these are not the results of a run this scores")
+    return result, rows
