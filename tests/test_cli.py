@@ -73,6 +73,10 @@ from = "controller.u"
 to = "plant.F"
 [run]
 horizon_s = 1.0
+[events.reference]
+target = "controller"
+kind = "constant"
+value = 0.0
 [[events.disturbances]]
 target = "controller.x[2]"
 kind = "csv"
