@@ -189,7 +189,8 @@ def _cmd_sweep(args) -> int:
     out = _study_folder(args)
     out.mkdir(parents=True, exist_ok=True)
     frame = run_sweep(sweep, _fmu_dir(args), workers=args.workers, scheduler=args.scheduler,
-                      progress=args.progress, journal=out / "runs.jsonl", resume=bool(args.resume))
+                      progress=args.progress, journal=out / "runs.jsonl", resume=bool(args.resume),
+                      overwrite=args.overwrite)
     write_csv_atomically(frame, out / "runs.csv")
     plots = plot_sweep(frame, sweep, out)
     ok = frame[frame["status"] == "ok"]
@@ -209,7 +210,7 @@ def _cmd_compare(args) -> int:
     out = _study_folder(args)
     frame = compare(out, _fmu_dir(args), workers=args.workers, search=not args.no_search,
                     resume=bool(args.resume), progress=args.progress, trials=args.trials,
-                    montecarlo_samples=args.montecarlo_samples)
+                    montecarlo_samples=args.montecarlo_samples, overwrite=args.overwrite)
     print(f"wrote {out / 'compare.csv'}, {out / 'tradeoff.png'}" + ("" if args.no_search else
                                                                  f", {out / 'matched.csv'}, {out / 'montecarlo.csv'}"))
     return 0 if (frame["status"] == "ok").all() else 2
@@ -219,9 +220,11 @@ def _cmd_tune(args) -> int:
     from hosmc.studies.tune import tune
 
     params = [p.strip() for p in args.params.split(",") if p.strip()] if args.params else None
-    table = tune(args.scenario, Path(args.out), _fmu_dir(args), trials=args.trials, budget_tv=args.budget_tv,
+    out = _study_folder(args)
+    table = tune(args.scenario, out, _fmu_dir(args), trials=args.trials, budget_tv=args.budget_tv,
                  objective=args.objective, params=params, workers=args.workers, scheduler=args.scheduler,
-                 seed=args.seed, batch=args.batch, progress=args.progress, plots=not args.no_plots)
+                 seed=args.seed, batch=args.batch, progress=args.progress, plots=not args.no_plots,
+                 resume=bool(args.resume), overwrite=args.overwrite)
     start = table.iloc[0]
     ok = table[table["status"] == "ok"]
     best = ok.loc[ok["objective"].idxmin()] if len(ok) else None
@@ -232,7 +235,6 @@ def _cmd_tune(args) -> int:
     if best is not None:
         print(f"best (trial {int(best['trial'])}): {args.objective} {best['objective']:.5g} at TV(u)/s "
               f"{best['tv_u_per_s']:.4g}: " + ", ".join(f"{k} = {best[k]:.4g}" for k in table.attrs["space"]))
-    out = Path(args.out)
     print(f"wrote {out / 'trials.csv'}, {out / 'best.toml'}" + ("" if args.no_plots else
                                                               f", {out / 'convergence.png'}, {out / 'response.png'}"))
     return 0 if best is not None else 2
@@ -419,6 +421,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("sweep", help="a sweep .toml file, or a built-in one (montecarlo_uncertainty, stability_map)")
     p.add_argument("--out", help="folder for runs.csv (and runs.jsonl, the journal of finished runs) and the plots")
     p.add_argument("--resume", metavar="DIR", help="continue the study in DIR: run only the runs its journal lacks")
+    p.add_argument("--overwrite", action="store_true", help="start again in a folder that holds a study's journal")
     p.add_argument("--workers", type=int, default=2, help="worker processes of the local Dask cluster (default 2)")
     p.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://HOST:8786")
     _add_fmu_dir(p)
@@ -428,7 +431,9 @@ def make_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("compare", help="every law on T1-T4, and the matched comparison (every law tuned alike)",
                        formatter_class=formatter, epilog="example:\n  hosmc compare --out compare --workers 2")
     p.add_argument("--out", help="folder for compare.csv, tradeoff.png, matched.csv (and the journals)")
-    p.add_argument("--resume", metavar="DIR", help="continue the comparison in DIR: only the runs not journalled")
+    p.add_argument("--resume", metavar="DIR", help="continue the comparison in DIR: only the runs not journalled "
+                                                    "(the table's, and every search's trials)")
+    p.add_argument("--overwrite", action="store_true", help="start again in a folder that holds a comparison")
     p.add_argument("--workers", type=int, default=2, help="Dask worker processes (default 2)")
     _add_fmu_dir(p)
     p.add_argument("--no-search", action="store_true", help="skip the matched comparison (the tuned searches)")
@@ -440,9 +445,13 @@ def make_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("tune", help="tune a scenario's controller gains (optuna on Dask) within a TV(u)/s budget",
                        formatter_class=formatter,
-                       epilog="example:\n  hosmc tune duffing_arbfnn --out tuned --trials 40 --workers 2")
+                       epilog="example:\n  hosmc tune duffing_arbfnn --out tuned --trials 40 --workers 2\n"
+                              "  hosmc tune duffing_arbfnn --resume tuned --trials 40 --workers 2")
     p.add_argument("scenario", help="a scenario .toml file, or a built-in one by name")
-    p.add_argument("--out", required=True, help="folder for trials.csv, best.toml, convergence.png, response.png")
+    p.add_argument("--out", help="folder for trials.csv, best.toml, convergence.png, response.png")
+    p.add_argument("--resume", metavar="DIR", help="continue the tuning in DIR: the trials its journal holds are "
+                                                    "not run again (same scenario, seed and options)")
+    p.add_argument("--overwrite", action="store_true", help="start again in a folder that holds a tuning")
     p.add_argument("--trials", type=int, default=40, help="trials, the scenario's own gains first (default 40)")
     p.add_argument("--budget-tv", type=float, help="chattering budget: TV(u)/s at most this (default: trial 0's)")
     p.add_argument("--objective", choices=("IAE", "ITAE", "ISE"), default="IAE", help="what to minimize")

@@ -93,14 +93,16 @@ def plot_tradeoff(frame: pd.DataFrame, path: Path) -> None:
 
 
 def compare(out_dir: Path, fmu_dir: Path, workers: int = 2, search: bool = True, echo=print,
-            resume: bool = False, progress: bool = False, trials: int = 40, montecarlo_samples: int = 30
-            ) -> pd.DataFrame:
+            resume: bool = False, progress: bool = False, trials: int = 40, montecarlo_samples: int = 30,
+            overwrite: bool = False) -> pd.DataFrame:
     """Every law on T1-T4 (each finished run journalled in out_dir/compare_runs.jsonl; `resume` runs only the
-    ones missing there), then the matched comparison (matched.py: matched.csv, montecarlo.csv)."""
+    ones missing there), then the matched comparison (matched.py: matched.csv, montecarlo.csv; `resume`
+    continues every search from its own journal)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     tables = _tidy(run_settings(table_runs(), BUILTIN_DIR, fmu_dir, workers, progress=progress,
-                                journal=out_dir / "compare_runs.jsonl", resume=resume, description="compare: laws"))
+                                journal=out_dir / "compare_runs.jsonl", resume=resume, description="compare: laws",
+                                overwrite=overwrite))
     columns = ["table", "law_name", "IAE", "ITAE", "ISE", "tv_u_per_s", "rms_du_dt", "max_abs_u", "overshoot",
                "settling_time_s", "fell", "status", "error"]
     write_csv_atomically(tables[columns].rename(columns={"law_name": "law"}), out_dir / "compare.csv")
@@ -115,7 +117,7 @@ def compare(out_dir: Path, fmu_dir: Path, workers: int = 2, search: bool = True,
     echo(f"\nMatched comparison on T1: every law tuned with {trials} trials (hosmc tune), TV(u)/s within the "
          "paper's ARBFNN gains' at each noise level")
     matched_comparison(out_dir, fmu_dir, trials=trials, workers=workers, echo=echo, progress=progress,
-                       montecarlo_samples=montecarlo_samples)
+                       montecarlo_samples=montecarlo_samples, resume=resume, overwrite=overwrite)
     return tables
 
 

@@ -98,9 +98,11 @@ def stability(path: str, horizon_s: float, step_s: float, fmu_dir: str, budget: 
 
 def matched_comparison(out_dir: Path, fmu_dir: Path, trials: int = 40, workers: int = 2, scheduler: str | None = None,
                        seed: int = 0, echo=print, progress: bool = False, contenders=None,
-                       levels=NOISE_LEVELS_RAD, montecarlo_samples: int = 30) -> pd.DataFrame:
+                       levels=NOISE_LEVELS_RAD, montecarlo_samples: int = 30, resume: bool = False,
+                       overwrite: bool = False) -> pd.DataFrame:
     """Tune every contender at every level with the same effort; write matched.csv (one row per law and level)
-    and montecarlo.csv; return the matched table."""
+    and montecarlo.csv; return the matched table. With `resume`, every search continues from its journal
+    (matched/noiseL/LAW/trials.jsonl): none of its trials runs twice; a search never started starts."""
     from hosmc.studies.sweep import dask_client
     from hosmc.studies.tune import tune
 
@@ -116,8 +118,10 @@ def matched_comparison(out_dir: Path, fmu_dir: Path, trials: int = 40, workers: 
                 path = scenario_file(name, level, folder / "scenarios")
                 params = CONTENDERS[name][2]
                 start = time.perf_counter()
+                journal = folder / name / "trials.jsonl"
                 table = tune(path, folder / name, fmu_dir, trials=trials, budget_tv=budget, params=params,
-                             seed=seed, client=client, progress=progress, plots=False)
+                             seed=seed, client=client, progress=progress, plots=False,
+                             resume=resume and journal.is_file(), overwrite=overwrite)
                 space = table.attrs["space"]
                 ok = table[table["status"] == "ok"]
                 best = ok.loc[ok["objective"].idxmin()] if len(ok) else None

@@ -209,21 +209,51 @@ RETRIES_AFTER_A_WORKER_DIED = 1  # then the run is recorded as failed (Dask: dis
 
 
 class Journal:
-    """The rows of finished runs, one strict-JSON line each, appended and synced as they complete."""
+    """The rows of finished runs, one strict-JSON line each, appended and synced as they complete.
 
-    def __init__(self, path: Path, resume: bool):
+    Never truncated silently: a new study refuses a folder whose journal holds runs unless `overwrite`; a
+    resumed one needs its journal. Read strictly: the last line cut by a kill (no newline, not JSON) is dropped
+    and said; any other line that is not a strict JSON row with a run number is refused, naming its line."""
+
+    def __init__(self, path: Path, resume: bool, overwrite: bool = False):
         self.path = Path(path)
         self.done: dict[int, dict] = {}
-        if resume and self.path.exists():
-            for _number, line in enumerate(self.path.read_text(encoding="utf-8").splitlines(), start=1):
-                try:
-                    row = json.loads(line)
-                except ValueError:  # the line a kill cut short: that run is simply run again
+        if resume:
+            if not self.path.is_file():
+                raise ScenarioError(str(self.path), "(journal)", "does not exist: there is no study to resume in "
+                                    f"{self.path.parent} (start one with --out)")
+            self._read()
+            return
+        if not overwrite and self.path.is_file() and self.path.stat().st_size > 0:
+            raise ScenarioError(str(self.path), "(journal)", "holds the runs of an earlier study: continue it with "
+                                f"--resume {self.path.parent}, or start again with --overwrite (it is then emptied)")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.path.write_text("")
+
+    def _read(self) -> None:
+        def refuse(token: str):
+            raise ValueError(f"{token} is not a strict JSON number")
+
+        text = self.path.read_text(encoding="utf-8")
+        lines = text.split("\n")
+        for number, line in enumerate(lines, start=1):
+            if not line.strip():
+                continue
+            try:
+                row = json.loads(line, parse_constant=refuse)
+                if not isinstance(row, dict) or isinstance(row.get("run"), bool) or not isinstance(row.get("run"), int):
+                    raise ValueError("not a row with an integer `run`")
+            except ValueError as err:
+                if number == len(lines) and not text.endswith("\n"):  # cut by a kill as it was written: run again
+                    sys.stderr.write(f"{self.path}: line {number} was cut short (the study was killed while "
+                                     "writing it): that run is run again\n")
+                    with open(self.path, "r+", encoding="utf-8") as fh:  # appended rows start on a line of their own
+                        fh.truncate(len(text.encode("utf-8")) - len(line.encode("utf-8")))
                     continue
-                self.done[int(row["run"])] = {k: (math.nan if v is None else v) for k, v in row.items()}
-        else:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            self.path.write_text("")
+                raise ScenarioError(str(self.path), f"line {number}", f"is not a journal row ({err}): the journal was "
+                                    "edited or damaged; repair or remove that line, or start again with --overwrite"
+                                    ) from None
+            self.done[row["run"]] = {k: (math.nan if v is None else v) for k, v in row.items()}
 
     def check(self, runs: list[dict]) -> None:
         """A resumed study must be the same study: every recorded run's settings as expanded now."""
@@ -276,12 +306,13 @@ def check_keys(sweep: Sweep, fmu_dir: Path) -> None:
 
 
 def run_sweep(sweep: Sweep, fmu_dir: Path, workers: int = 2, scheduler: str | None = None,
-              progress: bool = True, journal: Path | None = None, resume: bool = False) -> pd.DataFrame:
+              progress: bool = True, journal: Path | None = None, resume: bool = False,
+              overwrite: bool = False) -> pd.DataFrame:
     """Every run of the sweep on Dask (a local cluster of worker processes, or an existing scheduler), its
     keys checked first."""
     check_keys(sweep, fmu_dir)
     return run_settings(expand(sweep), Path(sweep.path).resolve().parent, fmu_dir, workers, scheduler, progress,
-                        journal, resume)
+                        journal, resume, overwrite=overwrite)
 
 
 def _worker_death(settings: dict, err: BaseException, client) -> dict:
@@ -344,7 +375,7 @@ def prebuild(runs: list[dict], base_dir: Path, fmu_dir: Path) -> None:
 
 def run_settings(runs: list[dict], base_dir: Path, fmu_dir: Path, workers: int = 2, scheduler: str | None = None,
                  progress: bool = True, journal: Path | Journal | None = None, resume: bool = False,
-                 description: str = "sweep", client=None, shown=None) -> pd.DataFrame:
+                 description: str = "sweep", client=None, shown=None, overwrite: bool = False) -> pd.DataFrame:
     """Runs given by their settings (see `expand`) on Dask; one row each, in the order given. With a
     `journal` (a path, or a Journal kept across calls), each finished row is appended to it; with `resume`,
     the runs it holds are not run again. A `client` (see `dask_client`) is used instead of a new cluster, and
@@ -352,7 +383,8 @@ def run_settings(runs: list[dict], base_dir: Path, fmu_dir: Path, workers: int =
     from dask.distributed import as_completed
     from distributed import KilledWorker
 
-    book = journal if isinstance(journal, Journal) else Journal(journal, resume) if journal is not None else None
+    book = journal if isinstance(journal, Journal) else \
+        Journal(journal, resume, overwrite) if journal is not None else None
     if book is not None:
         book.check(runs)
     pending = [r for r in runs if book is None or r["run"] not in book.done]

@@ -129,10 +129,13 @@ def _study(seed: int, trials: int):
 
 def tune(scenario_path: str | Path, out_dir: Path, fmu_dir: Path, trials: int = 40, budget_tv: float | None = None,
          objective: str = "IAE", params: list[str] | None = None, workers: int = 2, scheduler: str | None = None,
-         seed: int = 0, batch: int = 8, progress: bool = False, plots: bool = True, client=None) -> pd.DataFrame:
+         seed: int = 0, batch: int = 8, progress: bool = False, plots: bool = True, client=None,
+         resume: bool = False, overwrite: bool = False) -> pd.DataFrame:
     """Tune; writes out_dir/trials.csv, best.toml, convergence.png, response.png; returns the trials (their
-    `attrs["space"]`: the tuned parameters and ranges). A Dask
-    `client` (sweep.dask_client) is used instead of a cluster of its own."""
+    `attrs["space"]`: the tuned parameters and ranges). A Dask `client` (sweep.dask_client) is used instead of
+    a cluster of its own. Every finished trial is in out_dir/trials.jsonl; `resume` continues from it: the
+    sampler, seeded and told the same results in the same order, asks the same trials again, and those the
+    journal holds are told from it, not run (a journal recorded with other settings is refused)."""
     import contextlib
 
     import optuna
@@ -152,7 +155,7 @@ def tune(scenario_path: str | Path, out_dir: Path, fmu_dir: Path, trials: int = 
     study = _study(seed, trials)
     distributions = {name: optuna.distributions.FloatDistribution(lo, hi, log=True)
                      for name, (lo, hi) in plan.space.items()}
-    journal = Journal(out_dir / "trials.jsonl", resume=False)
+    journal = Journal(out_dir / "trials.jsonl", resume=resume, overwrite=overwrite)
     rows: list[dict] = []
     budget = budget_tv
     start = time.perf_counter()
@@ -186,7 +189,7 @@ def tune(scenario_path: str | Path, out_dir: Path, fmu_dir: Path, trials: int = 
             asked = [study.ask(distributions) for _ in range(size)]
             runs = [settings(number + i, None if number + i == 0 else t.params) for i, t in enumerate(asked)]
             frame = run_settings(runs, path.parent, fmu_dir, journal=journal, client=client, shown=shown,
-                                 progress=False)
+                                 progress=False, resume=resume)
             for trial, row in zip(asked, frame.to_dict("records")):
                 record(trial, row, trial.params)
             number += size
