@@ -69,7 +69,7 @@ def _changed_run(scenario: Scenario, stop_time, step_size, names: Mapping[str, s
         changed = [names[o] for o, v in (("stop_time", stop_time), ("step_size", step_size)) if v is not None]
         file, key = (where, " and ".join(changed)) if changed else (scenario.path, "run.horizon_s")
         raise ScenarioError(file, key, f"the horizon {run.horizon_s!r} s is not a positive whole number of steps "
-                                       f"of {run.step_size_s!r} s")
+                                       f"of {run.step_size_s!r} s (at most 10^12 steps)")
     return run
 
 

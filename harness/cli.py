@@ -153,7 +153,11 @@ def _cmd_export_ssp(args) -> int:
     from hosmc.runner import fmu_paths, with_items_of
 
     scenario = load_scenario(args.scenario)
+    if not args.out.strip():
+        raise ScenarioError("(command line)", "--out", "is empty: give FILE.ssp (zipped) or a folder (unpacked)")
     out = Path(args.out)
+    if out.exists() and not out.is_dir() and out.suffix != ".ssp":
+        raise ScenarioError("(command line)", "--out", f"{out} is a file, and not an .ssp: give FILE.ssp or a folder")
     fmu_dir = _fmu_dir(args)
     from hosmc.interop.ssp import stepping_note, unexported
 

@@ -291,3 +291,33 @@ def test_an_integer_parameter_outside_int32_is_refused_not_wrapped(fmu_dir, tmp_
                  "--set", "controller.law=4294967298"]) == 2
     err = capsys.readouterr().err
     assert "--set controller.law" in err and "32-bit" in err
+
+
+@pytest.mark.parametrize("change,key,words", [
+    (("horizon_s = 10.0", "horizon_s = 1e308"), "run.horizon_s", "whole number of steps"),
+    (('kind = "step"\ntime_s = 2.5\namplitude = 5.274193548', 'kind = "csv"\nfile = "/dev/zero"\ncolumn = "v"'),
+     "events.disturbances[0].file", "not a regular file"),
+])
+def test_what_would_run_for_ever_is_refused_by_key(tmp_path, capsys, change, key, words):
+    """Issue 29 lows: a horizon of 1e308 s (a traceback), a csv signal that is /dev/zero (hung, growing)."""
+    path = tmp_path / "s.toml"
+    path.write_text((ROOT / "harness" / "config" / "scenarios" / "T1_pid.toml").read_text().replace(*change))
+    assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert f": {key}: " in err and words in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("option", ["1e308", "inf"])
+def test_a_stop_time_beyond_any_run_is_one_line(tmp_path, capsys, option):
+    assert main(["run", "T1_pid", "--out", str(tmp_path / "o"), "--stop-time", option]) == 2
+    err = capsys.readouterr().err
+    assert "--stop-time" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("out", ["", "exists.csv"])
+def test_export_ssp_refuses_an_out_it_cannot_write(tmp_path, capsys, out, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "exists.csv").write_text("a file\n")
+    assert main(["export-ssp", "T1_pid", "--out", out]) == 2
+    err = capsys.readouterr().err
+    assert "--out" in err and len(err.strip().splitlines()) == 1 and list(tmp_path.iterdir()) == [tmp_path / "exists.csv"]

@@ -23,6 +23,7 @@ from hosmc.master.algorithms import ALGORITHMS
 from hosmc.master.execution import whole_steps
 
 BUILTIN_DIR = Path(__file__).resolve().parent / "scenarios"
+CSV_LIMIT_BYTES = 256 << 20  # a csv signal is read whole: larger files are refused, not read until memory ends
 # what may name an Enumeration item in a scenario (checked against the FMU's items when it runs)
 ITEM_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_.-]{0,63}")
 
@@ -229,6 +230,11 @@ def _signal(sec: _Section, base: Path) -> Any:
     column = sec.take("column", str)
     time_column = sec.take("time_column", str, "time")
     path = (base / name)
+    if path.exists() and not path.is_file():  # /dev/zero, a fifo, a folder: nothing that ends
+        raise ScenarioError(sec.file, sec.key("file"), f"{path} is not a regular file")
+    if path.is_file() and path.stat().st_size > CSV_LIMIT_BYTES:
+        raise ScenarioError(sec.file, sec.key("file"), f"{path} holds {path.stat().st_size} bytes, more than the "
+                            f"{CSV_LIMIT_BYTES >> 20} MiB a signal's table may")
     try:
         with open(path, newline="") as fh:
             rows = list(csv.DictReader(fh))

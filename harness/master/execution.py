@@ -11,6 +11,7 @@ A slave (hosmc.master.slave.Slave, or a stand-in for unit tests) offers `instant
 from __future__ import annotations
 
 import gc
+import math
 import signal
 import threading
 import time
@@ -23,11 +24,17 @@ import pandas as pd
 from hosmc.errors import SimulationError
 from hosmc.master.member import Member
 
+MAX_STEPS = 10 ** 12  # a horizon of more steps than this is refused, not run for ever
+
 
 def whole_steps(horizon_s: float, step_size_s: float) -> int | None:
     """The number of steps of step_size_s in horizon_s, or None when it is not a positive whole number (to
-    1e-9 of the horizon): the one rule the scenario, the sweeps, the API and the Execution apply."""
-    steps = round(horizon_s / step_size_s)
+    1e-9 of the horizon) of at most MAX_STEPS: the one rule the scenario, the sweeps, the API and the Execution
+    apply."""
+    ratio = horizon_s / step_size_s if step_size_s else math.inf
+    if not math.isfinite(ratio) or abs(ratio) > MAX_STEPS:
+        return None
+    steps = round(ratio)
     if steps < 1 or abs(steps * step_size_s - horizon_s) > 1e-9 * max(1.0, abs(horizon_s)):
         return None
     return steps
