@@ -320,4 +320,5 @@ def test_export_ssp_refuses_an_out_it_cannot_write(tmp_path, capsys, out, monkey
     (tmp_path / "exists.csv").write_text("a file\n")
     assert main(["export-ssp", "T1_pid", "--out", out]) == 2
     err = capsys.readouterr().err
-    assert "--out" in err and len(err.strip().splitlines()) == 1 and list(tmp_path.iterdir()) == [tmp_path / "exists.csv"]
+    assert "--out" in err and len(err.strip().splitlines()) == 1
+    assert list(tmp_path.iterdir()) == [tmp_path / "exists.csv"]  # nothing written
