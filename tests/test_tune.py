@@ -159,3 +159,22 @@ def test_the_matched_comparison_gives_every_law_the_same_effort_and_budget(fmu_d
     assert all(key in recorded for key in RERUNS)
     noise = tomllib.loads((tmp_path / "matched" / "noise0.001" / "scenarios" / "ESO-STA_noise0.001.toml").read_text())
     assert [n["std"] for n in noise["events"]["noise"]] == [1e-3, 1e-2]
+
+
+@pytest.mark.integration
+def test_tune_refuses_a_parameter_the_law_does_not_use_and_a_start_that_gives_no_budget(fmu_dir, tmp_path, capsys):
+    """Issue 29 lows: `--params kp` on the ARBFNN law ran 40 trials of a gain it ignores; a trial 0 that
+    failed made the budget infinite, silently."""
+    from hosmc.cli import main
+
+    assert main(["tune", "T1_arbfnn", "--out", str(tmp_path / "kp"), "--params", "kp", "--trials", "2",
+                 "--fmu-dir", str(fmu_dir), "--no-plots", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "kp is a parameter of the PID law" in err and not (tmp_path / "kp" / "trials.jsonl").exists()
+    falling = tmp_path / "falls.toml"
+    text = (Path(BUILTIN_DIR) / "T1_pid.toml").read_text()
+    falling.write_text(text.replace("kp = 100.0", "kp = 1.0").replace("kd = 100.0", "kd = 1.0"))  # too weak: it falls
+    assert main(["tune", str(falling), "--out", str(tmp_path / "f"), "--trials", "3", "--workers", "1",
+                 "--fmu-dir", str(fmu_dir), "--no-plots", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "--budget-tv" in err and "trial 0" in err and len(err.strip().splitlines()) == 1

@@ -92,6 +92,11 @@ def setup(scenario_path: str | Path, params: list[str] | None = None) -> TuneSet
             if spec is None or not spec.tunable or spec.kind != "real":
                 raise ScenarioError("(command line)", "--params", f"{name!r} is not a tunable real parameter of "
                                     f"the controller (the law's default space: {', '.join(space)})")
+            owner = _other_laws_parameter(law, name, n)
+            if owner is not None and name not in space:
+                raise ScenarioError("(command line)", "--params", f"{name} is a parameter of the {owner} law, which "
+                                    f"this scenario's law ({law_class(law).__name__}) does not use: tuning it would "
+                                    f"change nothing (the law's default space: {', '.join(space)})")
             if name in space:
                 chosen[name] = space[name]
             elif name == "surface_pole" or values[name] > 0:
@@ -105,6 +110,16 @@ def setup(scenario_path: str | Path, params: list[str] | None = None) -> TuneSet
     space = {name: (min(lo, own[name]) if own[name] > 0 else lo, max(hi, own[name])) for name, (lo, hi) in
              space.items()}
     return TuneSetup(scenario, instance, n, own, space)
+
+
+def _other_laws_parameter(law: int, name: str, n: int) -> str | None:
+    """The law that declares `name` when it is another law's own parameter, not the base table's nor `law`'s."""
+    from hosmc.fmu_src.laws.registry import LAWS
+
+    if any(spec.name == name for spec in law_class(law).own_parameters(n)):
+        return None
+    return next((other.name for other in LAWS if other.number != law
+                 and any(spec.name == name for spec in law_class(other.number).own_parameters(n))), None)
 
 
 def _status(row: dict, objective: str, budget: float) -> str:
@@ -167,7 +182,12 @@ def tune(scenario_path: str | Path, out_dir: Path, fmu_dir: Path, trials: int = 
     def record(trial, row: dict, values: dict) -> None:
         nonlocal budget
         if budget is None:  # trial 0 sets the default budget: no rougher than the start
-            budget = row["tv_u_per_s"] if row.get("status") == "ok" and not row.get("fell") else math.inf
+            if row.get("status") != "ok" or row.get("fell") or not math.isfinite(row.get("tv_u_per_s", math.nan)):
+                why = "fell" if row.get("fell") else (row.get("error") or "failed")
+                raise ScenarioError("(command line)", "--budget-tv", f"trial 0, the scenario's own gains, {why}: it "
+                                    "gives no chattering budget to keep (an infinite one would let any trial win): "
+                                    "give --budget-tv X, or start from gains that run")
+            budget = row["tv_u_per_s"]
         status = _status(row, objective, budget)
         value = row[objective] if status in ("ok", "over_budget") else INFEASIBLE
         violation = row["tv_u_per_s"] - budget if status in ("ok", "over_budget") else INFEASIBLE
