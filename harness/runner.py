@@ -239,7 +239,7 @@ def run_prepared(prepared: PreparedRun) -> RunResult:
     run = prepared.scenario.run
     result = prepared.execution.run(run.start_time_s + run.horizon_s, keep_instances=prepared.keep_instances)
     if prepared.recorder.sink is not None:
-        prepared.recorder.flush()  # the rows not yet written, a failed run's included
+        prepared.recorder.flush(final=True)  # the rows not yet written, a failed run's included
         result.frame = prepared.recorder.to_pandas()
     return result
 

@@ -2,6 +2,7 @@
 the in-process loop, failures midway keep their partial results, manipulators and decimation."""
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 from pathlib import Path
 from types import SimpleNamespace
@@ -226,3 +227,50 @@ def test_a_parameter_change_on_a_parameter_that_cannot_change_is_refused_before_
     with pytest.raises(ScenarioError) as err:
         run_scenario(parse_scenario(data, "changes.toml", fmu_dir), fmu_dir)
     assert err.value.key == "events.parameter_changes[0].target" and message in str(err.value)
+
+
+class _Rows:
+    """An execution as the Recorder sees it: one output and one input, their values a function of the step."""
+
+    def __init__(self):
+        self.k = 0
+
+    def output_columns(self):
+        return ["a.y"]
+
+    def input_columns(self):
+        return ["a.u"]
+
+    def snapshot(self):
+        self.k += 1
+        return ((math.sin(self.k),),), ((math.cos(self.k) * 1e3,),)
+
+
+class _Sink:
+    def __init__(self):
+        self.blocks = []
+
+    def write(self, columns, block):
+        self.blocks.append(block.copy())
+
+
+def test_rows_flushed_by_the_clock_reach_the_taps_in_the_same_blocks():
+    """A slow run writes its rows at least every flush_every_s (a kill loses at most that); the taps (the
+    streamed metrics) still see blocks of exactly chunk_rows, so their numbers do not depend on the clock."""
+    from hosmc.master.observers import Recorder
+
+    seen = {}
+    for every in (math.inf, 0.0):
+        sink, taps = _Sink(), []
+        recorder = Recorder(sink=sink, chunk_rows=1000, taps=[lambda c, b, taps=taps: taps.append(b.copy())],
+                            flush_every_s=every)
+        execution = _Rows()
+        recorder.simulation_initialized(execution, 0.0)
+        for k in range(1, 2600):
+            recorder.step_complete(execution, k * 1e-3)
+        recorder.flush(final=True)
+        seen[every] = (sink.blocks, taps)
+    (slow_sink, slow_taps), (fast_sink, fast_taps) = seen[math.inf], seen[0.0]
+    assert [len(b) for b in slow_taps] == [len(b) for b in fast_taps] == [1000, 1000, 600]
+    assert all((a == b).all() for a, b in zip(slow_taps, fast_taps))
+    assert len(fast_sink) > len(slow_sink) == 3 and (np.vstack(fast_sink) == np.vstack(slow_sink)).all()

@@ -19,6 +19,7 @@ import pytest
 from hosmc.builder.package import build_package
 from hosmc.cli import main
 from hosmc.config.scenario import BUILTIN_DIR
+from hosmc.results import PARTIAL
 from hosmc.studies.metrics import metrics_from_csv
 from tests.conftest import ROOT
 
@@ -322,3 +323,55 @@ def test_export_ssp_refuses_an_out_it_cannot_write(tmp_path, capsys, out, monkey
     err = capsys.readouterr().err
     assert "--out" in err and len(err.strip().splitlines()) == 1
     assert list(tmp_path.iterdir()) == [tmp_path / "exists.csv"]  # nothing written
+
+
+def test_ctrl_c_twice_abandons_an_fmu_that_hangs_and_keeps_what_was_recorded(fmu_dir, tmp_path):
+    """Issue 29, M8: a plant that loops in doStep ignored Ctrl-C; now the first Ctrl-C is noted, the second
+    abandons the step in progress, the rows recorded are committed and the exit status is 130."""
+    hanging = build_package("tests.fixtures.failing", "failing_slave", "Failing", tmp_path / "Failing.fmu")
+    scenario = tmp_path / "hangs.toml"
+    scenario.write_text(f"""
+[system.fmus.plant]
+fmu = "CartPole"
+[system.fmus.failing]
+fmu = "{hanging}"
+[system.fmus.failing.parameters]
+mode = 4
+fail_at_s = 0.5
+[[system.connections]]
+from = "plant.theta"
+to = "failing.u_in"
+[[system.connections]]
+from = "failing.out"
+to = "plant.F"
+[run]
+horizon_s = 1.0
+order = ["failing", "plant"]
+[metrics]
+output = "plant.theta"
+control = "failing.out"
+""")
+    out = tmp_path / "o"
+    proc = subprocess.Popen([sys.executable, "-m", "hosmc", "run", str(scenario), "--out", str(out), "--fmu-dir",
+                             str(fmu_dir), "--no-progress"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not (out / PARTIAL).exists():  # building and starting
+            time.sleep(0.1)
+        time.sleep(3.0)  # the hang at t = 0.5 s
+        assert proc.poll() is None, "it did not hang"
+        proc.send_signal(signal.SIGINT)
+        time.sleep(1.0)
+        assert proc.poll() is None  # the first Ctrl-C waits for the end of a step that never ends
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:  # a hang that outlived the test must not outlive the suite
+        proc.kill()
+        proc.wait()
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "abandoned" in err
+    summary = json.loads((out / "metrics.json").read_text())
+    assert not summary["completed"] and "abandoned" in summary["error"]
+    rows = pd.read_csv(out / "result.csv")
+    assert len(rows) == 501 and rows["time"].iloc[-1] == pytest.approx(0.5)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import gc
 import math
 import signal
+import sys
 import threading
 import time
 from collections.abc import Sequence
@@ -56,14 +57,31 @@ def frozen_heap(enabled: bool = True):
             gc.unfreeze()
 
 
+class Interrupts(list):
+    """The Ctrl-Cs of a run (one entry each), and whether the loop is inside a step (the FMUs' calls)."""
+
+    stepping = False
+
+
 @contextmanager
 def interrupts_at_step_boundaries():
-    """Ctrl-C is noted (the yielded list fills) and taken at the next step boundary, never inside an FMU's
-    Python code, where pythonfmu would turn it into fmi2Fatal. Only the main thread can install this."""
-    interrupted: list[int] = []
+    """The first Ctrl-C is noted (the yielded Interrupts fills) and taken at the next step boundary, so that
+    no FMU is cut short mid-step. A second one, while a step is still in progress (an FMU that hangs in its
+    Python code), abandons that step: KeyboardInterrupt inside it, which the FMU answers with an error, and
+    the run ends with what it recorded. Only the main thread can install this."""
+    interrupted = Interrupts()
+
+    def on_sigint(signum, frame):
+        interrupted.append(signum)
+        if len(interrupted) == 1:
+            sys.stderr.write("\ninterrupted (Ctrl-C): the run stops after this step; Ctrl-C again abandons the "
+                             "step in progress\n")
+        elif interrupted.stepping:
+            raise KeyboardInterrupt("interrupted twice (Ctrl-C): the step in progress was abandoned")
+
     previous = None
     if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGINT, lambda signum, frame: interrupted.append(signum))
+        previous = signal.signal(signal.SIGINT, on_sigint)
     try:
         yield interrupted
     finally:
@@ -244,6 +262,9 @@ class Execution:
                 self._loop(steps, interrupted)
             except (SimulationError, KeyboardInterrupt) as err:
                 failure, stopped_at = err, self.time_s
+                if len(interrupted) > 1 and not isinstance(err, KeyboardInterrupt):  # the FMU's answer to it
+                    failure = KeyboardInterrupt(f"interrupted twice (Ctrl-C) at t = {self.time_s:.6g} s: the step "
+                                                f"in progress was abandoned ({err})")
             finally:
                 for slave in self.slaves:
                     slave.release() if keep_instances else slave.close()
@@ -266,7 +287,7 @@ class Execution:
             hook(self, self.start_time_s)  # manipulators may keep per-run state (a seed, a one-off change)
         self.algorithm.start(self)
 
-    def _loop(self, steps: int, interrupted: list) -> None:
+    def _loop(self, steps: int, interrupted: Interrupts) -> None:
         """The steps; everything the loop touches is bound to a local first (it runs 10^4 times a second)."""
         t0, h, offsets_set = self.start_time_s, self.step_size_s, self._offsets_set
         commencing = [m.step_commencing for m in self.manipulators]
@@ -282,7 +303,9 @@ class Execution:
                 offsets_set.clear()
             for step_commencing in commencing:
                 step_commencing(self, t)
+            interrupted.stepping = True
             algorithm_step(k, t)
+            interrupted.stepping = False
             self.steps_done = k + 1
             t_next = t0 + self.steps_done * h
             for step_complete in completed:

@@ -29,18 +29,23 @@ class Recorder:
     row at t_0: the values after initialization). `signals` add columns computed from the row's time (the
     reference, for instance). Each step keeps the Execution's snapshot as it is (a few references); the
     table is assembled once, in `to_pandas`, so recording costs the loop almost nothing. With a `sink`
-    (results.CsvStream), every `chunk_rows` rows are written out, shown to the `taps` and forgotten: memory
-    stays bounded.
+    (results.CsvStream), the rows are written out every `chunk_rows` rows, and at least every `flush_every_s`
+    of wall time (a slow or real-time run killed loses at most that), then forgotten: memory stays bounded.
+    The `taps` see the rows in blocks of exactly `chunk_rows` (the last one shorter), whenever they were
+    written, so what they compute does not depend on the wall clock.
     """
 
     def __init__(self, signals: Mapping[str, Callable[[float], float]] | None = None, sink=None,
-                 chunk_rows: int = 8192, taps: Sequence[Callable[[list[str], np.ndarray], None]] = ()):
+                 chunk_rows: int = 8192, taps: Sequence[Callable[[list[str], np.ndarray], None]] = (),
+                 flush_every_s: float = 1.0):
         self.signals = dict(signals or {})
-        self.sink, self.chunk_rows = sink, chunk_rows
-        self.taps = list(taps)  # told every block written to the sink (the metrics of a run as it streams)
+        self.sink, self.chunk_rows, self.flush_every_s = sink, chunk_rows, flush_every_s
+        self.taps = list(taps)  # told the rows written to the sink (the metrics of a run as it streams)
         self.columns: list[str] = []
         self.times: list[float] = []
         self.snapshots: list[tuple[tuple, tuple]] = []
+        self._untapped: list[np.ndarray] = []  # written, not yet shown to the taps (less than chunk_rows)
+        self._flushed_at = time.monotonic()
 
     def simulation_initialized(self, execution, t: float) -> None:
         self.columns = ["time"] + execution.output_columns() + execution.input_columns() + list(self.signals)
@@ -50,17 +55,31 @@ class Recorder:
     def step_complete(self, execution, t: float) -> None:
         self.times.append(t)
         self.snapshots.append(execution.snapshot())
-        if self.sink is not None and len(self.times) >= self.chunk_rows:
-            self.flush()
+        if self.sink is not None:
+            kept = len(self.times)  # the clock is read every 256 rows only: the loop stays cheap
+            if kept >= self.chunk_rows or (kept & 255 == 0
+                                           and time.monotonic() - self._flushed_at > self.flush_every_s):
+                self.flush()
 
-    def flush(self) -> None:
-        """Write the rows kept so far to the sink, show them to the taps, and forget them."""
+    def flush(self, final: bool = False) -> None:
+        """Write the rows kept so far to the sink and forget them; show the taps every whole block of
+        chunk_rows (`final`: the rest too, the run is over)."""
         if self.times:
             block = self._block()
             self.sink.write(self.columns, block)
-            for tap in self.taps:
-                tap(self.columns, block)
+            self._untapped.append(block)
             self.times, self.snapshots = [], []
+            self._flushed_at = time.monotonic()
+        waiting = sum(len(b) for b in self._untapped)
+        if self.taps and (waiting >= self.chunk_rows or (final and waiting)):
+            rows = self._untapped[0] if len(self._untapped) == 1 else np.vstack(self._untapped)
+            cut = len(rows) if final else len(rows) - len(rows) % self.chunk_rows
+            for start in range(0, cut, self.chunk_rows):
+                for tap in self.taps:
+                    tap(self.columns, rows[start:start + self.chunk_rows])
+            self._untapped = [rows[cut:]] if cut < len(rows) else []
+        elif not self.taps:
+            self._untapped = []
 
     def _block(self) -> np.ndarray:
         count = len(self.times)
