@@ -135,11 +135,26 @@ def extracted(path: Path) -> Path:
     return _extracted[key]
 
 
+def _check_binary(slave, scenario: Scenario, spec) -> None:
+    """An FMU that has no binary for this machine is refused by key before anything is instantiated."""
+    import fmpy
+
+    folder = fmpy.platform_tuple if slave.fmi == 3 else fmpy.platform
+    identifier = slave.model.coSimulation.modelIdentifier
+    binary = Path(slave.unzip_dir) / "binaries" / folder / f"{identifier}{fmpy.sharedLibraryExtension}"
+    if not binary.is_file():
+        shipped = sorted(p.name for p in (Path(slave.unzip_dir) / "binaries").glob("*")) or ["none"]
+        raise ScenarioError(scenario.path, f"system.fmus.{spec.name}.fmu", f"{slave.fmu_path.name} has no binary for "
+                            f"this machine (binaries/{folder}/{binary.name}; it ships: {', '.join(shipped)})")
+
+
 def _load_slaves(scenario: Scenario, paths: dict[str, Path], slave_cache: dict | None, calls_kind) -> list:
     """One Slave per instance (its model description read, no FMU code run); with `slave_cache`, reused."""
     def load(spec):
         try:
-            return open_slave(spec.name, paths[spec.name], extracted(paths[spec.name]), calls_kind)
+            slave = open_slave(spec.name, paths[spec.name], extracted(paths[spec.name]), calls_kind)
+            _check_binary(slave, scenario, spec)
+            return slave
         except ScenarioError:
             raise
         except Exception as err:  # a broken archive or model description: named, not a traceback

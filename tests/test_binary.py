@@ -185,7 +185,7 @@ def test_serialization_copies_exactly_the_state_and_refuses_a_wrong_size(host, c
     sizes = [line for line in lines if line.startswith("serialized")]
     assert all(line.endswith("64 guard bytes untouched") for line in sizes)
     assert statuses(lines) == [0, 0, 0, 0, 0, 3, 0, 0, 0, 0, 0]
-    assert "the buffer holds 100000 bytes" in err
+    assert "the buffer given is 100000 bytes" in err
 
 
 @pytest.mark.parametrize("text,why", [('{"params": NaN}', "NaN is not a finite number"),

@@ -375,3 +375,18 @@ control = "failing.out"
     assert not summary["completed"] and "abandoned" in summary["error"]
     rows = pd.read_csv(out / "result.csv")
     assert len(rows) == 501 and rows["time"].iloc[-1] == pytest.approx(0.5)
+
+
+def test_an_fmu_without_a_binary_for_this_machine_is_refused_by_key(fmu_dir, tmp_path, capsys):
+    """Issue 29 lows: fmpy's 'Cannot find shared library' came as a traceback."""
+    stripped = tmp_path / "NoBinary.fmu"
+    with zipfile.ZipFile(fmu_dir / "CartPole.fmu") as source, zipfile.ZipFile(stripped, "w") as dest:
+        for item in source.infolist():
+            if not item.filename.startswith("binaries/"):
+                dest.writestr(item, source.read(item))
+    path = tmp_path / "s.toml"
+    path.write_text((ROOT / "harness" / "config" / "scenarios" / "T1_pid.toml").read_text().replace(
+        'fmu = "CartPole"', f'fmu = "{stripped}"'))
+    assert main(["run", str(path), "--out", str(tmp_path / "o"), "--fmu-dir", str(fmu_dir)]) == 2
+    err = capsys.readouterr().err
+    assert "system.fmus.plant.fmu" in err and "no binary for this machine" in err and "Traceback" not in err

@@ -1057,9 +1057,14 @@ int serialize_core(void *c, const char *function, void *s, void *out, size_t siz
         LEAVE(gil, ST_ERROR);
     }
     int status = ST_OK;
-    if (!out || size != (size_t)length) {
-        say(inst, ST_ERROR, "%s: %s: the buffer holds %zu bytes, the state %zd (ask for the serialized size "
-            "first); nothing was written", inst->name, function, size, length);
+    if (!out) {
+        say(inst, ST_ERROR, "%s: %s: the buffer is NULL (a buffer of the %zd bytes the serialized size said is "
+            "needed); nothing was written", inst->name, function, length);
+        status = ST_ERROR;
+    } else if (size != (size_t)length) {
+        say(inst, ST_ERROR, "%s: %s: the buffer given is %zu bytes and the serialized state is %zd bytes: they "
+            "must be equal (ask for the serialized size first; the state may have changed since); nothing was "
+            "written", inst->name, function, size, length);
         status = ST_ERROR;
     } else {
         memcpy(out, bytes, (size_t)length);
