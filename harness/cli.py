@@ -506,6 +506,13 @@ def main(argv: list[str] | None = None) -> int:
         except (BuildError, FileNotFoundError) as err:  # user-facing failures; anything else is a bug: a traceback
             print(f"error: {err.args[0] if err.args else err}", file=sys.stderr)
             return 2
+        except OSError as err:  # a folder that cannot be made or written (read-only, full, a file in the way)
+            if isinstance(err, BrokenPipeError):
+                raise
+            where = f"{err.filename}: " if err.filename else ""
+            print(f"error: {where}{err.strerror or err}: the results cannot be written there; results written "
+                  "before are kept", file=sys.stderr)
+            return 1
     except KeyboardInterrupt:
         print("interrupted (Ctrl-C); results committed before this point are kept", file=sys.stderr)
         return 130

@@ -390,3 +390,12 @@ def test_an_fmu_without_a_binary_for_this_machine_is_refused_by_key(fmu_dir, tmp
     assert main(["run", str(path), "--out", str(tmp_path / "o"), "--fmu-dir", str(fmu_dir)]) == 2
     err = capsys.readouterr().err
     assert "system.fmus.plant.fmu" in err and "no binary for this machine" in err and "Traceback" not in err
+
+
+def test_an_out_folder_that_cannot_be_made_is_one_line_and_exit_1(tmp_path, capsys):
+    """Issue 29 lows: a new --out under a read-only mount gave a traceback (here: under a file, which fails
+    the same way for root too)."""
+    (tmp_path / "a_file").write_text("x")
+    assert main(["run", "T1_pid", "--out", str(tmp_path / "a_file" / "out")]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "cannot be written" in err and len(err.strip().splitlines()) == 1
