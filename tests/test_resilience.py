@@ -399,3 +399,14 @@ def test_an_out_folder_that_cannot_be_made_is_one_line_and_exit_1(tmp_path, caps
     assert main(["run", "T1_pid", "--out", str(tmp_path / "a_file" / "out")]) == 1
     err = capsys.readouterr().err
     assert err.startswith("error: ") and "cannot be written" in err and len(err.strip().splitlines()) == 1
+
+
+def test_runs_that_killed_their_worker_keep_the_label_of_their_study(crash_study, fmu_dir, tmp_path):
+    """Issue 29 lows: a run that killed its worker was labelled with its scenario's file name, the others with
+    the scenario's label: one study, two rows in the summary."""
+    done = hosmc("sweep", crash_study / "study.toml", "--out", tmp_path / "out", "--fmu-dir", fmu_dir, "--workers",
+                 "2", "--no-progress")
+    assert done.returncode == 0, done.stderr
+    runs = pd.read_csv(tmp_path / "out" / "runs.csv")
+    assert runs["label"].nunique() == 1 and (runs["status"] == "failed").sum() == 1
+    assert "Warning" not in done.stderr

@@ -181,15 +181,24 @@ def apply(settings: dict, base_dir: Path) -> Scenario:
 _WORKER_SLAVES: dict = {}  # per worker process: FMU instances kept and reset between runs
 
 
+def run_label(settings: dict, base_dir: str | Path) -> str:
+    """What a run is summarised under: its scenario's label, with the law when the study varies it by key."""
+    try:
+        label = apply(settings, Path(base_dir)).label
+    except (ScenarioError, OSError):
+        label = Path(str(settings.get("scenario", ""))).stem
+    laws = [v for k, v in settings.items() if k.endswith(".law")]
+    return f"{label} ({laws[0] if isinstance(laws[0], str) else f'law {laws[0]}'})" if laws else label
+
+
 def run_one(settings: dict, base_dir: str, fmu_dir: str) -> dict:
     """One run on a worker: its settings, every metric, status, error and wall time (never raises)."""
     from hosmc.runner import run_scenario
 
     start = time.perf_counter()
-    row = dict(settings, label=str(settings.get("scenario", "")), fell=False)
+    row = dict(settings, label=run_label(settings, base_dir), fell=False)
     try:
         scenario = apply(settings, Path(base_dir))
-        row["label"] = scenario.label
         result = run_scenario(scenario, Path(fmu_dir), slave_cache=_WORKER_SLAVES)
         m = scenario.metrics
         if len(result.frame) > 1:
@@ -315,7 +324,7 @@ def run_sweep(sweep: Sweep, fmu_dir: Path, workers: int = 2, scheduler: str | No
                         journal, resume, overwrite=overwrite)
 
 
-def _worker_death(settings: dict, err: BaseException, client) -> dict:
+def _worker_death(settings: dict, err: BaseException, client, base_dir: str | Path) -> dict:
     """The row of a run that killed every worker it ran on, with the signals the nannies saw."""
     signals: set[int] = set()
     for _ in range(20):  # the nanny logs the death a moment after the scheduler learns of it
@@ -328,7 +337,7 @@ def _worker_death(settings: dict, err: BaseException, client) -> dict:
             break
         time.sleep(0.1)
     cause = f" (signal {', '.join(str(s) for s in sorted(signals))})" if signals else ""
-    return dict(settings, label=str(settings.get("scenario", "")), fell=False, status="failed", stopped_at_s=math.nan,
+    return dict(settings, label=run_label(settings, base_dir), fell=False, status="failed", stopped_at_s=math.nan,
                 wall_time_s=math.nan, error=f"worker died{cause}: the run killed its worker process "
                 f"{RETRIES_AFTER_A_WORKER_DIED + 1} times (a native crash in an FMU, or an out-of-memory kill); "
                 f"{type(err).__name__}: {err}")
@@ -405,7 +414,7 @@ def run_settings(runs: list[dict], base_dir: Path, fmu_dir: Path, workers: int =
                 try:
                     row = future.result()
                 except KilledWorker as err:
-                    row = _worker_death(futures[future], err, client)
+                    row = _worker_death(futures[future], err, client, base_dir)
                 rows.append(row)
                 if book is not None:
                     book.add(row)
@@ -468,7 +477,8 @@ def plot_sweep(frame: pd.DataFrame, sweep: Sweep, out_dir: Path) -> list[Path]:
             else:  # random draws only: their distribution per law
                 ax.boxplot([ok[ok["label"] == label][metric].dropna() for label in labels], showfliers=True)
                 ax.set_xticks(range(1, len(labels) + 1), labels, rotation=15, fontsize=8)
-            ax.set_yscale("log")
+            if (ok[metric] > 0).any():  # a log axis needs a positive value (a TV of 0 everywhere has none)
+                ax.set_yscale("log")
             ax.set_title(metric)
             ax.grid(alpha=0.3)
         failed = {label: int(((frame["label"] == label) & (frame["status"] != "ok")).sum()) for label in labels}
