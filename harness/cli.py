@@ -11,6 +11,7 @@ from pathlib import Path
 
 from hosmc import __version__
 from hosmc.errors import DeadlineOverruns, ScenarioError
+from hosmc.studies.limits import RUN_TIMEOUT_S
 
 
 def _fmu_dir(args) -> Path:
@@ -194,7 +195,7 @@ def _cmd_sweep(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     frame = run_sweep(sweep, _fmu_dir(args), workers=args.workers, scheduler=args.scheduler,
                       progress=args.progress, journal=out / "runs.jsonl", resume=bool(args.resume),
-                      overwrite=args.overwrite)
+                      overwrite=args.overwrite, run_timeout_s=args.run_timeout)
     write_csv_atomically(frame, out / "runs.csv")
     plots = plot_sweep(frame, sweep, out)
     ok = frame[frame["status"] == "ok"]
@@ -214,7 +215,8 @@ def _cmd_compare(args) -> int:
     out = _study_folder(args)
     frame = compare(out, _fmu_dir(args), workers=args.workers, search=not args.no_search,
                     resume=bool(args.resume), progress=args.progress, trials=args.trials,
-                    montecarlo_samples=args.montecarlo_samples, overwrite=args.overwrite)
+                    montecarlo_samples=args.montecarlo_samples, overwrite=args.overwrite,
+                    run_timeout_s=args.run_timeout)
     print(f"wrote {out / 'compare.csv'}, {out / 'tradeoff.png'}" + ("" if args.no_search else
                                                                  f", {out / 'matched.csv'}, {out / 'montecarlo.csv'}"))
     return 0 if (frame["status"] == "ok").all() else 2
@@ -228,7 +230,7 @@ def _cmd_tune(args) -> int:
     table = tune(args.scenario, out, _fmu_dir(args), trials=args.trials, budget_tv=args.budget_tv,
                  objective=args.objective, params=params, workers=args.workers, scheduler=args.scheduler,
                  seed=args.seed, batch=args.batch, progress=args.progress, plots=not args.no_plots,
-                 resume=bool(args.resume), overwrite=args.overwrite)
+                 resume=bool(args.resume), overwrite=args.overwrite, run_timeout_s=args.run_timeout)
     start = table.iloc[0]
     ok = table[table["status"] == "ok"]
     best = ok.loc[ok["objective"].idxmin()] if len(ok) else None
@@ -344,6 +346,14 @@ def _cmd_list(args) -> int:
     return 0
 
 
+def _positive_seconds(text: str) -> float:
+    """An option's value in seconds: finite and positive (argparse says which option otherwise)."""
+    value = float(text)
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite positive number of seconds, got {text}")
+    return value
+
+
 def make_parser() -> argparse.ArgumentParser:
     formatter = argparse.RawDescriptionHelpFormatter
     parser = argparse.ArgumentParser(
@@ -426,6 +436,9 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="folder for runs.csv (and runs.jsonl, the journal of finished runs) and the plots")
     p.add_argument("--resume", metavar="DIR", help="continue the study in DIR: run only the runs its journal lacks")
     p.add_argument("--overwrite", action="store_true", help="start again in a folder that holds a study's journal")
+    p.add_argument("--run-timeout", type=_positive_seconds, default=RUN_TIMEOUT_S, metavar="S",
+                   help=f"a run still going after S s is killed with its worker and recorded as timed out (default "
+                        f"{RUN_TIMEOUT_S:g})")
     p.add_argument("--workers", type=int, default=2, help="worker processes of the local Dask cluster (default 2)")
     p.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://HOST:8786")
     _add_fmu_dir(p)
@@ -438,6 +451,9 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", metavar="DIR", help="continue the comparison in DIR: only the runs not journalled "
                                                     "(the table's, and every search's trials)")
     p.add_argument("--overwrite", action="store_true", help="start again in a folder that holds a comparison")
+    p.add_argument("--run-timeout", type=_positive_seconds, default=RUN_TIMEOUT_S, metavar="S",
+                   help=f"a run still going after S s is killed with its worker and recorded as timed out (default "
+                        f"{RUN_TIMEOUT_S:g})")
     p.add_argument("--workers", type=int, default=2, help="Dask worker processes (default 2)")
     _add_fmu_dir(p)
     p.add_argument("--no-search", action="store_true", help="skip the matched comparison (the tuned searches)")
@@ -456,6 +472,9 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", metavar="DIR", help="continue the tuning in DIR: the trials its journal holds are "
                                                     "not run again (same scenario, seed and options)")
     p.add_argument("--overwrite", action="store_true", help="start again in a folder that holds a tuning")
+    p.add_argument("--run-timeout", type=_positive_seconds, default=RUN_TIMEOUT_S, metavar="S",
+                   help=f"a run still going after S s is killed with its worker and recorded as timed out (default "
+                        f"{RUN_TIMEOUT_S:g})")
     p.add_argument("--trials", type=int, default=40, help="trials, the scenario's own gains first (default 40)")
     p.add_argument("--budget-tv", type=float, help="chattering budget: TV(u)/s at most this (default: trial 0's)")
     p.add_argument("--objective", choices=("IAE", "ITAE", "ISE"), default="IAE", help="what to minimize")

@@ -410,3 +410,21 @@ def test_runs_that_killed_their_worker_keep_the_label_of_their_study(crash_study
     runs = pd.read_csv(tmp_path / "out" / "runs.csv")
     assert runs["label"].nunique() == 1 and (runs["status"] == "failed").sum() == 1
     assert "Warning" not in done.stderr
+
+
+def test_a_sweep_run_that_hangs_is_timed_out_and_the_study_finishes(fmu_dir, tmp_path):
+    """Issue 29, M8: a plant that loops in doStep hung `hosmc sweep` for ever; with --run-timeout its worker is
+    killed from outside, the run recorded as timed out, and the others run."""
+    build_package("tests.fixtures.failing", "failing_slave", "Failing", tmp_path / "Failing.fmu")
+    (tmp_path / "hang.toml").write_text('[system.fmus.dut]\nfmu = "Failing.fmu"\n[system.fmus.dut.parameters]\n'
+                                        'fail_at_s = 0.02\n[run]\nhorizon_s = 0.05\nstep_size_s = 0.001\n'
+                                        '[metrics]\noutput = "dut.out"\ncontrol = "dut.out"\n')
+    (tmp_path / "study.toml").write_text('base = "hang.toml"\n[grid]\n"dut.mode" = [1, 4, 1]\n')
+    start = time.monotonic()
+    done = hosmc("sweep", tmp_path / "study.toml", "--out", tmp_path / "out", "--fmu-dir", fmu_dir, "--workers",
+                 "2", "--run-timeout", "4", "--no-progress", timeout=300)
+    assert done.returncode == 0, done.stderr
+    runs = pd.read_csv(tmp_path / "out" / "runs.csv").set_index("run")
+    assert runs.loc[1, "status"] == "timeout" and "--run-timeout" in runs.loc[1, "error"]
+    assert list(runs.loc[[0, 2], "status"]) == ["failed", "failed"]  # mode 1: they fail on purpose, at once
+    assert "failing on purpose" in runs.loc[0, "error"] and time.monotonic() - start < 240

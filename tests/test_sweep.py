@@ -136,3 +136,47 @@ def test_the_stability_map_marks_the_base_scenarios_own_point():
 
     sweep = load_sweep("stability_map")
     assert _base_point(sweep, "run.step_size_s", "controller.k_2") == (0.001, 150.0)  # the paper's T1 gains
+
+
+def test_a_cluster_that_loses_its_last_worker_records_the_runs_left_and_finishes(fmu_dir, tmp_path):
+    """Issue 29, H2: with its workers dead, a study waited for ever. Here the only worker of an external
+    cluster (no nanny: nothing restarts it) is killed by a crashing FMU: after the bounded wait the runs left
+    are recorded as failed, and the study returns."""
+    from dask.distributed import Client
+
+    from hosmc.builder.package import build_package
+    from hosmc.studies.sweep import expand, run_settings
+
+    build_package("tests.fixtures.crashing", "crashing_slave", "Crashing", tmp_path / "Crashing.fmu")
+    (tmp_path / "crash.toml").write_text('[system.fmus.dut]\nfmu = "Crashing.fmu"\n[run]\nhorizon_s = 0.05\n'
+                                         'step_size_s = 0.001\n[metrics]\noutput = "dut.out"\ncontrol = "dut.out"\n')
+    (tmp_path / "study.toml").write_text('base = "crash.toml"\n[grid]\n"dut.crash" = [1, 0, 0]\n')
+    port = free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    scheduler = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
+                                  "--port", str(port), "--no-dashboard"], stdout=subprocess.DEVNULL,
+                                 stderr=subprocess.DEVNULL)
+    worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1",
+                               "--no-nanny", "--no-dashboard"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 60
+        while True:
+            try:
+                client = Client(address, timeout=5)
+                client.wait_for_workers(1, timeout=60)
+                break
+            except OSError:
+                if time.time() > deadline:
+                    raise
+                time.sleep(0.5)
+        start = time.monotonic()
+        frame = run_settings(expand(load_sweep(tmp_path / "study.toml")), tmp_path, fmu_dir, client=client,
+                             progress=False, no_worker_wait_s=5.0)
+        assert time.monotonic() - start < 120
+        client.close()
+    finally:
+        for proc in (worker, scheduler):
+            proc.kill()
+            proc.wait(timeout=30)
+    assert len(frame) == 3 and (frame["status"] == "failed").all()
+    assert frame["error"].str.contains("no worker left").sum() >= 2

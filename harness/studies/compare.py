@@ -21,6 +21,7 @@ import pandas as pd
 from hosmc.config.scenario import BUILTIN_DIR
 from hosmc.fmu_src.laws.registry import LAWS, law_class
 from hosmc.results import write_csv_atomically
+from hosmc.studies.limits import RUN_TIMEOUT_S
 from hosmc.studies.sweep import run_settings
 
 
@@ -94,7 +95,7 @@ def plot_tradeoff(frame: pd.DataFrame, path: Path) -> None:
 
 def compare(out_dir: Path, fmu_dir: Path, workers: int = 2, search: bool = True, echo=print,
             resume: bool = False, progress: bool = False, trials: int = 40, montecarlo_samples: int = 30,
-            overwrite: bool = False) -> pd.DataFrame:
+            overwrite: bool = False, run_timeout_s: float | None = None) -> pd.DataFrame:
     """Every law on T1-T4 (each finished run journalled in out_dir/compare_runs.jsonl; `resume` runs only the
     ones missing there), then the matched comparison (matched.py: matched.csv, montecarlo.csv; `resume`
     continues every search from its own journal)."""
@@ -102,7 +103,7 @@ def compare(out_dir: Path, fmu_dir: Path, workers: int = 2, search: bool = True,
     out_dir.mkdir(parents=True, exist_ok=True)
     tables = _tidy(run_settings(table_runs(), BUILTIN_DIR, fmu_dir, workers, progress=progress,
                                 journal=out_dir / "compare_runs.jsonl", resume=resume, description="compare: laws",
-                                overwrite=overwrite))
+                                overwrite=overwrite, run_timeout_s=run_timeout_s or RUN_TIMEOUT_S))
     columns = ["table", "law_name", "IAE", "ITAE", "ISE", "tv_u_per_s", "rms_du_dt", "max_abs_u", "overshoot",
                "settling_time_s", "fell", "status", "error"]
     write_csv_atomically(tables[columns].rename(columns={"law_name": "law"}), out_dir / "compare.csv")
@@ -117,7 +118,8 @@ def compare(out_dir: Path, fmu_dir: Path, workers: int = 2, search: bool = True,
     echo(f"\nMatched comparison on T1: every law tuned with {trials} trials (hosmc tune), TV(u)/s within the "
          "paper's ARBFNN gains' at each noise level")
     matched_comparison(out_dir, fmu_dir, trials=trials, workers=workers, echo=echo, progress=progress,
-                       montecarlo_samples=montecarlo_samples, resume=resume, overwrite=overwrite)
+                       montecarlo_samples=montecarlo_samples, resume=resume, overwrite=overwrite,
+                       run_timeout_s=run_timeout_s)
     return tables
 
 

@@ -99,7 +99,7 @@ def stability(path: str, horizon_s: float, step_s: float, fmu_dir: str, budget: 
 def matched_comparison(out_dir: Path, fmu_dir: Path, trials: int = 40, workers: int = 2, scheduler: str | None = None,
                        seed: int = 0, echo=print, progress: bool = False, contenders=None,
                        levels=NOISE_LEVELS_RAD, montecarlo_samples: int = 30, resume: bool = False,
-                       overwrite: bool = False) -> pd.DataFrame:
+                       overwrite: bool = False, run_timeout_s: float | None = None) -> pd.DataFrame:
     """Tune every contender at every level with the same effort; write matched.csv (one row per law and level)
     and montecarlo.csv; return the matched table. With `resume`, every search continues from its journal
     (matched/noiseL/LAW/trials.jsonl): none of its trials runs twice; a search never started starts."""
@@ -121,7 +121,7 @@ def matched_comparison(out_dir: Path, fmu_dir: Path, trials: int = 40, workers: 
                 journal = folder / name / "trials.jsonl"
                 table = tune(path, folder / name, fmu_dir, trials=trials, budget_tv=budget, params=params,
                              seed=seed, client=client, progress=progress, plots=False,
-                             resume=resume and journal.is_file(), overwrite=overwrite)
+                             resume=resume and journal.is_file(), overwrite=overwrite, run_timeout_s=run_timeout_s)
                 space = table.attrs["space"]
                 ok = table[table["status"] == "ok"]
                 best = ok.loc[ok["objective"].idxmin()] if len(ok) else None

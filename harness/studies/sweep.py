@@ -48,6 +48,7 @@ from hosmc.fmu_common.signals import Step
 from hosmc.master.execution import whole_steps
 from hosmc.progress import bar
 from hosmc.results import strict
+from hosmc.studies.limits import NO_WORKER_WAIT_S, RUN_TIMEOUT_S
 from hosmc.studies.metrics import METRIC_NAMES, scored
 
 BUILTIN_SWEEPS = Path(__file__).resolve().parent.parent / "config" / "sweeps"
@@ -316,12 +317,12 @@ def check_keys(sweep: Sweep, fmu_dir: Path) -> None:
 
 def run_sweep(sweep: Sweep, fmu_dir: Path, workers: int = 2, scheduler: str | None = None,
               progress: bool = True, journal: Path | None = None, resume: bool = False,
-              overwrite: bool = False) -> pd.DataFrame:
+              overwrite: bool = False, run_timeout_s: float = RUN_TIMEOUT_S) -> pd.DataFrame:
     """Every run of the sweep on Dask (a local cluster of worker processes, or an existing scheduler), its
     keys checked first."""
     check_keys(sweep, fmu_dir)
     return run_settings(expand(sweep), Path(sweep.path).resolve().parent, fmu_dir, workers, scheduler, progress,
-                        journal, resume, overwrite=overwrite)
+                        journal, resume, overwrite=overwrite, run_timeout_s=run_timeout_s)
 
 
 def _worker_death(settings: dict, err: BaseException, client, base_dir: str | Path) -> dict:
@@ -337,10 +338,9 @@ def _worker_death(settings: dict, err: BaseException, client, base_dir: str | Pa
             break
         time.sleep(0.1)
     cause = f" (signal {', '.join(str(s) for s in sorted(signals))})" if signals else ""
-    return dict(settings, label=run_label(settings, base_dir), fell=False, status="failed", stopped_at_s=math.nan,
-                wall_time_s=math.nan, error=f"worker died{cause}: the run killed its worker process "
-                f"{RETRIES_AFTER_A_WORKER_DIED + 1} times (a native crash in an FMU, or an out-of-memory kill); "
-                f"{type(err).__name__}: {err}")
+    return _failed_row(settings, base_dir, f"worker died{cause}: the run killed its worker process "
+                       f"{RETRIES_AFTER_A_WORKER_DIED + 1} times (a native crash in an FMU, or an out-of-memory "
+                       f"kill); {type(err).__name__}: {err}")
 
 
 @contextlib.contextmanager
@@ -360,6 +360,7 @@ def dask_client(workers: int = 2, scheduler: str | None = None):
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                    dashboard_address=":0", silence_logs=logging.ERROR)
             client = Client(cluster)
+            client.hosmc_workers = workers  # what _settle asks the cluster for if it loses every worker
         try:
             yield client
         finally:
@@ -382,15 +383,81 @@ def prebuild(runs: list[dict], base_dir: Path, fmu_dir: Path) -> None:
             pass
 
 
+def _settle(futures: dict, client, base_dir, run_timeout_s: float, no_worker_wait_s: float):
+    """(settings, row) of every run as it finishes, never waiting for ever: a run that runs longer than
+    run_timeout_s is killed with its worker (measured from when a worker took it) and recorded as timed out;
+    when the cluster has had no worker for no_worker_wait_s (a local one is asked for new ones first), the
+    runs left are recorded as failed."""
+    from distributed import KilledWorker, wait
+
+    left, started, without = dict(futures), {}, None
+    while left:
+        try:
+            done = wait(list(left), timeout=1.0, return_when="FIRST_COMPLETED").done
+        except TimeoutError:
+            done = set()
+        for future in done:
+            settings = left.pop(future)
+            try:
+                yield settings, future.result()
+            except KilledWorker as err:
+                yield settings, _worker_death(settings, err, client, base_dir)
+            except Exception as err:  # cancelled, or lost with the cluster
+                yield settings, _failed_row(settings, base_dir, f"{type(err).__name__}: {err}")
+        now = time.monotonic()
+        try:
+            processing = client.processing()
+        except Exception:  # the scheduler is gone: nothing more will finish
+            processing = {}
+        by_key = {f.key: f for f in left}
+        for worker, keys in processing.items():
+            for key in keys:
+                started.setdefault(key, now)
+                if key in by_key and now - started[key] > run_timeout_s:
+                    future = by_key.pop(key)
+                    future.cancel()
+                    with contextlib.suppress(Exception):  # a hang ends only with its process
+                        client.run(_exit_process, workers=[worker], wait=False)
+                    settings = left.pop(future)
+                    yield settings, _failed_row(settings, base_dir, f"timed out: still running after "
+                                                f"{run_timeout_s:g} s (--run-timeout); its worker process was killed",
+                                                status="timeout")
+        if processing or not left:
+            without = None
+            continue
+        without = without or now
+        if now - without > 5.0 and getattr(client, "hosmc_workers", None):  # our local cluster: new workers
+            with contextlib.suppress(Exception):
+                client.cluster.scale(0)
+                client.cluster.scale(client.hosmc_workers)
+            client.hosmc_workers = None  # once
+        if now - without > no_worker_wait_s:
+            for future, settings in list(left.items()):
+                future.cancel()
+                yield settings, _failed_row(settings, base_dir, f"no worker left: the cluster had no worker for "
+                                            f"{no_worker_wait_s:g} s, so this run never ran")
+            left.clear()
+
+
+async def _exit_process() -> None:
+    """Run on a worker whose run hangs: the process ends at once (its nanny starts a new one)."""
+    os._exit(1)
+
+
+def _failed_row(settings: dict, base_dir, error: str, status: str = "failed") -> dict:
+    return dict(settings, label=run_label(settings, base_dir), fell=False, status=status, stopped_at_s=math.nan,
+                wall_time_s=math.nan, error=error)
+
+
 def run_settings(runs: list[dict], base_dir: Path, fmu_dir: Path, workers: int = 2, scheduler: str | None = None,
                  progress: bool = True, journal: Path | Journal | None = None, resume: bool = False,
-                 description: str = "sweep", client=None, shown=None, overwrite: bool = False) -> pd.DataFrame:
+                 description: str = "sweep", client=None, shown=None, overwrite: bool = False,
+                 run_timeout_s: float = RUN_TIMEOUT_S, no_worker_wait_s: float = NO_WORKER_WAIT_S) -> pd.DataFrame:
     """Runs given by their settings (see `expand`) on Dask; one row each, in the order given. With a
     `journal` (a path, or a Journal kept across calls), each finished row is appended to it; with `resume`,
     the runs it holds are not run again. A `client` (see `dask_client`) is used instead of a new cluster, and
-    `shown` (a progress bar) instead of a new bar."""
-    from dask.distributed import as_completed
-    from distributed import KilledWorker
+    `shown` (a progress bar) instead of a new bar. Never waits for ever (_settle: a per-run time limit, and a
+    bounded wait for workers)."""
 
     book = journal if isinstance(journal, Journal) else \
         Journal(journal, resume, overwrite) if journal is not None else None
@@ -410,11 +477,7 @@ def run_settings(runs: list[dict], base_dir: Path, fmu_dir: Path, workers: int =
                 shown = stack.enter_context(bar(len(pending), description, progress))
             futures = {client.submit(run_one, settings, str(base_dir), str(fmu_dir), pure=False): settings
                        for settings in pending}
-            for future in as_completed(futures):
-                try:
-                    row = future.result()
-                except KilledWorker as err:
-                    row = _worker_death(futures[future], err, client, base_dir)
+            for _, row in _settle(futures, client, base_dir, run_timeout_s, no_worker_wait_s):
                 rows.append(row)
                 if book is not None:
                     book.add(row)

@@ -33,6 +33,7 @@ from hosmc.fmu_src.laws.registry import law_class, law_number
 from hosmc.fmu_src.parameters import default_values, parameter_specs
 from hosmc.progress import bar
 from hosmc.results import write_csv_atomically
+from hosmc.studies.limits import RUN_TIMEOUT_S
 from hosmc.studies.metrics import METRIC_NAMES
 
 OBJECTIVES = ("IAE", "ITAE", "ISE")
@@ -145,7 +146,7 @@ def _study(seed: int, trials: int):
 def tune(scenario_path: str | Path, out_dir: Path, fmu_dir: Path, trials: int = 40, budget_tv: float | None = None,
          objective: str = "IAE", params: list[str] | None = None, workers: int = 2, scheduler: str | None = None,
          seed: int = 0, batch: int = 8, progress: bool = False, plots: bool = True, client=None,
-         resume: bool = False, overwrite: bool = False) -> pd.DataFrame:
+         resume: bool = False, overwrite: bool = False, run_timeout_s: float | None = None) -> pd.DataFrame:
     """Tune; writes out_dir/trials.csv, best.toml, convergence.png, response.png; returns the trials (their
     `attrs["space"]`: the tuned parameters and ranges). A Dask `client` (sweep.dask_client) is used instead of
     a cluster of its own. Every finished trial is in out_dir/trials.jsonl; `resume` continues from it: the
@@ -209,7 +210,7 @@ def tune(scenario_path: str | Path, out_dir: Path, fmu_dir: Path, trials: int = 
             asked = [study.ask(distributions) for _ in range(size)]
             runs = [settings(number + i, None if number + i == 0 else t.params) for i, t in enumerate(asked)]
             frame = run_settings(runs, path.parent, fmu_dir, journal=journal, client=client, shown=shown,
-                                 progress=False, resume=resume)
+                                 progress=False, resume=resume, run_timeout_s=run_timeout_s or RUN_TIMEOUT_S)
             for trial, row in zip(asked, frame.to_dict("records")):
                 record(trial, row, trial.params)
             number += size
