@@ -180,3 +180,16 @@ def test_a_cluster_that_loses_its_last_worker_records_the_runs_left_and_finishes
             proc.wait(timeout=30)
     assert len(frame) == 3 and (frame["status"] == "failed").all()
     assert frame["error"].str.contains("no worker left").sum() >= 2
+
+
+def test_a_study_too_large_to_expand_is_refused_at_once(tmp_path):
+    """Issue 29 lows: a sweep of 10^8 samples sat in its expansion, silent."""
+    from hosmc.errors import ScenarioError
+
+    path = tmp_path / "huge.toml"
+    path.write_text('base = "T1_arbfnn"\nsamples = 100000000\n[random]\n'
+                    '"plant.pole_mass_kg" = { uniform = [0.1, 0.4] }\n')
+    start = time.monotonic()
+    with pytest.raises(ScenarioError) as err:
+        load_sweep(path)
+    assert err.value.key == "samples" and "1e+08 runs" in err.value.message and time.monotonic() - start < 5

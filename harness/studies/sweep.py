@@ -48,7 +48,7 @@ from hosmc.fmu_common.signals import Step
 from hosmc.master.execution import whole_steps
 from hosmc.progress import bar
 from hosmc.results import strict
-from hosmc.studies.limits import NO_WORKER_WAIT_S, RUN_TIMEOUT_S
+from hosmc.studies.limits import MAX_RUNS, NO_WORKER_WAIT_S, RUN_TIMEOUT_S
 from hosmc.studies.metrics import METRIC_NAMES, scored
 
 BUILTIN_SWEEPS = Path(__file__).resolve().parent.parent / "config" / "sweeps"
@@ -116,6 +116,10 @@ def load_sweep(path: str | Path) -> Sweep:
         if isinstance(value, bool) or not isinstance(value, int) or value < (1 if key == "samples" else 0):
             raise ScenarioError(file, key, "must be a non-negative integer" if key == "seed" else
                                 "must be a positive integer")
+    count = math.prod(len(values) for values in grid.values()) * samples
+    if count > MAX_RUNS:  # expanded up front: a study of 10^8 runs would sit there, silent, filling memory
+        raise ScenarioError(file, "samples" if samples > 1 else "grid", f"the study has {count:.3g} runs, more "
+                            f"than the {MAX_RUNS:.0e} one study holds: split it into several")
     return Sweep(file, base or "", seed, samples, grid, random_)
 
 
