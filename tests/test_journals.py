@@ -87,3 +87,24 @@ def test_a_tuning_killed_midway_resumes_without_running_a_trial_twice(tmp_path, 
     assert main(["tune", str(SHORT), "--resume", str(killed), *args[:-2], "--seed", "3", "--fmu-dir",
                  str(fmu_dir)]) == 2  # another seed is another study: refused, not mixed
     assert "other settings" in capsys.readouterr().err
+
+
+@pytest.mark.integration
+def test_the_matched_comparison_resumed_continues_its_searches(tmp_path, fmu_dir):
+    """Issue 29, M10: `hosmc compare --resume` started every search again from zero."""
+    from hosmc.studies.matched import matched_comparison
+
+    kwargs = dict(trials=3, workers=1, contenders=["PID"], levels=(0.0,), montecarlo_samples=0, echo=lambda *a: None)
+    whole = matched_comparison(tmp_path / "whole", fmu_dir, **kwargs)
+    killed = tmp_path / "killed"
+    matched_comparison(killed, fmu_dir, **kwargs)
+    journal = killed / "matched" / "noise0" / "PID" / "trials.jsonl"
+    lines = journal.read_text().splitlines()
+    journal.write_text(lines[0] + "\n")  # killed after trial 0 of the search
+    with pytest.raises(ScenarioError, match="--overwrite"):  # not resumed: the journal is not emptied
+        matched_comparison(killed, fmu_dir, **kwargs)
+    resumed = matched_comparison(killed, fmu_dir, resume=True, **kwargs)
+    columns = [c for c in whole if not c.endswith("_wall_s")]
+    pd.testing.assert_frame_equal(resumed[columns], whole[columns])
+    runs = [json.loads(line)["run"] for line in journal.read_text().splitlines()]
+    assert sorted(runs) == [0, 1, 2]  # trial 0 from the journal, 1 and 2 run once each

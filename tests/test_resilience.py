@@ -428,3 +428,36 @@ def test_a_sweep_run_that_hangs_is_timed_out_and_the_study_finishes(fmu_dir, tmp
     assert runs.loc[1, "status"] == "timeout" and "--run-timeout" in runs.loc[1, "error"]
     assert list(runs.loc[[0, 2], "status"]) == ["failed", "failed"]  # mode 1: they fail on purpose, at once
     assert "failing on purpose" in runs.loc[0, "error"] and time.monotonic() - start < 240
+
+
+def test_six_of_eight_runs_killing_their_workers_still_finish_the_study(crash_study, fmu_dir, tmp_path):
+    """Issue 29, H2: with most runs segfaulting their worker, the study must end with every run recorded."""
+    (tmp_path / "crash.toml").write_text((crash_study / "crash.toml").read_text())
+    (tmp_path / "Crashing.fmu").write_bytes((crash_study / "Crashing.fmu").read_bytes())
+    (tmp_path / "study.toml").write_text('base = "crash.toml"\n[grid]\n"dut.crash" = [1, 0, 1, 1, 1, 0, 1, 1]\n')
+    done = hosmc("sweep", tmp_path / "study.toml", "--out", tmp_path / "out", "--fmu-dir", fmu_dir, "--workers",
+                 "2", "--no-progress", timeout=600)
+    assert done.returncode == 0, done.stderr
+    runs = pd.read_csv(tmp_path / "out" / "runs.csv")
+    assert list(runs["status"]) == ["failed", "ok", "failed", "failed", "failed", "ok", "failed", "failed"]
+    assert runs.loc[runs["status"] == "failed", "error"].str.startswith("worker died").all()
+
+
+def test_a_tuning_whose_runs_hang_ends_with_each_one_timed_out(fmu_dir, tmp_path):
+    """Issue 29, M8, for tune: every trial hangs; each is timed out from outside and the tuning ends."""
+    build_package("tests.fixtures.failing", "failing_slave", "Failing", tmp_path / "Failing.fmu")
+    scenario = tmp_path / "hang.toml"
+    scenario.write_text((ROOT / "harness" / "config" / "scenarios" / "T1_pid.toml").read_text().replace(
+        "[system.fmus.plant]", '[system.fmus.hang]\nfmu = "Failing.fmu"\n[system.fmus.hang.parameters]\nmode = 4\n'
+        'fail_at_s = 0.01\n\n[system.fmus.plant]', 1).replace('[[system.connections]]\nfrom = "controller.u"',
+                                                               '[[system.connections]]\nfrom = "hang.out"\nto = '
+                                                               '"plant.F_d"\n\n[[system.connections]]\nfrom = '
+                                                               '"controller.u"', 1).replace(
+        'order = ["controller", "plant"]', 'order = ["controller", "hang", "plant"]'))
+    done = hosmc("tune", scenario, "--out", tmp_path / "t", "--trials", "3", "--batch", "2", "--workers", "2",
+                 "--budget-tv", "50", "--run-timeout", "3", "--fmu-dir", fmu_dir, "--no-plots", "--no-progress",
+                 timeout=600)
+    assert done.returncode == 2, done.stderr  # no trial within the budget: exit 2, with every trial recorded
+    trials = pd.read_csv(tmp_path / "t" / "trials.csv")
+    assert len(trials) == 3 and (trials["status"] == "failed").all()
+    assert trials["error"].str.contains("--run-timeout").all()
