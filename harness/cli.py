@@ -346,6 +346,16 @@ def _cmd_list(args) -> int:
     return 0
 
 
+def _add_study_options(parser, out_help: str, resume_help: str, what: str) -> None:
+    """The options every study shares: where it writes, how it continues or starts again, its run time limit."""
+    parser.add_argument("--out", help=out_help)
+    parser.add_argument("--resume", metavar="DIR", help=resume_help)
+    parser.add_argument("--overwrite", action="store_true", help=f"start again in a folder that holds {what}")
+    parser.add_argument("--run-timeout", type=_positive_seconds, default=RUN_TIMEOUT_S, metavar="S",
+                        help=f"a run still going after S s is killed with its worker and recorded as timed out "
+                             f"(default {RUN_TIMEOUT_S:g})")
+
+
 def _positive_seconds(text: str) -> float:
     """An option's value in seconds: finite and positive (argparse says which option otherwise)."""
     value = float(text)
@@ -433,12 +443,8 @@ def make_parser() -> argparse.ArgumentParser:
                        epilog="examples:\n  hosmc sweep montecarlo_uncertainty --out mc --workers 2\n"
                               "  hosmc sweep stability_map --out map --scheduler tcp://127.0.0.1:8786")
     p.add_argument("sweep", help="a sweep .toml file, or a built-in one (montecarlo_uncertainty, stability_map)")
-    p.add_argument("--out", help="folder for runs.csv (and runs.jsonl, the journal of finished runs) and the plots")
-    p.add_argument("--resume", metavar="DIR", help="continue the study in DIR: run only the runs its journal lacks")
-    p.add_argument("--overwrite", action="store_true", help="start again in a folder that holds a study's journal")
-    p.add_argument("--run-timeout", type=_positive_seconds, default=RUN_TIMEOUT_S, metavar="S",
-                   help=f"a run still going after S s is killed with its worker and recorded as timed out (default "
-                        f"{RUN_TIMEOUT_S:g})")
+    _add_study_options(p, "folder for runs.csv (and runs.jsonl, the journal of finished runs) and the plots",
+                       "continue the study in DIR: run only the runs its journal lacks", "a study")
     p.add_argument("--workers", type=int, default=2, help="worker processes of the local Dask cluster (default 2)")
     p.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://HOST:8786")
     _add_fmu_dir(p)
@@ -447,13 +453,9 @@ def make_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("compare", help="every law on T1-T4, and the matched comparison (every law tuned alike)",
                        formatter_class=formatter, epilog="example:\n  hosmc compare --out compare --workers 2")
-    p.add_argument("--out", help="folder for compare.csv, tradeoff.png, matched.csv (and the journals)")
-    p.add_argument("--resume", metavar="DIR", help="continue the comparison in DIR: only the runs not journalled "
-                                                    "(the table's, and every search's trials)")
-    p.add_argument("--overwrite", action="store_true", help="start again in a folder that holds a comparison")
-    p.add_argument("--run-timeout", type=_positive_seconds, default=RUN_TIMEOUT_S, metavar="S",
-                   help=f"a run still going after S s is killed with its worker and recorded as timed out (default "
-                        f"{RUN_TIMEOUT_S:g})")
+    _add_study_options(p, "folder for compare.csv, tradeoff.png, matched.csv (and the journals)",
+                       "continue the comparison in DIR: only the runs not journalled (the table's, and every "
+                       "search's trials)", "a comparison")
     p.add_argument("--workers", type=int, default=2, help="Dask worker processes (default 2)")
     _add_fmu_dir(p)
     p.add_argument("--no-search", action="store_true", help="skip the matched comparison (the tuned searches)")
@@ -465,16 +467,12 @@ def make_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("tune", help="tune a scenario's controller gains (optuna on Dask) within a TV(u)/s budget",
                        formatter_class=formatter,
-                       epilog="example:\n  hosmc tune duffing_arbfnn --out tuned --trials 40 --workers 2\n"
+                       epilog="examples:\n  hosmc tune duffing_arbfnn --out tuned --trials 40 --workers 2\n"
                               "  hosmc tune duffing_arbfnn --resume tuned --trials 40 --workers 2")
     p.add_argument("scenario", help="a scenario .toml file, or a built-in one by name")
-    p.add_argument("--out", help="folder for trials.csv, best.toml, convergence.png, response.png")
-    p.add_argument("--resume", metavar="DIR", help="continue the tuning in DIR: the trials its journal holds are "
-                                                    "not run again (same scenario, seed and options)")
-    p.add_argument("--overwrite", action="store_true", help="start again in a folder that holds a tuning")
-    p.add_argument("--run-timeout", type=_positive_seconds, default=RUN_TIMEOUT_S, metavar="S",
-                   help=f"a run still going after S s is killed with its worker and recorded as timed out (default "
-                        f"{RUN_TIMEOUT_S:g})")
+    _add_study_options(p, "folder for trials.csv, best.toml, convergence.png, response.png",
+                       "continue the tuning in DIR: the trials its journal holds are not run again (same scenario, "
+                       "seed and options)", "a tuning")
     p.add_argument("--trials", type=int, default=40, help="trials, the scenario's own gains first (default 40)")
     p.add_argument("--budget-tv", type=float, help="chattering budget: TV(u)/s at most this (default: trial 0's)")
     p.add_argument("--objective", choices=("IAE", "ITAE", "ISE"), default="IAE", help="what to minimize")

@@ -2,6 +2,7 @@
 worker on loopback, instance reuse equal to fresh instances, failing runs recorded, bad sweep files."""
 from __future__ import annotations
 
+import contextlib
 import socket
 import subprocess
 import sys
@@ -60,18 +61,21 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def test_an_external_scheduler_and_worker_on_loopback(fmu_dir, one_worker):
+@contextlib.contextmanager
+def external_cluster(*worker_options: str):
+    """A `dask scheduler` and one `dask worker` on loopback, as processes of their own; yields the address once
+    the worker has joined, and stops both afterwards."""
+    from dask.distributed import Client
+
     port = free_port()
     address = f"tcp://127.0.0.1:{port}"
     scheduler = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
                                   "--port", str(port), "--no-dashboard"], stdout=subprocess.DEVNULL,
                                  stderr=subprocess.DEVNULL)
     worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1",
-                               "--nworkers", "1", "--no-dashboard"], stdout=subprocess.DEVNULL,
+                               "--no-dashboard", *worker_options], stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL)
     try:
-        from dask.distributed import Client
-
         deadline = time.time() + 60
         while True:
             try:
@@ -82,11 +86,16 @@ def test_an_external_scheduler_and_worker_on_loopback(fmu_dir, one_worker):
                 if time.time() > deadline:
                     raise
                 time.sleep(0.5)
-        remote = run_sweep(load_sweep(SMALL), fmu_dir, scheduler=address, progress=False)
+        yield address
     finally:
         for proc in (worker, scheduler):
-            proc.terminate()
+            proc.kill()
             proc.wait(timeout=30)
+
+
+def test_an_external_scheduler_and_worker_on_loopback(fmu_dir, one_worker):
+    with external_cluster("--nworkers", "1") as address:
+        remote = run_sweep(load_sweep(SMALL), fmu_dir, scheduler=address, progress=False)
     pd.testing.assert_frame_equal(comparable(one_worker), comparable(remote))
 
 
@@ -151,33 +160,13 @@ def test_a_cluster_that_loses_its_last_worker_records_the_runs_left_and_finishes
     (tmp_path / "crash.toml").write_text('[system.fmus.dut]\nfmu = "Crashing.fmu"\n[run]\nhorizon_s = 0.05\n'
                                          'step_size_s = 0.001\n[metrics]\noutput = "dut.out"\ncontrol = "dut.out"\n')
     (tmp_path / "study.toml").write_text('base = "crash.toml"\n[grid]\n"dut.crash" = [1, 0, 0]\n')
-    port = free_port()
-    address = f"tcp://127.0.0.1:{port}"
-    scheduler = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
-                                  "--port", str(port), "--no-dashboard"], stdout=subprocess.DEVNULL,
-                                 stderr=subprocess.DEVNULL)
-    worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1",
-                               "--no-nanny", "--no-dashboard"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        deadline = time.time() + 60
-        while True:
-            try:
-                client = Client(address, timeout=5)
-                client.wait_for_workers(1, timeout=60)
-                break
-            except OSError:
-                if time.time() > deadline:
-                    raise
-                time.sleep(0.5)
+    with external_cluster("--no-nanny") as address:  # nothing restarts this worker
+        client = Client(address, timeout=5)
         start = time.monotonic()
         frame = run_settings(expand(load_sweep(tmp_path / "study.toml")), tmp_path, fmu_dir, client=client,
                              progress=False, no_worker_wait_s=5.0)
         assert time.monotonic() - start < 120
         client.close()
-    finally:
-        for proc in (worker, scheduler):
-            proc.kill()
-            proc.wait(timeout=30)
     assert len(frame) == 3 and (frame["status"] == "failed").all()
     assert frame["error"].str.contains("no worker left").sum() >= 2
 
