@@ -75,7 +75,7 @@ def _check_run_options(args) -> None:
 
 
 def _cmd_run(args) -> int:
-    """Parse, run (runner.write_run: the one code path of `hosmc.run` too), print, choose the exit status."""
+    """Parse, run (results.write_run: the one code path of `hosmc.run` too), print, choose the exit status."""
     from hosmc.api import with_changes
     from hosmc.config.scenario import load_scenario
     from hosmc.results import write_run

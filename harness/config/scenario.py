@@ -301,7 +301,7 @@ def is_controller(fmu: str) -> bool:
 
 def with_parameter(spec: FmuSpec, name: str, value: Any, file: str, key: str) -> FmuSpec:
     """The FMU spec with one parameter value replaced. A name for an Enumeration (law = "PID") stays a name
-    until the run reads the FMU's items (runner.with_item_values)."""
+    until the run reads the FMU's items (config/checks.py: with_item_values)."""
     return replace(spec, parameters={**spec.parameters, name: value})
 
 
