@@ -10,7 +10,7 @@ import pytest
 
 from hosmc.cli import main
 from hosmc.errors import ScenarioError
-from hosmc.studies.sweep import Journal
+from hosmc.studies.journal import Journal
 
 ROOT = Path(__file__).resolve().parent.parent
 SHORT = ROOT / "tests" / "sweeps" / "short_arbfnn.toml"

@@ -103,7 +103,7 @@ def matched_comparison(out_dir: Path, fmu_dir: Path, trials: int = 40, workers: 
     """Tune every contender at every level with the same effort; write matched.csv (one row per law and level)
     and montecarlo.csv; return the matched table. With `resume`, every search continues from its journal
     (matched/noiseL/LAW/trials.jsonl): none of its trials runs twice; a search never started starts."""
-    from hosmc.studies.sweep import dask_client
+    from hosmc.studies.cluster import dask_client
     from hosmc.studies.tune import tune
 
     out_dir = Path(out_dir)

@@ -29,11 +29,7 @@ from __future__ import annotations
 
 import contextlib
 import itertools
-import json
-import logging
 import math
-import os
-import re
 import sys
 import time
 from dataclasses import dataclass, replace
@@ -47,7 +43,8 @@ from hosmc.errors import ScenarioError
 from hosmc.fmu_common.signals import Step
 from hosmc.master.execution import whole_steps
 from hosmc.progress import bar
-from hosmc.results import strict
+from hosmc.studies.cluster import dask_client, settle
+from hosmc.studies.journal import Journal
 from hosmc.studies.limits import MAX_RUNS, NO_WORKER_WAIT_S, RUN_TIMEOUT_S
 from hosmc.studies.metrics import METRIC_NAMES, scored
 
@@ -219,76 +216,6 @@ def run_one(settings: dict, base_dir: str, fmu_dir: str) -> dict:
     return row
 
 
-RETRIES_AFTER_A_WORKER_DIED = 1  # then the run is recorded as failed (Dask: distributed.scheduler.allowed-failures)
-
-
-class Journal:
-    """The rows of finished runs, one strict-JSON line each, appended and synced as they complete.
-
-    Never truncated silently: a new study refuses a folder whose journal holds runs unless `overwrite`; a
-    resumed one needs its journal. Read strictly: the last line cut by a kill (no newline, not JSON) is dropped
-    and said; any other line that is not a strict JSON row with a run number is refused, naming its line."""
-
-    def __init__(self, path: Path, resume: bool, overwrite: bool = False):
-        self.path = Path(path)
-        self.done: dict[int, dict] = {}
-        if resume:
-            if not self.path.is_file():
-                raise ScenarioError(str(self.path), "(journal)", "does not exist: there is no study to resume in "
-                                    f"{self.path.parent} (start one with --out)")
-            self._read()
-            return
-        if not overwrite and self.path.is_file() and self.path.stat().st_size > 0:
-            raise ScenarioError(str(self.path), "(journal)", "holds the runs of an earlier study: continue it with "
-                                f"--resume {self.path.parent}, or start again with --overwrite (it is then emptied)")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.path.write_text("")
-
-    def _read(self) -> None:
-        def refuse(token: str):
-            raise ValueError(f"{token} is not a strict JSON number")
-
-        text = self.path.read_text(encoding="utf-8")
-        lines = text.split("\n")
-        for number, line in enumerate(lines, start=1):
-            if not line.strip():
-                continue
-            try:
-                row = json.loads(line, parse_constant=refuse)
-                if not isinstance(row, dict) or isinstance(row.get("run"), bool) or not isinstance(row.get("run"), int):
-                    raise ValueError("not a row with an integer `run`")
-            except ValueError as err:
-                if number == len(lines) and not text.endswith("\n"):  # cut by a kill as it was written: run again
-                    sys.stderr.write(f"{self.path}: line {number} was cut short (the study was killed while "
-                                     "writing it): that run is run again\n")
-                    with open(self.path, "r+", encoding="utf-8") as fh:  # appended rows start on a line of their own
-                        fh.truncate(len(text.encode("utf-8")) - len(line.encode("utf-8")))
-                    continue
-                raise ScenarioError(str(self.path), f"line {number}", f"is not a journal row ({err}): the journal was "
-                                    "edited or damaged; repair or remove that line, or start again with --overwrite"
-                                    ) from None
-            self.done[row["run"]] = {k: (math.nan if v is None else v) for k, v in row.items()}
-
-    def check(self, runs: list[dict]) -> None:
-        """A resumed study must be the same study: every recorded run's settings as expanded now."""
-        for settings in runs:
-            row = self.done.get(settings["run"])
-            if row is not None and any(_differs(row.get(k), v) for k, v in settings.items()):
-                raise ScenarioError(str(self.path), f"run {settings['run']}", "was recorded with other settings: "
-                                    "the study changed since it was started; use a new --out")
-
-    def add(self, row: dict) -> None:
-        with open(self.path, "a", encoding="utf-8") as fh:
-            fh.write(json.dumps(strict(row), allow_nan=False) + "\n")
-            fh.flush()
-            os.fsync(fh.fileno())
-        self.done[int(row["run"])] = row
-
-
-def _differs(recorded, value) -> bool:
-    if isinstance(value, float) and isinstance(recorded, (int, float)):
-        return not (recorded == value or (math.isnan(recorded) and math.isnan(value)))
-    return recorded != value
 
 
 def check_keys(sweep: Sweep, fmu_dir: Path) -> None:
@@ -329,50 +256,6 @@ def run_sweep(sweep: Sweep, fmu_dir: Path, workers: int = 2, scheduler: str | No
                         journal, resume, overwrite=overwrite, run_timeout_s=run_timeout_s)
 
 
-def _worker_death(settings: dict, err: BaseException, client, base_dir: str | Path) -> dict:
-    """The row of a run that killed every worker it ran on, with the signals the nannies saw."""
-    signals: set[int] = set()
-    for _ in range(20):  # the nanny logs the death a moment after the scheduler learns of it
-        try:
-            for lines in client.get_worker_logs(nanny=True).values():
-                signals.update(int(m) for _, text in lines for m in re.findall(r"killed by signal (\d+)", text))
-        except Exception:  # best effort: the logs may be gone with the workers
-            break
-        if signals:
-            break
-        time.sleep(0.1)
-    cause = f" (signal {', '.join(str(s) for s in sorted(signals))})" if signals else ""
-    return _failed_row(settings, base_dir, f"worker died{cause}: the run killed its worker process "
-                       f"{RETRIES_AFTER_A_WORKER_DIED + 1} times (a native crash in an FMU, or an out-of-memory "
-                       f"kill); {type(err).__name__}: {err}")
-
-
-@contextlib.contextmanager
-def dask_client(workers: int = 2, scheduler: str | None = None):
-    """A Dask client: of an existing scheduler, or of a local cluster of `workers` single-threaded processes
-    (closed on exit). One run per worker thread at a time (the default saturation 1.1 queues a second on each
-    worker, which a crashing run would then take down with it), and a bounded retry of a run whose worker died."""
-    import dask
-    from dask.distributed import Client, LocalCluster
-
-    with dask.config.set({"distributed.scheduler.allowed-failures": RETRIES_AFTER_A_WORKER_DIED,
-                          "distributed.scheduler.worker-saturation": 1.0}):
-        cluster = None
-        if scheduler:
-            client = Client(scheduler)
-        else:
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=":0", silence_logs=logging.ERROR)
-            client = Client(cluster)
-            client.hosmc_workers = workers  # what _settle asks the cluster for if it loses every worker
-        try:
-            yield client
-        finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
-
-
 def prebuild(runs: list[dict], base_dir: Path, fmu_dir: Path) -> None:
     """The built-in FMUs the runs' scenarios need, built before the workers start (not by each of them)."""
     from hosmc.runner import fmu_paths
@@ -387,72 +270,6 @@ def prebuild(runs: list[dict], base_dir: Path, fmu_dir: Path) -> None:
             pass
 
 
-def _settle(futures: dict, client, base_dir, run_timeout_s: float, no_worker_wait_s: float):
-    """(settings, row) of every run as it finishes, never waiting for ever: a run that runs longer than
-    run_timeout_s is killed with its worker (measured from when a worker took it) and recorded as timed out;
-    when the cluster has had no worker for no_worker_wait_s (a local one is asked for new ones first), the
-    runs left are recorded as failed."""
-    from distributed import KilledWorker, wait
-
-    left, started, without = dict(futures), {}, None
-    while left:
-        try:
-            done = wait(list(left), timeout=1.0, return_when="FIRST_COMPLETED").done
-        except TimeoutError:
-            done = set()
-        for future in done:
-            settings = left.pop(future)
-            try:
-                yield settings, future.result()
-            except KilledWorker as err:
-                yield settings, _worker_death(settings, err, client, base_dir)
-            except Exception as err:  # cancelled, or lost with the cluster
-                yield settings, _failed_row(settings, base_dir, f"{type(err).__name__}: {err}")
-        now = time.monotonic()
-        try:
-            processing = client.processing()
-        except Exception:  # the scheduler is gone: nothing more will finish
-            processing = {}
-        by_key = {f.key: f for f in left}
-        for worker, keys in processing.items():
-            for key in keys:
-                started.setdefault(key, now)
-                if key in by_key and now - started[key] > run_timeout_s:
-                    future = by_key.pop(key)
-                    future.cancel()
-                    with contextlib.suppress(Exception):  # a hang ends only with its process
-                        client.run(_exit_process, workers=[worker], wait=False)
-                    settings = left.pop(future)
-                    yield settings, _failed_row(settings, base_dir, f"timed out: still running after "
-                                                f"{run_timeout_s:g} s (--run-timeout); its worker process was killed",
-                                                status="timeout")
-        if processing or not left:
-            without = None
-            continue
-        without = without or now
-        if now - without > 5.0 and getattr(client, "hosmc_workers", None):  # our local cluster: new workers
-            with contextlib.suppress(Exception):
-                client.cluster.scale(0)
-                client.cluster.scale(client.hosmc_workers)
-            client.hosmc_workers = None  # once
-        if now - without > no_worker_wait_s:
-            for future, settings in list(left.items()):
-                future.cancel()
-                yield settings, _failed_row(settings, base_dir, f"no worker left: the cluster had no worker for "
-                                            f"{no_worker_wait_s:g} s, so this run never ran")
-            left.clear()
-
-
-async def _exit_process() -> None:
-    """Run on a worker whose run hangs: the process ends at once (its nanny starts a new one)."""
-    os._exit(1)
-
-
-def _failed_row(settings: dict, base_dir, error: str, status: str = "failed") -> dict:
-    return dict(settings, label=run_label(settings, base_dir), fell=False, status=status, stopped_at_s=math.nan,
-                wall_time_s=math.nan, error=error)
-
-
 def run_settings(runs: list[dict], base_dir: Path, fmu_dir: Path, workers: int = 2, scheduler: str | None = None,
                  progress: bool = True, journal: Path | Journal | None = None, resume: bool = False,
                  description: str = "sweep", client=None, shown=None, overwrite: bool = False,
@@ -460,7 +277,7 @@ def run_settings(runs: list[dict], base_dir: Path, fmu_dir: Path, workers: int =
     """Runs given by their settings (see `expand`) on Dask; one row each, in the order given. With a
     `journal` (a path, or a Journal kept across calls), each finished row is appended to it; with `resume`,
     the runs it holds are not run again. A `client` (see `dask_client`) is used instead of a new cluster, and
-    `shown` (a progress bar) instead of a new bar. Never waits for ever (_settle: a per-run time limit, and a
+    `shown` (a progress bar) instead of a new bar. Never waits for ever (cluster.settle: a per-run time limit, and a
     bounded wait for workers)."""
 
     book = journal if isinstance(journal, Journal) else \
@@ -481,7 +298,8 @@ def run_settings(runs: list[dict], base_dir: Path, fmu_dir: Path, workers: int =
                 shown = stack.enter_context(bar(len(pending), description, progress))
             futures = {client.submit(run_one, settings, str(base_dir), str(fmu_dir), pure=False): settings
                        for settings in pending}
-            for _, row in _settle(futures, client, base_dir, run_timeout_s, no_worker_wait_s):
+            for _, row in settle(futures, client, lambda s: run_label(s, base_dir), run_timeout_s,
+                                 no_worker_wait_s):
                 rows.append(row)
                 if book is not None:
                     book.add(row)

@@ -148,7 +148,7 @@ def tune(scenario_path: str | Path, out_dir: Path, fmu_dir: Path, trials: int = 
          seed: int = 0, batch: int = 8, progress: bool = False, plots: bool = True, client=None,
          resume: bool = False, overwrite: bool = False, run_timeout_s: float | None = None) -> pd.DataFrame:
     """Tune; writes out_dir/trials.csv, best.toml, convergence.png, response.png; returns the trials (their
-    `attrs["space"]`: the tuned parameters and ranges). A Dask `client` (sweep.dask_client) is used instead of
+    `attrs["space"]`: the tuned parameters and ranges). A Dask `client` (cluster.dask_client) is used instead of
     a cluster of its own. Every finished trial is in out_dir/trials.jsonl; `resume` continues from it: the
     sampler, seeded and told the same results in the same order, asks the same trials again, and those the
     journal holds are told from it, not run (a journal recorded with other settings is refused)."""
@@ -156,7 +156,9 @@ def tune(scenario_path: str | Path, out_dir: Path, fmu_dir: Path, trials: int = 
 
     import optuna
 
-    from hosmc.studies.sweep import Journal, dask_client, run_settings
+    from hosmc.studies.cluster import dask_client
+    from hosmc.studies.journal import Journal
+    from hosmc.studies.sweep import run_settings
 
     if objective not in OBJECTIVES:
         raise ScenarioError("(command line)", "--objective", f"must be one of {', '.join(OBJECTIVES)}")
