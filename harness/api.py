@@ -46,7 +46,7 @@ def with_changes(scenario: Scenario, parameters: Mapping[str, float] | None = No
         if inst not in fmus or not name:
             raise ScenarioError(where, option, f"names no parameter of an instance (have {', '.join(fmus)}"
                                 f"{did_you_mean(inst, fmus, ' as the instance')}): use instance.parameter")
-        fmus[inst] = with_parameter(fmus[inst], name, value, scenario.path, qualified)
+        fmus[inst] = with_parameter(fmus[inst], name, value)
         origins[f"system.fmus.{inst}.parameters.{name}"] = (where, option)
     run = _changed_run(scenario, stop_time, step_size, names, where)
     if record is not None:
@@ -115,20 +115,17 @@ def metrics(frame: pd.DataFrame, scenario: str | Path | Scenario | None = None, 
     and metrics"). The columns are the scenario's ([metrics], else what feeds its controller): from
     `scenario`, else from the frame itself when `simulate` made it; `output`, `control`, `settle_band` override
     them. No plant's column is assumed: without any of these it is a ValueError saying what to give."""
-    from hosmc.results import metrics_columns
+    from hosmc.results import metrics_columns, scoring_columns
     from hosmc.studies.metrics import compute_metrics
 
-    chosen = dict(frame.attrs.get("metrics_columns", {}))
+    known = frame.attrs.get("metrics_columns")
     if scenario is not None:
-        chosen = metrics_columns((scenario if isinstance(scenario, Scenario) else load_scenario(scenario)).metrics)
-    chosen.update({k: v for k, v in (("output", output), ("control", control), ("settle_band", settle_band))
-                   if v is not None})
-    if "output" not in chosen or "control" not in chosen:
+        known = metrics_columns((scenario if isinstance(scenario, Scenario) else load_scenario(scenario)).metrics)
+    chosen = scoring_columns(known, output, control, settle_band)
+    if chosen is None:
         raise ValueError("hosmc.metrics: which columns? Give scenario= (its [metrics] or its connections say), or "
                          "output= and control= (the frame has " + ", ".join(frame.columns) + ")")
-    step = tuple(chosen["step"]) if chosen.get("step") else None
-    return compute_metrics(frame, chosen["output"], chosen["control"], settle_band=chosen.get("settle_band", 0.02),
-                           step=step)
+    return compute_metrics(frame, **chosen)
 
 
 def build(out_dir: str | Path | None = None, n: int = 2, fmi: int = 2) -> tuple[Path, Path]:

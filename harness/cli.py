@@ -254,26 +254,18 @@ def _cmd_reproduce(args) -> int:
 
 
 def _cmd_metrics(args) -> int:
-    from hosmc.results import strict
-    from hosmc.studies.metrics import columns_beside, metrics_from_csv
+    from hosmc.config.scenario import load_scenario
+    from hosmc.results import columns_beside, metrics_columns, scoring_columns, strict
+    from hosmc.studies.metrics import metrics_from_csv
 
-    chosen = {}
-    if args.scenario:
-        from hosmc.config.scenario import load_scenario
-        from hosmc.results import metrics_columns
-
-        chosen = metrics_columns(load_scenario(args.scenario).metrics)
-    else:
-        chosen = columns_beside(Path(args.result)) or {}
-    chosen.update({k: v for k, v in (("output", args.output), ("control", args.control),
-                                     ("settle_band", args.settle_band)) if v is not None})
-    if "output" not in chosen or "control" not in chosen:
+    known = metrics_columns(load_scenario(args.scenario).metrics) if args.scenario else \
+        columns_beside(Path(args.result))
+    chosen = scoring_columns(known, args.output, args.control, args.settle_band)
+    if chosen is None:
         raise ScenarioError("(command line)", "--output", f"which columns of {args.result}? No metrics.json beside it "
                             "names them: give --scenario SCENARIO (its [metrics] or connections), or --output and "
                             "--control")
-    metrics, _ = metrics_from_csv(Path(args.result), chosen["output"], chosen["control"],
-                                  settle_band=chosen.get("settle_band", 0.02),
-                                  step=tuple(chosen["step"]) if chosen.get("step") else None)
+    metrics, _ = metrics_from_csv(Path(args.result), **chosen)
     if args.json:
         print(json.dumps(strict(metrics), indent=2, allow_nan=False))
     else:

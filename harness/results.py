@@ -174,6 +174,32 @@ def metrics_columns(m) -> dict:
             **({"step": list(m.step)} if m.step is not None else {})}
 
 
+def columns_beside(path: Path) -> dict | None:
+    """The metrics' columns that the metrics.json beside a result file names, or None (none there, or none
+    named)."""
+    summary = Path(path).with_name("metrics.json")
+    try:
+        columns = json.loads(summary.read_text(encoding="utf-8")).get("metrics_columns")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return columns if isinstance(columns, dict) else None
+
+
+def scoring_columns(known: dict | None, output: str | None = None, control: str | None = None,
+                    settle_band: float | None = None) -> dict | None:
+    """How a result is scored: what is known of it (metrics_columns of its scenario, of its metrics.json or
+    of its frame) with the given overrides, as keyword arguments of compute_metrics / metrics_from_csv
+    (output, control, settle_band, step); None while the output or the control is unknown."""
+    chosen = dict(known or {})
+    chosen.update({k: v for k, v in (("output", output), ("control", control), ("settle_band", settle_band))
+                   if v is not None})
+    if not chosen.get("output") or not chosen.get("control"):
+        return None
+    return {"output": chosen["output"], "control": chosen["control"],
+            "settle_band": chosen.get("settle_band", 0.02),
+            "step": tuple(chosen["step"]) if chosen.get("step") else None}
+
+
 @dataclass
 class WrittenRun:
     """A run committed to its folder: result.csv and metrics.json (`summary`), and what the run returned."""

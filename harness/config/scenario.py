@@ -299,7 +299,7 @@ def is_controller(fmu: str) -> bool:
     return fmu == CONTROLLER or Path(fmu).name == f"{CONTROLLER}.fmu"
 
 
-def with_parameter(spec: FmuSpec, name: str, value: Any, file: str, key: str) -> FmuSpec:
+def with_parameter(spec: FmuSpec, name: str, value: Any) -> FmuSpec:
     """The FMU spec with one parameter value replaced. A name for an Enumeration (law = "PID") stays a name
     until the run reads the FMU's items (config/checks.py: with_item_values)."""
     return replace(spec, parameters={**spec.parameters, name: value})

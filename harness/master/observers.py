@@ -67,7 +67,8 @@ class Recorder:
         if self.times:
             block = self._block()
             self.sink.write(self.columns, block)
-            self._untapped.append(block)
+            if self.taps:
+                self._untapped.append(block)
             self.times, self.snapshots = [], []
             self._flushed_at = time.monotonic()
         waiting = sum(len(b) for b in self._untapped)
@@ -78,8 +79,6 @@ class Recorder:
                 for tap in self.taps:
                     tap(self.columns, rows[start:start + self.chunk_rows])
             self._untapped = [rows[cut:]] if cut < len(rows) else []
-        elif not self.taps:
-            self._untapped = []
 
     def _block(self) -> np.ndarray:
         count = len(self.times)

@@ -263,19 +263,6 @@ class FlagTap:
                 self.raised = (columns[flags[col]], float(block[row, 0]))
 
 
-def columns_beside(path: Path) -> dict | None:
-    """The metrics' columns (output, control, settle_band) that the metrics.json beside a result file names,
-    or None when there is none (or it names none)."""
-    import json
-
-    summary = Path(path).with_name("metrics.json")
-    try:
-        columns = json.loads(summary.read_text(encoding="utf-8")).get("metrics_columns")
-    except (OSError, ValueError, AttributeError):
-        return None
-    return columns if isinstance(columns, dict) and {"output", "control"} <= set(columns) else None
-
-
 class ResultFileError(ValueError):
     """A result file that cannot be scored: names the file and what is wrong with it."""
 

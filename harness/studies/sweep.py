@@ -172,7 +172,7 @@ def apply(settings: dict, base_dir: Path) -> Scenario:
             inst, _, param = key.partition(".")
             if inst not in fmus:
                 raise ScenarioError(scenario.path, key, f"no instance {inst!r} in the scenario")
-            fmus[inst] = with_parameter(fmus[inst], param, value, scenario.path, key)
+            fmus[inst] = with_parameter(fmus[inst], param, value)
     if whole_steps(run.horizon_s, run.step_size_s) is None:
         raise ScenarioError(scenario.path, "run.step_size_s", f"{run.horizon_s} s is not a whole number of "
                                                               f"steps of {run.step_size_s} s")
