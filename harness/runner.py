@@ -232,13 +232,15 @@ class PreparedRun:
         self.recorder.taps = list(taps)
 
 
-def prepare_run(scenario: Scenario, fmu_dir: Path, progress: bool = False, timing: bool = False,
-                pacer=None, slave_cache: dict | None = None, sink=None, calls_kind=None) -> PreparedRun:
+def prepare_run(scenario: Scenario, fmu_dir: Path | None, progress: bool = False, timing: bool = False,
+                pacer=None, slave_cache: dict | None = None, sink=None, calls_kind=None,
+                paths: dict[str, Path] | None = None) -> PreparedRun:
     """Everything up to the first FMU call: the FMUs located (and built), their model descriptions read and
     every reference of the scenario checked against them (ScenarioError naming the key). No FMU code has run.
-    `calls_kind`: the per-step binding class of every Slave (default: the compiled one)."""
-    execution, recorder = build_execution(scenario, fmu_paths(scenario, fmu_dir), progress, slave_cache, sink,
-                                          calls_kind)
+    `calls_kind`: the per-step binding class of every Slave (default: the compiled one); `paths`: the FMU of
+    every instance, given (a study's worker has its shipped copies), instead of located from fmu_dir."""
+    execution, recorder = build_execution(scenario, paths or fmu_paths(scenario, fmu_dir), progress, slave_cache,
+                                          sink, calls_kind)
     execution.timing = timing or pacer is not None
     if pacer is not None:
         execution.add_observer(pacer)
@@ -259,9 +261,11 @@ def run_prepared(prepared: PreparedRun) -> RunResult:
     return result
 
 
-def run_scenario(scenario: Scenario, fmu_dir: Path, progress: bool = False, timing: bool = False,
-                 pacer=None, slave_cache: dict | None = None, sink=None, calls_kind=None) -> RunResult:
+def run_scenario(scenario: Scenario, fmu_dir: Path | None, progress: bool = False, timing: bool = False,
+                 pacer=None, slave_cache: dict | None = None, sink=None, calls_kind=None,
+                 paths: dict[str, Path] | None = None) -> RunResult:
     """Run a scenario in the fmpy master; a failure midway is in the result, with the rows recorded so far.
     `pacer` (a RealTimePacer) paces the steps to the wall clock; `timing` keeps every doStep's duration;
     with `sink` (results.CsvStream) every row goes to it and the result's frame is empty."""
-    return run_prepared(prepare_run(scenario, fmu_dir, progress, timing, pacer, slave_cache, sink, calls_kind))
+    return run_prepared(prepare_run(scenario, fmu_dir, progress, timing, pacer, slave_cache, sink, calls_kind,
+                                    paths))

@@ -47,7 +47,8 @@ def test_a_run_that_kills_its_worker_is_recorded_and_the_study_goes_on(crash_stu
     assert done.returncode == 0, done.stderr
     runs = pd.read_csv(tmp_path / "out" / "runs.csv")
     assert list(runs["status"]) == ["ok", "failed", "ok", "ok"]
-    assert runs["error"][1].startswith("worker died (signal 11)") and "2 times" in runs["error"][1]
+    assert runs["error"][1].startswith("run process died (signal 11 (SIGSEGV), signal 11 (SIGSEGV))")
+    assert "2 times" in runs["error"][1]  # tried once more in a fresh process, then recorded
     assert (runs["IAE"][[0, 2, 3]] > 0).all()
     journal = [json.loads(line) for line in (tmp_path / "out" / "runs.jsonl").read_text().splitlines()]
     assert sorted(r["run"] for r in journal) == [0, 1, 2, 3]
@@ -440,7 +441,7 @@ def test_six_of_eight_runs_killing_their_workers_still_finish_the_study(crash_st
     assert done.returncode == 0, done.stderr
     runs = pd.read_csv(tmp_path / "out" / "runs.csv")
     assert list(runs["status"]) == ["failed", "ok", "failed", "failed", "failed", "ok", "failed", "failed"]
-    assert runs.loc[runs["status"] == "failed", "error"].str.startswith("worker died").all()
+    assert runs.loc[runs["status"] == "failed", "error"].str.startswith("run process died").all()
 
 
 def test_a_tuning_whose_runs_hang_ends_with_each_one_timed_out(fmu_dir, tmp_path):

@@ -3,6 +3,8 @@ worker on loopback, instance reuse equal to fresh instances, failing runs record
 from __future__ import annotations
 
 import contextlib
+import os
+import signal
 import socket
 import subprocess
 import sys
@@ -149,26 +151,33 @@ def test_the_stability_map_marks_the_base_scenarios_own_point():
 
 def test_a_cluster_that_loses_its_last_worker_records_the_runs_left_and_finishes(fmu_dir, tmp_path):
     """Issue 29, H2: with its workers dead, a study waited for ever. Here the only worker of an external
-    cluster (no nanny: nothing restarts it) is killed by a crashing FMU: after the bounded wait the runs left
-    are recorded as failed, and the study returns."""
+    cluster (no nanny: nothing restarts it) is SIGKILLed during a run that hangs: after the bounded wait the
+    runs left are recorded as failed, and the study returns."""
+    import threading
+
     from dask.distributed import Client
 
     from hosmc.builder.package import build_package
     from hosmc.studies.sweep import expand, run_settings
 
-    build_package("tests.fixtures.crashing", "crashing_slave", "Crashing", tmp_path / "Crashing.fmu")
-    (tmp_path / "crash.toml").write_text('[system.fmus.dut]\nfmu = "Crashing.fmu"\n[run]\nhorizon_s = 0.05\n'
-                                         'step_size_s = 0.001\n[metrics]\noutput = "dut.out"\ncontrol = "dut.out"\n')
-    (tmp_path / "study.toml").write_text('base = "crash.toml"\n[grid]\n"dut.crash" = [1, 0, 0]\n')
+    build_package("tests.fixtures.failing", "failing_slave", "Failing", tmp_path / "Failing.fmu")
+    (tmp_path / "hang.toml").write_text('[system.fmus.dut]\nfmu = "Failing.fmu"\n[system.fmus.dut.parameters]\n'
+                                        'fail_at_s = 0.02\nmode = 4\n[run]\nhorizon_s = 0.05\nstep_size_s = 0.001\n'
+                                        '[metrics]\noutput = "dut.out"\ncontrol = "dut.out"\n')
+    (tmp_path / "study.toml").write_text('base = "hang.toml"\n[grid]\n"dut.gain" = [1.0, 2.0, 3.0]\n')
     with external_cluster("--no-nanny") as address:  # nothing restarts this worker
         client = Client(address, timeout=5)
+        (pid,) = client.run(os.getpid).values()
+        killer = threading.Timer(8.0, os.kill, (pid, signal.SIGKILL))  # while the first run hangs
+        killer.start()
         start = time.monotonic()
         frame = run_settings(expand(load_sweep(tmp_path / "study.toml")), tmp_path, fmu_dir, client=client,
                              progress=False, no_worker_wait_s=5.0)
         assert time.monotonic() - start < 120
+        killer.join()
         client.close()
     assert len(frame) == 3 and (frame["status"] == "failed").all()
-    assert frame["error"].str.contains("no worker left").sum() >= 2
+    assert frame["error"].str.contains("no worker left").sum() == 3
 
 
 def test_a_study_too_large_to_expand_is_refused_at_once(tmp_path):

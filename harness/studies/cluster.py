@@ -52,21 +52,43 @@ def dask_client(workers: int = 2, scheduler: str | None = None):
         try:
             yield client
         finally:
+            from hosmc.studies.shipment import unship
+
+            unship(client)
             client.close()
             if cluster is not None:
                 cluster.close()
 
 
-def settle(futures: dict, client, label_of, run_timeout_s: float, no_worker_wait_s: float):
-    """(settings, row) of every run as it finishes (`label_of(settings)`: what a run without a row of its
-    own is summarised under), never waiting for ever: a run that runs longer than
-    run_timeout_s is killed with its worker (measured from when a worker took it) and recorded as timed out;
-    when the cluster has had no worker for no_worker_wait_s (a local one is asked for new ones first), the
-    runs left are recorded as failed."""
+def _threads(client) -> int:
+    """The worker threads the cluster has now (at least 1: a cluster still starting takes one run)."""
+    try:
+        return max(1, sum(client.nthreads().values()))
+    except Exception:  # the scheduler is gone: the loop below finds out
+        return 1
+
+
+def settle(jobs: list, submit, client, label_of, run_timeout_s: float, no_worker_wait_s: float):
+    """(settings, row) of every job as it finishes, `submit(settings)` giving its future; `label_of(settings)`:
+    what a run without a row of its own is summarised under.
+
+    The rules hold on any scheduler, whatever its configuration: no more runs are submitted than the cluster
+    has worker threads (one run per thread, none queued behind another on a worker); every run keeps its own
+    time limit and retry in its worker's run process (runhost.py), and this loop is the backstop: a run still
+    processing run_timeout_s after a worker took it is cancelled with that worker's process and recorded as
+    timed out; when the cluster has had no worker for no_worker_wait_s (a local one is asked for new ones
+    first), the runs left are recorded as failed. A run whose worker died (killed from outside) is run again by
+    the scheduler; one that killed every worker it ran on is recorded with the signals the nannies saw."""
     from distributed import KilledWorker, wait
 
-    left, started, without = dict(futures), {}, None
-    while left:
+    queue, left, started, without = list(jobs), {}, {}, None
+    queue.reverse()  # popped from the end: submitted in the order given
+    while queue or left:
+        room = _threads(client) - len(left)
+        while queue and room > 0:
+            settings = queue.pop()
+            left[submit(settings)] = settings
+            room -= 1
         try:
             done = wait(list(left), timeout=1.0, return_when="FIRST_COMPLETED").done
         except TimeoutError:
@@ -97,7 +119,7 @@ def settle(futures: dict, client, label_of, run_timeout_s: float, no_worker_wait
                     yield settings, failed_row(settings, label_of(settings), f"timed out: still running after "
                                                 f"{run_timeout_s:g} s (--run-timeout); its worker process was killed",
                                                 status="timeout")
-        if processing or not left:
+        if processing or not (left or queue):
             without = None
             continue
         without = without or now
@@ -107,11 +129,13 @@ def settle(futures: dict, client, label_of, run_timeout_s: float, no_worker_wait
                 client.cluster.scale(client.hosmc_workers)
             client.hosmc_workers = None  # once
         if now - without > no_worker_wait_s:
-            for future, settings in list(left.items()):
+            for future in list(left):
                 future.cancel()
+            for settings in [*left.values(), *reversed(queue)]:
                 yield settings, failed_row(settings, label_of(settings), f"no worker left: the cluster had no "
                                            f"worker for {no_worker_wait_s:g} s, so this run never ran")
             left.clear()
+            queue.clear()
 
 
 async def _exit_process() -> None:

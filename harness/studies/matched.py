@@ -23,6 +23,7 @@ from hosmc.config.toml_writer import dumps
 from hosmc.fmu_src.laws.registry import LAWS, law_class
 from hosmc.results import write_csv_atomically
 from hosmc.studies.compare import NEW_LAWS
+from hosmc.studies.limits import RUN_TIMEOUT_S
 
 NOISE_LEVELS_RAD = (0.0, 1e-3)  # std of the noise on theta; omega's is ten times it, in rad/s
 RERUNS = {"stable_30s_1ms": (30.0, 0.001), "stable_30s_2ms": (30.0, 0.002)}
@@ -74,14 +75,12 @@ def _metrics_of(path: Path, fmu_dir: Path) -> dict:
     return scored(result.frame, m)
 
 
-def stability(path: str, horizon_s: float, step_s: float, fmu_dir: str, budget: float) -> dict:
-    """Rerun a scenario over horizon_s at step_s; judge its last 5 s (runs on a Dask worker)."""
-    from hosmc.api import with_changes
+def stability(scenario, paths: dict, budget: float) -> dict:
+    """Judge a rerun of a scenario (at its own horizon and step) by its last 5 s (in a worker's run process)."""
     from hosmc.runner import run_scenario
     from hosmc.studies.metrics import compute_metrics
 
-    scenario = with_changes(load_scenario(path), stop_time=horizon_s, step_size=step_s)
-    result = run_scenario(scenario, Path(fmu_dir))
+    result = run_scenario(scenario, None, paths=paths)
     frame = result.frame
     fallen = [c for c in frame if c.endswith(".fallen")]
     fell = bool(frame[fallen].to_numpy().any()) if fallen else False
@@ -135,10 +134,8 @@ def matched_comparison(out_dir: Path, fmu_dir: Path, trials: int = 40, workers: 
                                                           ", ".join(f"{k}={best[k]:.4g}" for k in space)),
                        "search_wall_s": time.perf_counter() - start}
                 if best is not None:
-                    futures = {key: client.submit(stability, str(folder / name / "best.toml"), h_s, step, str(fmu_dir),
-                                                  budget, pure=False) for key, (h_s, step) in RERUNS.items()}
-                    for key, future in futures.items():
-                        check = future.result()
+                    for key, check in reruns(folder / name / "best.toml", fmu_dir, budget, client,
+                                                 run_timeout_s).items():
                         row[key] = check["stable"]
                         row[f"{key}_tail_max_abs_e"] = check["tail_max_abs_e"]
                 else:  # no winner to rerun
@@ -154,6 +151,29 @@ def matched_comparison(out_dir: Path, fmu_dir: Path, trials: int = 40, workers: 
         if montecarlo_samples and 0.0 in levels:
             montecarlo(table, out_dir, fmu_dir, client, montecarlo_samples, echo, progress)
     return table
+
+
+def reruns(path: Path, fmu_dir: Path, budget: float, client, run_timeout_s: float | None = None) -> dict[str, dict]:
+    """The RERUNS of a tuned scenario on the cluster (its FMUs shipped): each one's stability verdict; a rerun
+    that killed its run process or timed out is not stable."""
+    from hosmc.api import with_changes
+    from hosmc.runner import fmu_paths
+    from hosmc.studies.runhost import call_shipped
+    from hosmc.studies.shipment import Shipment, ship
+
+    shipment, tasks = Shipment(), {}
+    for key, (h_s, step) in RERUNS.items():
+        scenario = with_changes(load_scenario(path), stop_time=h_s, step_size=step)
+        tasks[key] = shipment.task("hosmc.studies.matched:stability", scenario, fmu_paths(scenario, fmu_dir), budget)
+    ship(client, shipment)
+    limit = run_timeout_s or RUN_TIMEOUT_S
+    futures = {key: client.submit(call_shipped, task, limit, pure=False) for key, task in tasks.items()}
+    verdicts = {}
+    for key, future in futures.items():
+        outcome, value = future.result()
+        verdicts[key] = value if outcome == "ok" else {"stable": False, "tail_max_abs_e": math.nan,
+                                                      "tail_tv_u_per_s": math.nan, "completed": False}
+    return verdicts
 
 
 def montecarlo(table: pd.DataFrame, out_dir: Path, fmu_dir: Path, client, samples: int, echo, progress: bool) -> None:

@@ -43,10 +43,13 @@ from hosmc.errors import ScenarioError
 from hosmc.fmu_common.signals import Step
 from hosmc.master.execution import whole_steps
 from hosmc.progress import bar
-from hosmc.studies.cluster import dask_client, settle
+from hosmc.studies.cluster import dask_client, failed_row, settle
 from hosmc.studies.journal import Journal
 from hosmc.studies.limits import MAX_RUNS, NO_WORKER_WAIT_S, RUN_TIMEOUT_S
 from hosmc.studies.metrics import METRIC_NAMES, scored
+from hosmc.studies.shipment import Shipment, Task, ship
+
+SETTLE_MARGIN_S = 60.0  # the run process keeps the time limit; the loop's backstop waits this much longer
 
 BUILTIN_SWEEPS = Path(__file__).resolve().parent.parent / "config" / "sweeps"
 
@@ -148,10 +151,19 @@ def expand(sweep: Sweep) -> list[dict]:
     return runs
 
 
+def base_scenario(name: str, base_dir: Path) -> Scenario:
+    """The scenario a run's settings name: a file next to the sweep, else a built-in name."""
+    beside = Path(base_dir) / name
+    return load_scenario(beside if beside.exists() else resolve_scenario_path(name))
+
+
 def apply(settings: dict, base_dir: Path) -> Scenario:
     """The scenario of one run: the base with every varied value put in."""
-    beside = base_dir / settings["scenario"]  # a file next to the sweep, else a built-in name
-    scenario = load_scenario(beside if beside.exists() else resolve_scenario_path(settings["scenario"]))
+    return apply_to(base_scenario(settings["scenario"], base_dir), settings)
+
+
+def apply_to(scenario: Scenario, settings: dict) -> Scenario:
+    """`scenario` with the varied values of one run's settings put in (no file is read: runs on a worker)."""
     fmus = {f.name: f for f in scenario.fmus}
     run, disturbances, noise = scenario.run, list(scenario.disturbances), list(scenario.noise)
     for key, value in settings.items():
@@ -180,28 +192,33 @@ def apply(settings: dict, base_dir: Path) -> Scenario:
                    disturbances=tuple(disturbances), noise=tuple(noise))
 
 
-_WORKER_SLAVES: dict = {}  # per worker process: FMU instances kept and reset between runs
+_WORKER_SLAVES: dict = {}  # per run process: FMU instances kept and reset between runs
+
+
+def _label(base_label: str, settings: dict) -> str:
+    laws = [v for k, v in settings.items() if k.endswith(".law")]
+    return f"{base_label} ({laws[0] if isinstance(laws[0], str) else f'law {laws[0]}'})" if laws else base_label
 
 
 def run_label(settings: dict, base_dir: str | Path) -> str:
     """What a run is summarised under: its scenario's label, with the law when the study varies it by key."""
     try:
-        label = apply(settings, Path(base_dir)).label
+        label = base_scenario(settings["scenario"], Path(base_dir)).label
     except (ScenarioError, OSError):
         label = Path(str(settings.get("scenario", ""))).stem
-    laws = [v for k, v in settings.items() if k.endswith(".law")]
-    return f"{label} ({laws[0] if isinstance(laws[0], str) else f'law {laws[0]}'})" if laws else label
+    return _label(label, settings)
 
 
-def run_one(settings: dict, base_dir: str, fmu_dir: str) -> dict:
-    """One run on a worker: its settings, every metric, status, error and wall time (never raises)."""
+def run_shipped(base: Scenario, paths: dict[str, Path], settings: dict, label: str) -> dict:
+    """One run of the base scenario with its settings on the FMUs at `paths`: its settings, every metric,
+    status, error and wall time (never raises). What a worker's run process calls (runhost.py)."""
     from hosmc.runner import run_scenario
 
     start = time.perf_counter()
-    row = dict(settings, label=run_label(settings, base_dir), fell=False)
+    row = dict(settings, label=label, fell=False)
     try:
-        scenario = apply(settings, Path(base_dir))
-        result = run_scenario(scenario, Path(fmu_dir), slave_cache=_WORKER_SLAVES)
+        scenario = apply_to(base, settings)
+        result = run_scenario(scenario, None, slave_cache=_WORKER_SLAVES, paths=paths)
         m = scenario.metrics
         if len(result.frame) > 1:
             row.update(scored(result.frame, m))
@@ -216,6 +233,33 @@ def run_one(settings: dict, base_dir: str, fmu_dir: str) -> dict:
     return row
 
 
+def run_one(settings: dict, base_dir: str, fmu_dir: str) -> dict:
+    """One run in this process, its files read from base_dir and fmu_dir (never raises)."""
+    from hosmc.runner import fmu_paths
+
+    label = run_label(settings, base_dir)
+    try:
+        base = base_scenario(settings["scenario"], Path(base_dir))
+        paths = fmu_paths(base, Path(fmu_dir))
+    except Exception as err:
+        return failed_row(settings, label, f"{type(err).__name__}: {err}")
+    return run_shipped(base, paths, settings, label)
+
+
+def run_task(task: Task, settings: dict, label: str, timeout_s: float) -> dict:
+    """One run on a worker, in its run process (runhost.py), from the files shipped to it (never raises)."""
+    from hosmc.studies.runhost import ATTEMPTS, call_shipped
+
+    outcome, value = call_shipped(task, timeout_s)
+    if outcome == "ok":
+        return value
+    if outcome == "died":
+        return failed_row(settings, label, f"run process died ({', '.join(value)}): the run killed its process "
+                          f"{ATTEMPTS} times (a native crash in an FMU, or an out-of-memory kill)")
+    if outcome == "timeout":
+        return failed_row(settings, label, f"timed out: still running after {timeout_s:g} s (--run-timeout); its "
+                          "run process was killed", status="timeout")
+    return failed_row(settings, label, value)
 
 
 def check_keys(sweep: Sweep, fmu_dir: Path) -> None:
@@ -256,18 +300,27 @@ def run_sweep(sweep: Sweep, fmu_dir: Path, workers: int = 2, scheduler: str | No
                         journal, resume, overwrite=overwrite, run_timeout_s=run_timeout_s)
 
 
-def prebuild(runs: list[dict], base_dir: Path, fmu_dir: Path) -> None:
-    """The built-in FMUs the runs' scenarios need, built before the workers start (not by each of them)."""
+def pack(runs: list[dict], base_dir: Path, fmu_dir: Path, shipment: Shipment) -> dict[int, Task | dict]:
+    """Every run's Task (its base scenario and FMUs added to `shipment`, the built-in FMUs built here, once),
+    or the failed row of a run whose scenario cannot be loaded (recorded without a worker)."""
     from hosmc.runner import fmu_paths
 
-    first: dict[str, dict] = {}
+    bases: dict[str, tuple] = {}
+    packed: dict[int, Task | dict] = {}
     for settings in runs:
-        first.setdefault(settings["scenario"], settings)
-    for settings in first.values():
-        try:
-            fmu_paths(apply(settings, Path(base_dir)), Path(fmu_dir))
-        except ScenarioError:  # the run itself records why it cannot start
-            pass
+        name = settings["scenario"]
+        if name not in bases:
+            try:
+                base = base_scenario(name, base_dir)
+                bases[name] = (shipment.task("hosmc.studies.sweep:run_shipped", base, fmu_paths(base, fmu_dir)),
+                               base.label)
+            except Exception as err:  # the run records why it cannot start
+                bases[name] = (f"{type(err).__name__}: {err}", Path(str(name)).stem)
+        task, label = bases[name]
+        label = _label(label, settings)
+        packed[settings["run"]] = failed_row(settings, label, task) if isinstance(task, str) else \
+            replace(task, args=(settings, label))
+    return packed
 
 
 def run_settings(runs: list[dict], base_dir: Path, fmu_dir: Path, workers: int = 2, scheduler: str | None = None,
@@ -290,15 +343,29 @@ def run_settings(runs: list[dict], base_dir: Path, fmu_dir: Path, workers: int =
         sys.stderr.write(f"resuming: {len(rows)} of {len(runs)} runs recorded in {book.path}, {len(pending)} to run\n")
     fmu_dir = Path(fmu_dir)
     if pending:
-        prebuild(pending, base_dir, fmu_dir)
+        shipment = Shipment()
+        packed = pack(pending, Path(base_dir), fmu_dir, shipment)
         with contextlib.ExitStack() as stack:
-            if client is None:
-                client = stack.enter_context(dask_client(workers, scheduler))
             if shown is None:
                 shown = stack.enter_context(bar(len(pending), description, progress))
-            futures = {client.submit(run_one, settings, str(base_dir), str(fmu_dir), pure=False): settings
-                       for settings in pending}
-            for _, row in settle(futures, client, lambda s: run_label(s, base_dir), run_timeout_s,
+            unstartable = [packed[s["run"]] for s in pending if isinstance(packed[s["run"]], dict)]
+            for row in unstartable:
+                rows.append(row)
+                if book is not None:
+                    book.add(row)
+                shown.update()
+            jobs = [s for s in pending if not isinstance(packed[s["run"]], dict)]
+            if jobs and client is None:
+                client = stack.enter_context(dask_client(workers, scheduler))
+            if jobs:
+                ship(client, shipment)
+
+            def submit(settings: dict):
+                task = packed[settings["run"]]
+                return client.submit(run_task, task, *task.args, run_timeout_s, pure=False)
+
+            labels = {s["run"]: packed[s["run"]].args[1] for s in jobs}
+            for _, row in settle(jobs, submit, client, lambda s: labels[s["run"]], run_timeout_s + SETTLE_MARGIN_S,
                                  no_worker_wait_s):
                 rows.append(row)
                 if book is not None:
