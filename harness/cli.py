@@ -188,7 +188,7 @@ def _study_folder(args) -> Path:
 
 def _cmd_sweep(args) -> int:
     from hosmc.results import write_csv_atomically
-    from hosmc.studies.sweep import load_sweep, plot_sweep, run_sweep
+    from hosmc.studies.sweep import load_sweep, most_common_error, plot_sweep, run_sweep, summary_lines
 
     sweep = load_sweep(args.sweep)
     out = _study_folder(args)
@@ -198,14 +198,12 @@ def _cmd_sweep(args) -> int:
                       overwrite=args.overwrite, run_timeout_s=args.run_timeout)
     write_csv_atomically(frame, out / "runs.csv")
     plots = plot_sweep(frame, sweep, out)
-    ok = frame[frame["status"] == "ok"]
-    for label, group in frame.groupby("label", sort=False) if "label" in frame else []:
-        good = ok[ok["label"] == label]
-        print(f"{label:>16}: {len(group)} runs, {len(group) - len(good)} failed, "
-              f"{int(group['fell'].sum())} fell, IAE median "
-              f"{good['IAE'].median():.4g} (p90 {good['IAE'].quantile(0.9):.4g}), TV(u)/s median "
-              f"{good['tv_u_per_s'].median():.4g}")
+    for line in summary_lines(frame):
+        print(line)
     print(f"wrote {out / 'runs.csv'} ({len(frame)} runs)" + "".join(f", {p.name}" for p in plots))
+    if len(frame) and not (frame["status"] == "ok").any():
+        print(f"error: every run failed; the most common error, in {most_common_error(frame)}", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -191,3 +191,21 @@ def test_a_study_too_large_to_expand_is_refused_at_once(tmp_path):
     with pytest.raises(ScenarioError) as err:
         load_sweep(path)
     assert err.value.key == "samples" and "1e+08 runs" in err.value.message and time.monotonic() - start < 5
+
+
+def test_a_study_in_which_every_run_failed_writes_its_runs_and_names_the_most_common_error(fmu_dir, tmp_path,
+                                                                                          capsys):
+    """Issue 27: it ended with a traceback (KeyError: 'IAE') instead of its summary and the runs' errors."""
+    from hosmc.cli import main
+
+    (tmp_path / "short_arbfnn.toml").write_text((SMALL.parent / "short_arbfnn.toml").read_text())
+    (tmp_path / "bad.toml").write_text('base = "short_arbfnn.toml"\n[grid]\n"controller.k_2" = [-1.0, -2.0, -1.0]\n')
+    code = main(["sweep", str(tmp_path / "bad.toml"), "--out", str(tmp_path / "out"), "--fmu-dir", str(fmu_dir),
+                 "--workers", "2", "--no-progress"])
+    out, err = capsys.readouterr()
+    assert code == 1
+    runs = pd.read_csv(tmp_path / "out" / "runs.csv")
+    assert len(runs) == 3 and (runs["status"] == "failed").all()
+    assert "3 runs, 3 failed, 0 fell: no run finished" in out
+    assert "error: every run failed; the most common error, in 2 of 3 runs:" in err
+    assert "parameter k_2 = -1.0 is invalid: must be >= 0" in err and "Traceback" not in err

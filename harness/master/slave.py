@@ -143,6 +143,7 @@ class Slave:
         the initialization."""
         self._start_s = start_time_s
         self._unbind()
+        self.messages.clear()  # a run's errors name its own messages, never those of the run before on this instance
         if self._fmu is not None:  # kept from an earlier run: a reset brings back the start values
             try:
                 self._call(f"fmi{self.fmi}Reset", self._fmu.reset)

@@ -377,6 +377,34 @@ def run_settings(runs: list[dict], base_dir: Path, fmu_dir: Path, workers: int =
                                                                         "wall_time_s"]]
 
 
+def most_common_error(frame: pd.DataFrame) -> str:
+    """'N of M runs: <error>' for the error the failed runs share most (errors differ in their run's numbers
+    less often than in their cause: the text is taken whole)."""
+    failed = frame.loc[frame["status"] != "ok", "error"].fillna("").astype(str)
+    if failed.empty:
+        return ""
+    counts = failed.value_counts()
+    return f"{counts.iloc[0]} of {len(frame)} runs: {counts.index[0]}"
+
+
+def summary_lines(frame: pd.DataFrame) -> list[str]:
+    """The study's summary per label: runs, failures, falls, IAE median and p90, TV(u)/s median (a label
+    none of whose runs finished says so), and the most common error when any run failed."""
+    lines = []
+    ok = frame[frame["status"] == "ok"]
+    for label, group in frame.groupby("label", sort=False) if "label" in frame else []:
+        good = ok[ok["label"] == label]
+        head = f"{label:>16}: {len(group)} runs, {len(group) - len(good)} failed, {int(group['fell'].sum())} fell"
+        if len(good) and "IAE" in good:
+            lines.append(f"{head}, IAE median {good['IAE'].median():.4g} (p90 {good['IAE'].quantile(0.9):.4g}), "
+                         f"TV(u)/s median {good['tv_u_per_s'].median():.4g}")
+        else:
+            lines.append(f"{head}: no run finished")
+    if 0 < len(ok) < len(frame):  # when every run failed, the command says it as its error
+        lines.append(f"most common error: {most_common_error(frame)}")
+    return lines
+
+
 def _base_point(sweep: Sweep, *keys: str) -> tuple[float, ...] | None:
     """The base scenario's own values of these varied keys (run.step_size_s, instance.parameter), if it has them."""
     if not sweep.base:
