@@ -135,7 +135,8 @@ def test_a_tuning_of_16_trials_on_the_cluster_gives_the_local_trials(study, clus
     assert len(local) == 16 and (local["status"] == "ok").sum() >= 8
     pd.testing.assert_frame_equal(local.drop(columns=VARYING), remote.drop(columns=VARYING))
     columns = lambda path: pd.read_csv(path).drop(columns=VARYING)  # noqa: E731
-    pd.testing.assert_frame_equal(columns(tmp_path / "local" / "trials.csv"), columns(tmp_path / "remote" / "trials.csv"))
+    pd.testing.assert_frame_equal(columns(tmp_path / "local" / "trials.csv"),
+                                  columns(tmp_path / "remote" / "trials.csv"))
 
 
 @needs_namespaces

@@ -1,4 +1,4 @@
-"""Nothing lost, nothing silent: a study survives a run that kills its worker and resumes after being killed;
+"""Nothing lost, nothing silent: a study survives a run that kills its process and resumes after being killed;
 `hosmc run` never leaves a result that looks complete, whatever kills it; memory does not grow with the
 horizon; every malformed input is refused at load with exit 2, one line, file and key."""
 from __future__ import annotations
@@ -402,7 +402,7 @@ def test_an_out_folder_that_cannot_be_made_is_one_line_and_exit_1(tmp_path, caps
     assert err.startswith("error: ") and "cannot be written" in err and len(err.strip().splitlines()) == 1
 
 
-def test_runs_that_killed_their_worker_keep_the_label_of_their_study(crash_study, fmu_dir, tmp_path):
+def test_runs_that_killed_their_process_keep_the_label_of_their_study(crash_study, fmu_dir, tmp_path):
     """Issue 29 lows: a run that killed its worker was labelled with its scenario's file name, the others with
     the scenario's label: one study, two rows in the summary."""
     done = hosmc("sweep", crash_study / "study.toml", "--out", tmp_path / "out", "--fmu-dir", fmu_dir, "--workers",

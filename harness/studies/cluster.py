@@ -10,7 +10,9 @@ import os
 import re
 import time
 
-RETRIES_AFTER_A_WORKER_DIED = 1  # then the run is recorded as failed (Dask: distributed.scheduler.allowed-failures)
+# A local cluster's retry of a run whose *worker* died (killed from outside: a run only ever kills its run process,
+# runhost.py); then the run is recorded as failed. An existing scheduler keeps its own setting (default 3).
+RETRIES_AFTER_A_WORKER_DIED = 1
 
 
 def worker_death(settings: dict, err: BaseException, client, label: str) -> dict:
@@ -26,16 +28,15 @@ def worker_death(settings: dict, err: BaseException, client, label: str) -> dict
             break
         time.sleep(0.1)
     cause = f" (signal {', '.join(str(s) for s in sorted(signals))})" if signals else ""
-    return failed_row(settings, label, f"worker died{cause}: the run killed its worker process "
-                       f"{RETRIES_AFTER_A_WORKER_DIED + 1} times (a native crash in an FMU, or an out-of-memory "
-                       f"kill); {type(err).__name__}: {err}")
+    return failed_row(settings, label, f"worker died{cause}: every worker process that took this run died "
+                       f"under it (killed from outside, or out of memory); {type(err).__name__}: {err}")
 
 
 @contextlib.contextmanager
 def dask_client(workers: int = 2, scheduler: str | None = None):
     """A Dask client: of an existing scheduler, or of a local cluster of `workers` single-threaded processes
-    (closed on exit). One run per worker thread at a time (the default saturation 1.1 queues a second on each
-    worker, which a crashing run would then take down with it), and a bounded retry of a run whose worker died."""
+    (closed on exit, with the shipments it sent). A local cluster also queues nothing on its workers (saturation 1.0)
+    and retries a run whose worker died once; the study keeps its own rules on any cluster (settle, runhost.py)."""
     import dask
     from dask.distributed import Client, LocalCluster
 

@@ -18,12 +18,13 @@ N m for the pendulum's tau_d);
 `noise.<instance>.<input>` (std of seeded Gaussian noise on that input). Sample i uses the same random
 draws at every grid point (common random numbers), so laws compare on the same plants.
 
-Each worker process keeps its FMU instances and resets them between runs; a run that fails is recorded
-with its error and never stops the study; results do not depend on the number of workers. Every finished
-run is appended to a journal as it completes (one JSON line, synced), so a study that is killed keeps its
-finished runs and `--resume` runs only the missing ones. A run that kills its worker process (a native
-crash in an FMU, an out-of-memory kill) is tried once more on a fresh worker, then recorded as failed with
-the cause.
+The client ships every run's files to the cluster (shipment.py: no worker needs the client's folders);
+each worker thread runs its runs in a run process that keeps its FMU instances and resets them between runs
+(runhost.py); a run that fails is recorded with its error and never stops the study; results do not depend
+on the number of workers. Every finished run is appended to a journal as it completes (one JSON line,
+synced), so a study that is killed keeps its finished runs and `--resume` runs only the missing ones. A run
+that kills its run process (a native crash in an FMU, an out-of-memory kill) is tried once more in a fresh
+one, then recorded as failed with the signals.
 """
 from __future__ import annotations
 
