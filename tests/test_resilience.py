@@ -424,7 +424,8 @@ def test_a_sweep_run_that_hangs_is_timed_out_and_the_study_finishes(fmu_dir, tmp
     start = time.monotonic()
     done = hosmc("sweep", tmp_path / "study.toml", "--out", tmp_path / "out", "--fmu-dir", fmu_dir, "--workers",
                  "2", "--run-timeout", "4", "--no-progress", timeout=300)
-    assert done.returncode == 0, done.stderr
+    assert done.returncode == 1, done.stderr  # every run failed (on purpose): the study says so, and finishes
+    assert "error: every run failed; the most common error, in 2 of 3 runs:" in done.stderr
     runs = pd.read_csv(tmp_path / "out" / "runs.csv").set_index("run")
     assert runs.loc[1, "status"] == "timeout" and "--run-timeout" in runs.loc[1, "error"]
     assert list(runs.loc[[0, 2], "status"]) == ["failed", "failed"]  # mode 1: they fail on purpose, at once
