@@ -76,6 +76,23 @@ def plant_fmu(fmu_dir) -> Path:
     return fmu_dir / "CartPole.fmu"
 
 
+def kill_after_journal_lines(proc: subprocess.Popen, journal: Path, lines: int, timeout_s: float = 300) -> set[int]:
+    """SIGKILL a study (its process group) once its journal holds `lines` rows; the run numbers it recorded."""
+    import json
+    import os
+    import signal
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and proc.poll() is None:
+        if journal.exists() and len(journal.read_text().splitlines()) >= lines:
+            break
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=60)
+    return {json.loads(line)["run"] for line in journal.read_text().splitlines() if line.endswith("}")}
+
+
 def sine_reference(t: float, count: int, amplitude: float = 0.5) -> list[float]:
     """y_d = amplitude sin(t) and its derivatives up to count - 1."""
     return [amplitude * math.sin(t + i * math.pi / 2) for i in range(count)]

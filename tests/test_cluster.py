@@ -19,7 +19,7 @@ import pytest
 
 from hosmc.builder.package import build_package
 from hosmc.studies.sweep import load_sweep, run_sweep
-from tests.conftest import ROOT
+from tests.conftest import ROOT, kill_after_journal_lines
 from tests.test_sweep import free_port
 
 pytestmark = pytest.mark.integration
@@ -183,8 +183,6 @@ def test_a_worker_killed_mid_study_loses_no_run_and_a_crash_is_retried_once(clus
 def test_resume_against_the_cluster_runs_only_the_missing_runs(study, cluster, fmu_dir, tmp_path):
     """`hosmc sweep --scheduler` killed midway (the client, not the cluster), then resumed against the same
     cluster: every run once, and the same table as a local run."""
-    import json
-
     address, _ = cluster
     out = tmp_path / "study"
     command = [sys.executable, "-m", "hosmc", "sweep", str(study / "study.toml"), "--fmu-dir", str(fmu_dir),
@@ -192,14 +190,7 @@ def test_resume_against_the_cluster_runs_only_the_missing_runs(study, cluster, f
     proc = subprocess.Popen([*command, "--out", str(out)], cwd=ROOT, start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     journal = out / "runs.jsonl"
-    deadline = time.monotonic() + 300
-    while time.monotonic() < deadline and proc.poll() is None:
-        if journal.exists() and len(journal.read_text().splitlines()) >= 1:
-            break
-        time.sleep(0.02)
-    os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait(timeout=60)
-    recorded = {json.loads(line)["run"] for line in journal.read_text().splitlines() if line.endswith("}")}
+    recorded = kill_after_journal_lines(proc, journal, 1)
     assert 1 <= len(recorded) < 4 and not (out / "runs.csv").exists()
     done = subprocess.run([*command, "--resume", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr

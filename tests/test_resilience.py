@@ -4,7 +4,6 @@ horizon; every malformed input is refused at load with exit 2, one line, file an
 from __future__ import annotations
 
 import json
-import os
 import resource
 import signal
 import subprocess
@@ -21,7 +20,7 @@ from hosmc.cli import main
 from hosmc.config.scenario import BUILTIN_DIR
 from hosmc.results import PARTIAL
 from hosmc.studies.metrics import metrics_from_csv
-from tests.conftest import ROOT
+from tests.conftest import ROOT, kill_after_journal_lines
 
 pytestmark = pytest.mark.integration
 
@@ -61,14 +60,7 @@ def test_resume_after_the_whole_study_was_killed_runs_only_the_missing_runs(fmu_
                              str(fmu_dir), "--workers", "1", "--no-progress"], cwd=ROOT, start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     journal = out / "runs.jsonl"
-    deadline = time.monotonic() + 300
-    while time.monotonic() < deadline and proc.poll() is None:
-        if journal.exists() and len(journal.read_text().splitlines()) >= 2:
-            break
-        time.sleep(0.05)
-    os.killpg(proc.pid, signal.SIGKILL)  # the study and its workers, at once
-    proc.wait(timeout=60)
-    recorded = {json.loads(line)["run"] for line in journal.read_text().splitlines() if line.endswith("}")}
+    recorded = kill_after_journal_lines(proc, journal, 2)  # the study and its workers, at once
     assert 2 <= len(recorded) < 8 and not (out / "runs.csv").exists()
     done = hosmc("sweep", sweep, "--resume", out, "--fmu-dir", fmu_dir, "--workers", "1")
     assert done.returncode == 0, done.stderr
