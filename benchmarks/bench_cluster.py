@@ -9,18 +9,17 @@ three laws, 10 s at 1 ms), every run's files shipped to the workers (studies/shi
 """
 from __future__ import annotations
 
-import argparse
 import contextlib
 import socket
 import subprocess
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
-from hosmc.studies.sweep import expand, load_sweep, pack, run_sweep
+from hosmc.studies.sweep import expand, pack, run_sweep
 
-from .common import build_fmus, table
+from .bench_sweep import monte_carlo_study
+from .common import table
 
 
 @contextlib.contextmanager
@@ -66,11 +65,7 @@ def shipping_cost(sweep, fmu_dir: Path, address: str) -> tuple[int, int, float, 
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--samples", type=int, default=4)
-    args = parser.parse_args()
-    fmu_dir = build_fmus()
-    sweep = replace(load_sweep("montecarlo_uncertainty"), samples=args.samples)
+    fmu_dir, sweep = monte_carlo_study(__doc__, 4)
     rows, reference, cost = [], None, None
     for workers in (1, 2):
         for where in ("local", "external"):

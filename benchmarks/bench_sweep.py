@@ -15,12 +15,16 @@ from hosmc.studies.sweep import load_sweep, run_sweep
 from .common import build_fmus, table
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--samples", type=int, default=10)
+def monte_carlo_study(doc: str, samples: int):
+    """(fmu_dir, sweep): fresh FMUs and the built-in Monte Carlo sweep with --samples (default `samples`)."""
+    parser = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--samples", type=int, default=samples)
     args = parser.parse_args()
-    fmu_dir = build_fmus()
-    sweep = replace(load_sweep("montecarlo_uncertainty"), samples=args.samples)
+    return build_fmus(), replace(load_sweep("montecarlo_uncertainty"), samples=args.samples)
+
+
+def main() -> None:
+    fmu_dir, sweep = monte_carlo_study(__doc__, 10)
     rows, reference = [], None
     for workers in (1, 2):
         start = time.perf_counter()
