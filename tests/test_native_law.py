@@ -23,8 +23,8 @@ from tests.conftest import ROOT
 
 pytestmark = pytest.mark.integration
 
-STEPS = 25  # per parameter set: examples x STEPS >= 10,000 compared steps per law
-EXAMPLES = 420
+STEPS = 25  # per parameter set
+PER_LAW = 10_000  # compared steps per law, over the orders it takes
 RTOL = 1e-12
 OUTPUTS = ("u", "e", "sigma", "s_0", "s_1", "s_2", "s_3", "drive", "f_hat", "g_hat", "varsigma_hat", "saturated")
 
@@ -185,11 +185,13 @@ def compare_sequence(lib: ctypes.CDLL, n: int, values: dict, seed: int) -> int:
 @pytest.mark.parametrize("n", [1, 2, 3, 4])
 @pytest.mark.parametrize("law", [law.number for law in LAWS])
 def test_one_step_equals_the_python_law(probes, law, n):
-    if law == 5 and n > 3:
+    orders = 3 if law == 5 else 4
+    if n > orders:
         pytest.skip("the quasi-continuous law is written for n <= 3 (both refuse n = 4)")
+    required = math.ceil(PER_LAW / orders)
     compared = []
 
-    @settings(max_examples=EXAMPLES // 4, deadline=None, database=None, derandomize=True,
+    @settings(max_examples=math.ceil(required / STEPS / 0.7), deadline=None, database=None, derandomize=True,
               suppress_health_check=list(HealthCheck))
     @given(st.integers(0, 2 ** 32 - 1))
     def check(seed: int) -> None:
@@ -197,4 +199,4 @@ def test_one_step_equals_the_python_law(probes, law, n):
         compared.append(compare_sequence(probes[n], n, draw_parameters(rng, n, law), seed + 1))
 
     check()
-    assert sum(compared) >= EXAMPLES // 4 * STEPS * 0.6  # most drawn sets are valid: the comparison happened
+    assert sum(compared) >= required  # the sets both laws refuse are not counted
