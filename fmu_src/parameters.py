@@ -175,7 +175,10 @@ def unstable_roots(coefficients: Sequence[float]) -> list[complex]:
         trimmed.pop()
     if len(trimmed) < 2:
         return []
-    return [complex(z) for z in np.roots(trimmed) if z.real >= 0.0]
+    # sorted, so that a message names them in one order (the native FMU's checks give the same text)
+    # (by the real part to 9 digits: a conjugate pair's real parts may differ in the last bit)
+    return sorted((complex(z) for z in np.roots(trimmed) if z.real >= 0.0),
+                  key=lambda z: (float(f"{z.real:.9g}"), z.imag))
 
 
 def _roots_text(roots: list[complex]) -> str:

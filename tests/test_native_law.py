@@ -39,6 +39,7 @@ def probes(tmp_path_factory) -> dict[int, ctypes.CDLL]:
         lib = folder / "probe.so"
         subprocess.run(["gcc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-ffp-contract=off", "-fPIC",
                         "-shared", f"-I{folder}", f"-I{NATIVE_SOURCES}", str(NATIVE_SOURCES / "hosmc_law.c"),
+                        str(NATIVE_SOURCES / "hosmc_check.c"),
                         str(ROOT / "tests" / "native" / "law_probe.c"), "-o", str(lib), "-lm"], check=True)
         cdll = ctypes.CDLL(str(lib))
         cdll.probe_new.restype = ctypes.c_void_p
@@ -54,6 +55,7 @@ def probes(tmp_path_factory) -> dict[int, ctypes.CDLL]:
         cdll.probe_set_state.argtypes = [ctypes.c_void_p, ctypes.c_double, double_p, double_p, ctypes.c_double,
                                          ctypes.c_double, ctypes.c_double, ctypes.c_int, double_p, ctypes.c_int,
                                          double_p]
+        cdll.probe_check.argtypes = [double_p, ctypes.c_char_p, ctypes.c_size_t]
         cdll.probe_param_name.restype = ctypes.c_char_p
         cdll.probe_param_default.restype = ctypes.c_double
         libs[n] = cdll
@@ -200,3 +202,60 @@ def test_one_step_equals_the_python_law(probes, law, n):
 
     check()
     assert sum(compared) >= required  # the sets both laws refuse are not counted
+
+
+def spoil(rng: np.random.Generator, values: dict, n: int) -> dict:
+    """One to three of the mistakes a user makes, put into a parameter set."""
+    spoiled = dict(values)
+    names = list(default_values(n))
+    for _ in range(int(rng.integers(1, 4))):
+        kind = int(rng.integers(0, 9))
+        name = str(rng.choice(names))
+        if kind == 0:
+            spoiled[name] = float(rng.choice([math.nan, math.inf, -math.inf]))
+        elif kind == 1:
+            spoiled[name] = -float(rng.uniform(0.0, 5.0))  # below a minimum, mostly
+        elif kind == 2:
+            spoiled[name] = float(rng.uniform(0.0, 100.0))  # an integer parameter given a fraction, mostly
+        elif kind == 3:
+            spoiled["g_min"], spoiled["g_max"] = spoiled.get("g_max", 10.0), spoiled.get("g_min", 0.3)
+        elif kind == 4:
+            spoiled["lambda_I" if rng.random() < 0.5 else "alpha_0"] = -float(rng.uniform(0.01, 3.0))
+            spoiled["surface_pole"] = 0.0
+        elif kind == 5:
+            spoiled["rbf_lo[1]"], spoiled["rbf_hi[1]"] = 1.0, -1.0
+        elif kind == 6:
+            spoiled["nominal_model"] = 1
+        elif kind == 7:
+            spoiled["eso_bandwidth"], spoiled["uncertainty_estimator"] = 1e200, 1
+        else:
+            spoiled["g_0"] = float(rng.uniform(10.0, 20.0))
+    return spoiled
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4])
+def test_every_refusal_of_a_parameter_set_is_worded_as_the_python_one(probes, n):
+    """hosmc_check.c against parameters.validate: the same sets refused, with the same text (3,000 sets)."""
+    from hosmc.fmu_src.laws.base import checked
+
+    lib, names = probes[n], list(default_values(n))
+    rng = np.random.default_rng(n)
+    refused = 0
+    for _ in range(750):
+        values = draw_parameters(rng, n, int(rng.integers(1, 7)))
+        if rng.random() < 0.8:
+            values = spoil(rng, values, n)
+        merged = {**default_values(n), **values}
+        merged = {k: (int(v) if isinstance(default_values(n)[k], int) and float(v).is_integer() else v)
+                  for k, v in merged.items()}
+        try:
+            checked(merged, n)
+            expected = ""
+        except ParameterError as err:
+            expected = str(err)
+            refused += 1
+        why = ctypes.create_string_buffer(8192)
+        count = lib.probe_check(_doubles(merged[k] for k in names), why, 8192)
+        assert why.value.decode() == expected, merged
+        assert (count > 0) == bool(expected)
+    assert refused > 300  # most spoiled sets are refused: the texts were compared

@@ -50,6 +50,9 @@ void hosmc_law_free(HosmcLaw *law);
  * (the states unchanged). */
 int hosmc_law_step(HosmcLaw *law, const double *x, const double *yd, double h, HosmcOutput *out);
 
+/* Every problem of a parameter set, as parameters.validate words them ("; "-joined into why): their count. */
+int hosmc_check(const double *params, char *why, size_t size);
+
 /* Python's repr of a float (the messages name values as the Python FMU does) */
 void hosmc_repr(double v, char *out, size_t size);
 
