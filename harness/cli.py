@@ -25,16 +25,23 @@ def _add_fmu_dir(parser) -> None:
     parser.add_argument("--fmu-dir", help="where the built-in FMUs are (built there if missing or stale; default "
                                           "$HOSMC_FMU_DIR, else ~/.cache/hosmc/fmus/<interpreter>/, shared by "
                                           "every command)")
+    parser.add_argument("--native", action="store_true", help="every built-in controller as its native (C) FMU "
+                        "(FMI 2.0), whatever the scenario's `implementation` says")
 
 
 def _cmd_build(args) -> int:
-    from hosmc.builder.package import build_controller, build_plant
+    from hosmc.builder.native import build_native_controller
+    from hosmc.builder.package import CONTROLLER, build_controller, build_plant
     from hosmc.config.catalog import PLANTS
     from hosmc.progress import bar
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    makers = [lambda: build_controller(out, args.n, fmi=args.fmi),
+    if args.native and args.fmi != 2:
+        raise ScenarioError("(command line)", "--native", "the native controller is an FMI 2.0 FMU so far")
+    controller = (lambda: build_native_controller(out / f"{CONTROLLER}.fmu", args.n)) if args.native else \
+        (lambda: build_controller(out, args.n, fmi=args.fmi))
+    makers = [controller,
               *(lambda name=name: build_plant(out, name, args.fmi) for name in PLANTS)]
     with bar(len(makers), "build", args.progress, unit="FMU") as shown:
         paths = []
@@ -385,11 +392,14 @@ def make_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("build", help="build ArbfnnHosmc.fmu and the plant FMUs (CartPole.fmu, Duffing.fmu)",
                        formatter_class=formatter,
-                       epilog="examples:\n  hosmc build --out fmus --n 2\n  hosmc build --out fmus3 --fmi 3")
+                       epilog="examples:\n  hosmc build --out fmus --n 2\n  hosmc build --out fmus3 --fmi 3\n"
+                              "  hosmc build --out rig --native")
     p.add_argument("--out", required=True, help="folder to write the FMUs to")
     p.add_argument("--n", type=int, default=2, help="system order of the controller FMU (default 2)")
     p.add_argument("--fmi", type=int, choices=(2, 3), default=2,
                    help="FMI version of the FMUs: 2 (default) or 3 (docs/guide.md: which version for which tool)")
+    p.add_argument("--native", action="store_true", help="the controller as a native FMU: C, with its sources, "
+                   "no Python at run time (FMI 2.0; the plants stay Python FMUs)")
     _add_progress(p)
     p.set_defaults(func=_cmd_build)
 
@@ -506,6 +516,10 @@ def main(argv: list[str] | None = None) -> int:
 
         args = make_parser().parse_args(argv)
         try:
+            if getattr(args, "native", False) and args.func is not _cmd_build:
+                from hosmc.runner import use_native
+
+                use_native()
             return args.func(args)
         except (ScenarioError, ResultFileError) as err:
             print(f"error: {err}", file=sys.stderr)

@@ -45,8 +45,16 @@ def controller_order(fmu: Path) -> int | None:
     return n or None
 
 
+_NATIVE = {"on": False}  # `--native`: every built-in controller of this process's runs is the native build
+
+
+def use_native(on: bool = True) -> None:
+    """Make every built-in controller the native (C) build, whatever its scenario says (`--native`)."""
+    _NATIVE["on"] = on
+
+
 def builtin_fmu_path(fmu_dir: Path, name: str, n: int | None, enumerations: bool = True,
-                     fmi: int | None = None) -> Path:
+                     fmi: int | None = None, implementation: str = "python") -> Path:
     """Where a built-in FMU lives in fmu_dir (built there on first use, rebuilt when its sources changed).
     The controller for n = 2 is at the top, other orders in nN/; `enumerations=False` (libcosim, which drops
     FMI 2.0 Enumerations) is the build whose `law` is an Integer, in integer_law/; FMI 3.0 builds are in fmi3/
@@ -55,6 +63,15 @@ def builtin_fmu_path(fmu_dir: Path, name: str, n: int | None, enumerations: bool
     fmi = fmi or 2
     if fmi == 3:
         fmu_dir = fmu_dir / "fmi3"
+    if name == CONTROLLER and (implementation == "native" or _NATIVE["on"]) and fmi == 2 and enumerations:
+        from hosmc.builder.native import build_native_controller, is_current_native
+
+        n = n or 2
+        path = fmu_dir / "native" / (f"{CONTROLLER}.fmu" if n == 2 else f"n{n}/{CONTROLLER}.fmu")
+        if not is_current_native(path, n):
+            say(f"building {path} (native, n = {n}, FMI 2.0; once, until its sources change)")
+            build_native_controller(path, n)
+        return path
     if name == CONTROLLER:
         n = n or 2
         folder = fmu_dir if enumerations else fmu_dir / "integer_law"
@@ -89,7 +106,8 @@ def fmu_paths(scenario: Scenario, fmu_dir: Path, enumerations: bool = True) -> d
     for libcosim (builtin_fmu_path)."""
     paths = {}
     for spec in scenario.fmus:
-        path = builtin_fmu_path(fmu_dir, spec.fmu, spec.n, enumerations, spec.fmi) if spec.fmu in BUILTIN_FMUS \
+        path = builtin_fmu_path(fmu_dir, spec.fmu, spec.n, enumerations, spec.fmi, spec.implementation) \
+            if spec.fmu in BUILTIN_FMUS \
             else Path(spec.fmu)
         key = f"system.fmus.{spec.name}.fmu"
         if not path.exists():

@@ -18,6 +18,7 @@ typedef struct {
     char *text;
     size_t size, used;
     int count;
+    HosmcProblem *first;
 } Problems;
 
 /* a value as Python shows it: an integer parameter's value is an int */
@@ -38,6 +39,11 @@ static void add(Problems *pr, int index, const double *p, const char *format, ..
     vsnprintf(reason, sizeof reason, format, args);
     va_end(args);
     shown(index, p[index], value, sizeof value);
+    if (pr->count == 0 && pr->first) {
+        pr->first->index = index;
+        snprintf(pr->first->value, sizeof pr->first->value, "%s", value);
+        snprintf(pr->first->reason, sizeof pr->first->reason, "%s", reason);
+    }
     if (pr->used < pr->size) {
         int k = snprintf(pr->text + pr->used, pr->size - pr->used, "%sparameter %s = %s is invalid: %s",
                          pr->count ? "; " : "", hosmc_param_names[index], value, reason);
@@ -156,25 +162,37 @@ static double nominal_g0(const double *p) {
     return 1.0 / total / length;
 }
 
-int hosmc_check(const double *p, char *why, size_t size) {
-    Problems pr = {why, size, 0, 0};
+/* check_values for one parameter */
+static void check_value(Problems *pr, const double *p, int i) {
+    double v = p[i], lo = hosmc_param_min[i], hi = hosmc_param_max[i];
+    int flags = hosmc_param_flags[i];
+    if (!isfinite(v)) {
+        add(pr, i, p, "not finite");
+        return;
+    }
+    if ((flags & 1) && v != floor(v)) {
+        add(pr, i, p, "not an integer");
+        return;
+    }
+    if (isfinite(lo) && (v < lo || ((flags & 2) && v == lo))) add(pr, i, p, "must be %s %g", flags & 2 ? ">" : ">=", lo);
+    if (isfinite(hi) && v > hi) add(pr, i, p, "must be <= %g", hi);
+}
+
+int hosmc_check_value(int index, double value, char *why, size_t size) {
+    double p[HOSMC_NPARAMS];
+    memcpy(p, hosmc_param_defaults, sizeof p);
+    p[index] = value;
+    Problems pr = {why, size, 0, 0, NULL};
+    why[0] = '\0';
+    check_value(&pr, p, index);
+    return pr.count;
+}
+
+int hosmc_check(const double *p, char *why, size_t size, HosmcProblem *first) {
+    Problems pr = {why, size, 0, 0, first};
     why[0] = '\0';
     char a[48], b[48], c[48];
-    for (int i = 0; i < HOSMC_NPARAMS; i++) { /* check_values */
-        double v = p[i], lo = hosmc_param_min[i], hi = hosmc_param_max[i];
-        int flags = hosmc_param_flags[i];
-        if (!isfinite(v)) {
-            add(&pr, i, p, "not finite");
-            continue;
-        }
-        if ((flags & 1) && v != floor(v)) {
-            add(&pr, i, p, "not an integer");
-            continue;
-        }
-        if (isfinite(lo) && (v < lo || ((flags & 2) && v == lo)))
-            add(&pr, i, p, "must be %s %g", flags & 2 ? ">" : ">=", lo);
-        if (isfinite(hi) && v > hi) add(&pr, i, p, "must be <= %g", hi);
-    }
+    for (int i = 0; i < HOSMC_NPARAMS; i++) check_value(&pr, p, i);
     if (pr.count) return pr.count;
     if (p[P_g_min] >= p[P_g_max]) {
         hosmc_repr(p[P_g_max], a, sizeof a);

@@ -23,6 +23,7 @@ from hosmc.master.algorithms import ALGORITHMS
 from hosmc.master.execution import whole_steps
 
 BUILTIN_DIR = Path(__file__).resolve().parent / "scenarios"
+IMPLEMENTATIONS = ("python", "native")  # of the built-in controller FMU
 CSV_LIMIT_BYTES = 256 << 20  # a csv signal is read whole: larger files are refused, not read until memory ends
 # what may name an Enumeration item in a scenario (checked against the FMU's items when it runs)
 ITEM_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_.-]{0,63}")
@@ -35,6 +36,7 @@ class FmuSpec:
     n: int | None = None  # system order for the built-in controller
     parameters: Mapping[str, Any] = field(default_factory=dict)
     fmi: int | None = None  # FMI version: of the built-in's build (None: 2), or what a file must be (None: any)
+    implementation: str = "python"  # of the built-in controller: "python" (pythonfmu) or "native" (C)
 
     def __post_init__(self):  # immutable: a change is a new spec (dataclasses.replace, with_parameter)
         object.__setattr__(self, "parameters", MappingProxyType(dict(self.parameters)))
@@ -379,6 +381,11 @@ def _read_fmus(fmus_sec: _Section, file: str, base: Path) -> list[FmuSpec]:
         if n is not None and fmu != CONTROLLER:
             raise ScenarioError(file, sec.key("n"), f"only the built-in {CONTROLLER} controller takes n")
         fmi = sec.take("fmi", int, None, check=lambda v: None if v in (2, 3) else "must be 2 or 3 (the FMI version)")
+        implementation = sec.take("implementation", str, "python", check=lambda v: None if v in IMPLEMENTATIONS
+                                  else f"must be one of {', '.join(map(repr, IMPLEMENTATIONS))}")
+        if implementation == "native" and (fmu != CONTROLLER or (fmi or 2) != 2):
+            raise ScenarioError(file, sec.key("implementation"), f"a native build exists for the built-in {CONTROLLER} "
+                                "controller as an FMI 2.0 FMU (the plants and FMI 3.0 are not ported yet)")
         params = sec.take("parameters", dict, {})
         for pname, pvalue in params.items():
             if isinstance(pvalue, (dict, list)) or (isinstance(pvalue, str) and not ITEM_NAME.fullmatch(pvalue)):
@@ -387,7 +394,7 @@ def _read_fmus(fmus_sec: _Section, file: str, base: Path) -> list[FmuSpec]:
             if isinstance(pvalue, float) and not math.isfinite(pvalue):
                 raise ScenarioError(file, f"{sec.key('parameters')}.{pname}", f"must be finite, got {pvalue!r}")
         sec.done()
-        fmus.append(FmuSpec(inst, fmu, n, dict(params), fmi))
+        fmus.append(FmuSpec(inst, fmu, n, dict(params), fmi, implementation))
     fmus_sec.done()
     if not fmus:
         raise ScenarioError(file, "system.fmus", "names no FMU")

@@ -55,7 +55,7 @@ void probe_set_state(void *handle, double integral, const double *z, const doubl
 
 size_t probe_neurons(void *handle) { return ((HosmcLaw *)handle)->m; }
 
-int probe_check(const double *params, char *why, size_t size) { return hosmc_check(params, why, size); }
+int probe_check(const double *params, char *why, size_t size) { return hosmc_check(params, why, size, NULL); }
 
 const char *probe_why(void *handle) { return ((HosmcLaw *)handle)->why; }
 

@@ -1,0 +1,600 @@
+/*
+ * The native controller FMU's FMI 2.0 co-simulation front: the C laws (hosmc_law.c) behind the Python FMU's
+ * own interface (the same variables and value references: hosmc_vrs.h is generated from its model
+ * description). Only libc and libm at run time; no allocation, file or lock in fmi2DoStep.
+ *
+ * The state machine is FMI 2.0's (section 4.2.4): a call outside its states is refused with fmi2Error and
+ * changes nothing; an error in fmi2DoStep or fmi2ExitInitializationMode moves the instance to Error, from
+ * which fmi2Reset, fmi2SetFMUstate, fmi2Get* and fmi2FreeInstance are allowed.
+ */
+#include <math.h>
+#include <stdarg.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi2Functions.h"
+#include "hosmc_law.h"
+#include "hosmc_vrs.h"
+
+#define N HOSMC_N
+#define NP HOSMC_NPARAMS
+#define LONG_STEP_S 0.1
+
+enum { S_INSTANTIATED = 1, S_INIT = 2, S_STEP = 4, S_FAILED = 8, S_TERMINATED = 16, S_ERROR = 32 };
+#define MAY_GET (S_INIT | S_STEP | S_FAILED | S_TERMINATED | S_ERROR)
+#define MAY_SET (S_INSTANTIATED | S_INIT | S_STEP)
+#define ANY (S_INSTANTIATED | S_INIT | S_STEP | S_FAILED | S_TERMINATED | S_ERROR)
+
+typedef struct {
+    double params[NP], pending[NP];
+    unsigned char has_pending[NP];
+    double x[N], yd[N + 1], out[HOSMC_NOUTPUTS];
+    int saturated, initialized, warned_long_step;
+} Values;
+
+typedef struct {
+    char name[256];
+    fmi2CallbackFunctions cb;
+    int logging_on, state;
+    Values v;
+    HosmcLaw law;
+    int law_ready;
+    char failure[HOSMC_WHY_SIZE * 4];
+} Instance;
+
+static const char *state_name(int state) {
+    switch (state) {
+    case S_INSTANTIATED: return "Instantiated";
+    case S_INIT: return "Initialization Mode";
+    case S_STEP: return "Step Complete";
+    case S_FAILED: return "Step Failed";
+    case S_TERMINATED: return "Terminated";
+    case S_ERROR: return "Error";
+    default: return "unknown";
+    }
+}
+
+static void say(Instance *inst, fmi2Status status, const char *format, ...) __attribute__((format(printf, 3, 4)));
+static void say(Instance *inst, fmi2Status status, const char *format, ...) {
+    if (!inst->cb.logger || (status == fmi2OK && !inst->logging_on)) return;
+    char text[HOSMC_WHY_SIZE * 8];
+    va_list args;
+    va_start(args, format);
+    vsnprintf(text, sizeof text, format, args);
+    va_end(args);
+    static const char *const categories[] = {"logAll", "logStatusWarning", "logStatusDiscard", "logStatusError",
+                                             "logStatusFatal"};
+    inst->cb.logger(inst->cb.componentEnvironment, inst->name, status, categories[status], "%s", text);
+}
+
+/* the instance, if the call is allowed in its state; else NULL after a message */
+static Instance *enter(fmi2Component c, const char *function, int allowed) {
+    Instance *inst = c;
+    if (!inst) return NULL;
+    if (!(inst->state & allowed)) {
+        say(inst, fmi2Error, "%s: %s: not allowed in state %s (FMI 2.0, section 4.2.4)%s", inst->name, function,
+            state_name(inst->state),
+            inst->state == S_ERROR ? "; after an error only fmi2Reset, fmi2SetFMUstate, fmi2Get* and "
+                                     "fmi2FreeInstance are allowed" : "");
+        return NULL;
+    }
+    return inst;
+}
+
+static fmi2Status fail(Instance *inst, int next_state, const char *format, ...) __attribute__((format(printf, 3, 4)));
+static fmi2Status fail(Instance *inst, int next_state, const char *format, ...) {
+    char text[HOSMC_WHY_SIZE * 6];
+    va_list args;
+    va_start(args, format);
+    vsnprintf(text, sizeof text, format, args);
+    va_end(args);
+    say(inst, fmi2Error, "%s: %s", inst->name, text);
+    if (next_state) inst->state = next_state;
+    return fmi2Error;
+}
+
+static void defaults(Instance *inst) {
+    memset(&inst->v, 0, sizeof inst->v);
+    memcpy(inst->v.params, hosmc_param_defaults, sizeof inst->v.params);
+    if (inst->law_ready) hosmc_law_free(&inst->law);
+    inst->law_ready = 0;
+    inst->failure[0] = '\0';
+}
+
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char *fmi2GetVersion(void) { return fmi2Version; }
+
+fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String location,
+                              const fmi2CallbackFunctions *functions, fmi2Boolean visible, fmi2Boolean logging_on) {
+    (void)location; /* a native FMU reads no resources */
+    (void)visible;
+    const char *label = name && *name ? name : HOSMC_MODEL_IDENTIFIER;
+    Instance probe;
+    memset(&probe, 0, sizeof probe);
+    snprintf(probe.name, sizeof probe.name, "%s", label);
+    if (functions) probe.cb = *functions;
+#define REFUSE(...) do { say(&probe, fmi2Error, __VA_ARGS__); return NULL; } while (0)
+    if (!name || !*name) REFUSE("fmi2Instantiate: instanceName must be a non-empty string");
+    if (type != fmi2CoSimulation)
+        REFUSE("%s: fmi2Instantiate: this FMU supports co-simulation only, and fmuType %d (%s) was asked", label,
+               (int)type, type == fmi2ModelExchange ? "Model Exchange" : "unknown");
+    if (!guid || strcmp(guid, HOSMC_GUID) != 0)
+        REFUSE("%s: fmi2Instantiate: GUID %s does not match this FMU's %s (FMI 2.0, 2.1.5: it must be identical)",
+               label, guid ? guid : "(NULL)", HOSMC_GUID);
+#undef REFUSE
+    Instance *inst = calloc(1, sizeof *inst);
+    if (!inst) return NULL;
+    memcpy(inst, &probe, sizeof probe);
+    inst->logging_on = logging_on;
+    inst->state = S_INSTANTIATED;
+    defaults(inst);
+    return inst;
+}
+
+void fmi2FreeInstance(fmi2Component c) {
+    Instance *inst = c;
+    if (!inst) return;
+    if (inst->law_ready) hosmc_law_free(&inst->law);
+    free(inst);
+}
+
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String categories[]) {
+    (void)n;
+    (void)categories;
+    Instance *inst = enter(c, "fmi2SetDebugLogging", ANY);
+    if (!inst) return fmi2Error;
+    inst->logging_on = on;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tol_defined, fmi2Real tol, fmi2Real start,
+                               fmi2Boolean stop_defined, fmi2Real stop) {
+    Instance *inst = enter(c, "fmi2SetupExperiment", S_INSTANTIATED);
+    if (!inst) return fmi2Error;
+    if (!isfinite(start) || (stop_defined && !(stop >= start)) || (tol_defined && !(tol > 0.0)))
+        return fail(inst, 0, "fmi2SetupExperiment: refused: startTime %g must be finite, stopTime %g (if defined) "
+                    "at least startTime, tolerance %g (if defined) positive", start, stop, tol);
+    return fmi2OK;
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
+    Instance *inst = enter(c, "fmi2EnterInitializationMode", S_INSTANTIATED);
+    if (!inst) return fmi2Error;
+    inst->state = S_INIT;
+    return fmi2OK;
+}
+
+fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
+    Instance *inst = enter(c, "fmi2ExitInitializationMode", S_INIT);
+    if (!inst) return fmi2Error;
+    char why[HOSMC_WHY_SIZE * 4];
+    if (hosmc_check(inst->v.params, why, sizeof why, NULL) > 0) {
+        snprintf(inst->failure, sizeof inst->failure, "%s", why);
+        return fail(inst, S_ERROR, "%s", why);
+    }
+    if (hosmc_law_init(&inst->law, inst->v.params) != 0) {
+        snprintf(inst->failure, sizeof inst->failure, "%s", inst->law.why);
+        return fail(inst, S_ERROR, "%s", inst->law.why);
+    }
+    inst->law_ready = 1;
+    inst->v.initialized = 1;
+    inst->state = S_STEP;
+    return fmi2OK;
+}
+
+fmi2Status fmi2Terminate(fmi2Component c) {
+    Instance *inst = enter(c, "fmi2Terminate", S_STEP | S_FAILED);
+    if (!inst) return fmi2Error;
+    inst->state = S_TERMINATED;
+    return fmi2OK;
+}
+
+fmi2Status fmi2Reset(fmi2Component c) {
+    Instance *inst = enter(c, "fmi2Reset", ANY);
+    if (!inst) return fmi2Error;
+    defaults(inst);
+    inst->state = S_INSTANTIATED;
+    return fmi2OK;
+}
+
+/* ---- values ----------------------------------------------------------------------------------------- */
+
+static int variable_of(Instance *inst, const char *function, fmi2ValueReference vr, int type) {
+    if (vr >= HOSMC_NVRS || hosmc_vr_class[vr] == 0) {
+        fail(inst, 0, "%s: no variable has value reference %u", function, vr);
+        return -1;
+    }
+    if (hosmc_vr_type[vr] != type) {
+        static const char *const names[] = {"Real", "Integer", "Boolean", "String"};
+        fail(inst, 0, "%s: %s (value reference %u) is %s %s variable, not %s %s: use fmi2Get%s/fmi2Set%s", function,
+             hosmc_vr_names[vr], vr, hosmc_vr_type[vr] == 1 ? "an" : "a", names[hosmc_vr_type[vr]],
+             type == 1 ? "an" : "a", names[type], names[hosmc_vr_type[vr]], names[hosmc_vr_type[vr]]);
+        return -1;
+    }
+    return 0;
+}
+
+static double read_value(const Instance *inst, fmi2ValueReference vr) {
+    int index = hosmc_vr_index[vr];
+    switch (hosmc_vr_class[vr]) {
+    case VR_PARAM: return inst->v.has_pending[index] ? inst->v.pending[index] : inst->v.params[index];
+    case VR_X: return inst->v.x[index];
+    case VR_YD: return inst->v.yd[index];
+    case VR_OUTPUT: return inst->v.out[index];
+    default: return inst->v.saturated;
+    }
+}
+
+static fmi2Status get_values(fmi2Component c, const char *function, int type, const fmi2ValueReference vr[],
+                             size_t n, void *values) {
+    Instance *inst = enter(c, function, MAY_GET);
+    if (!inst) return fmi2Error;
+    if (n && (!vr || !values)) return fail(inst, 0, "%s: vr or value is NULL for %zu values", function, n);
+    for (size_t i = 0; i < n; i++)
+        if (variable_of(inst, function, vr[i], type)) return fmi2Error;
+    for (size_t i = 0; i < n; i++) {
+        double v = read_value(inst, vr[i]);
+        if (type == 0) ((fmi2Real *)values)[i] = v;
+        else if (type == 1) ((fmi2Integer *)values)[i] = (fmi2Integer)v;
+        else ((fmi2Boolean *)values)[i] = v != 0.0;
+    }
+    return fmi2OK;
+}
+
+/* why a variable may not be set now (adapter.settable), or NULL */
+static const char *settable(const Instance *inst, fmi2ValueReference vr) {
+    int cls = hosmc_vr_class[vr];
+    if (cls == VR_X || cls == VR_YD) return NULL;
+    if (inst->state & (S_INSTANTIATED | S_INIT)) return cls == VR_PARAM ? NULL : "is an output: it cannot be set";
+    if (cls == VR_PARAM && (hosmc_param_flags[hosmc_vr_index[vr]] & 4)) return NULL;
+    if (cls == VR_PARAM)
+        return "is a fixed parameter: it can only be set before fmi2ExitInitializationMode (FMI 2.0, 4.2.4; only "
+               "tunable parameters and inputs may change while stepping)";
+    return "is an output: it cannot be set";
+}
+
+static fmi2Status set_values(fmi2Component c, const char *function, int type, const fmi2ValueReference vr[],
+                             size_t n, const void *values) {
+    Instance *inst = enter(c, function, MAY_SET);
+    if (!inst) return fmi2Error;
+    if (n && (!vr || !values)) return fail(inst, 0, "%s: vr or value is NULL for %zu values", function, n);
+    for (size_t i = 0; i < n; i++) { /* every value checked before any is stored: a refusal changes nothing */
+        if (variable_of(inst, function, vr[i], type)) return fmi2Error;
+        const char *why = settable(inst, vr[i]);
+        if (why) return fail(inst, 0, "%s: %s (value reference %u) %s", function, hosmc_vr_names[vr[i]], vr[i], why);
+        double v = type == 0 ? ((const fmi2Real *)values)[i] : type == 1 ? ((const fmi2Integer *)values)[i]
+                                                                          : ((const fmi2Boolean *)values)[i] != 0;
+        int index = hosmc_vr_index[vr[i]];
+        char own[HOSMC_WHY_SIZE * 2]; /* while stepping, a value's own problems refuse the call itself */
+        if (hosmc_vr_class[vr[i]] == VR_PARAM && inst->state == S_STEP &&
+            hosmc_check_value(index, v, own, sizeof own) > 0)
+            return fail(inst, 0, "%s: %s (refused while stepping; previous values kept)", function, own);
+    }
+    for (size_t i = 0; i < n; i++) {
+        double v = type == 0 ? ((const fmi2Real *)values)[i] : type == 1 ? ((const fmi2Integer *)values)[i]
+                                                                          : ((const fmi2Boolean *)values)[i] != 0;
+        int index = hosmc_vr_index[vr[i]];
+        switch (hosmc_vr_class[vr[i]]) {
+        case VR_PARAM:
+            if (inst->state == S_STEP) {
+                inst->v.pending[index] = v;
+                inst->v.has_pending[index] = 1;
+            } else {
+                inst->v.params[index] = v;
+            }
+            break;
+        case VR_X: inst->v.x[index] = v; break;
+        default: inst->v.yd[index] = v; break;
+        }
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real value[]) {
+    return get_values(c, "fmi2GetReal", 0, vr, n, value);
+}
+fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer value[]) {
+    return get_values(c, "fmi2GetInteger", 1, vr, n, value);
+}
+fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean value[]) {
+    return get_values(c, "fmi2GetBoolean", 2, vr, n, value);
+}
+fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String value[]) {
+    (void)value;
+    Instance *inst = enter(c, "fmi2GetString", MAY_GET);
+    if (!inst) return fmi2Error;
+    return n ? (variable_of(inst, "fmi2GetString", vr[0], 3), fmi2Error) : fmi2OK;
+}
+fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real value[]) {
+    return set_values(c, "fmi2SetReal", 0, vr, n, value);
+}
+fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer value[]) {
+    return set_values(c, "fmi2SetInteger", 1, vr, n, value);
+}
+fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean value[]) {
+    return set_values(c, "fmi2SetBoolean", 2, vr, n, value);
+}
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String value[]) {
+    (void)value;
+    Instance *inst = enter(c, "fmi2SetString", MAY_SET);
+    if (!inst) return fmi2Error;
+    return n ? (variable_of(inst, "fmi2SetString", vr[0], 3), fmi2Error) : fmi2OK;
+}
+
+/* ---- stepping ----------------------------------------------------------------------------------------- */
+
+fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_prior) {
+    (void)no_prior;
+    Instance *inst = enter(c, "fmi2DoStep", S_STEP);
+    if (!inst) return fmi2Error;
+    if (!(isfinite(t) && isfinite(h) && h >= 0.0))
+        return fail(inst, S_ERROR, "fmi2DoStep: currentCommunicationPoint %g and communicationStepSize %g must be "
+                    "finite, the step non-negative", t, h);
+    if (h > LONG_STEP_S && !inst->v.warned_long_step) {
+        inst->v.warned_long_step = 1;
+        say(inst, fmi2Warning, "%s: at t = %g s: a communication step of %g s is far beyond what a sampled "
+            "sliding-mode law is made for (above %g s; its sampled-data stability needs roughly k_r g h < 2, 1-2 ms "
+            "for the paper's gains); the step is taken, and this is said once", inst->name, t, h, LONG_STEP_S);
+    }
+    int pending = 0;
+    for (int i = 0; i < NP; i++) pending |= inst->v.has_pending[i];
+    if (pending) { /* the tunable changes made while stepping, as a whole (Controller.retune) */
+        double merged[NP];
+        char why[HOSMC_WHY_SIZE * 4];
+        memcpy(merged, inst->v.params, sizeof merged);
+        for (int i = 0; i < NP; i++)
+            if (inst->v.has_pending[i]) merged[i] = inst->v.pending[i];
+        memset(inst->v.has_pending, 0, sizeof inst->v.has_pending);
+        HosmcProblem first;
+        if (hosmc_check(merged, why, sizeof why, &first) > 0)
+            return fail(inst, S_ERROR, "parameter %s = %s refused at t = %g: %s (previous values kept)",
+                        hosmc_param_names[first.index], first.value, t, first.reason);
+        memcpy(inst->v.params, merged, sizeof merged);
+        hosmc_law_setup(&inst->law, merged);
+    }
+    HosmcOutput out;
+    if (hosmc_law_step(&inst->law, inst->v.x, inst->v.yd, h, &out) != 0)
+        return fail(inst, S_ERROR, "at t = %g s: %s (state and output kept from the last good step)", t,
+                    inst->law.why);
+    double *o = inst->v.out;
+    o[0] = out.u;
+    o[1] = out.e;
+    o[2] = out.sigma;
+    for (int j = 0; j < HOSMC_R_MAX; j++) o[3 + j] = out.s[j];
+    o[7] = out.drive;
+    o[8] = out.f_hat;
+    o[9] = out.g_hat;
+    o[10] = out.varsigma_hat;
+    inst->v.saturated = out.saturated;
+    return fmi2OK;
+}
+
+fmi2Status fmi2CancelStep(fmi2Component c) {
+    Instance *inst = enter(c, "fmi2CancelStep", ANY);
+    return inst ? fail(inst, 0, "fmi2CancelStep: fmi2DoStep never returns fmi2Pending here") : fmi2Error;
+}
+
+static fmi2Status no_status(fmi2Component c, const char *function) {
+    Instance *inst = enter(c, function, S_STEP | S_FAILED | S_TERMINATED);
+    return inst ? fail(inst, 0, "%s: no status of this kind: fmi2DoStep is never asynchronous", function) : fmi2Error;
+}
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
+    (void)s; (void)value;
+    return no_status(c, "fmi2GetStatus");
+}
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
+    (void)s; (void)value;
+    return no_status(c, "fmi2GetRealStatus");
+}
+fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
+    (void)s; (void)value;
+    return no_status(c, "fmi2GetIntegerStatus");
+}
+fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
+    (void)s; (void)value;
+    return no_status(c, "fmi2GetBooleanStatus");
+}
+fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
+    (void)s; (void)value;
+    return no_status(c, "fmi2GetStringStatus");
+}
+
+static fmi2Status not_provided(fmi2Component c, const char *function) {
+    Instance *inst = enter(c, function, ANY);
+    return inst ? fail(inst, 0, "%s: not provided by this FMU (see its model description)", function) : fmi2Error;
+}
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                                       const fmi2Integer order[], const fmi2Real value[]) {
+    (void)vr; (void)n; (void)order; (void)value;
+    return not_provided(c, "fmi2SetRealInputDerivatives");
+}
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                                        const fmi2Integer order[], fmi2Real value[]) {
+    (void)vr; (void)n; (void)order; (void)value;
+    return not_provided(c, "fmi2GetRealOutputDerivatives");
+}
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
+                                        const fmi2ValueReference z[], size_t nz, const fmi2Real dv[],
+                                        fmi2Real dz[]) {
+    (void)u; (void)nu; (void)z; (void)nz; (void)dv; (void)dz;
+    return not_provided(c, "fmi2GetDirectionalDerivative");
+}
+
+/* ---- FMU state: a fixed-size, versioned record (the weights after it, 2 m doubles) ------------------- */
+
+#define STATE_MAGIC 0x484f534dU /* "HOSM" */
+#define STATE_VERSION 1U
+
+typedef struct {
+    uint32_t magic, version, order, params;
+    uint64_t size, neurons;
+    int32_t machine_state, law_ready;
+    Values v;
+    char failure[HOSMC_WHY_SIZE * 4];
+    /* the law's states (not its set-up: that follows from the parameters) */
+    double integral, z[HOSMC_R_MAX - 1], varsigma_hat, v_twist, v_sta, composite[2], observer[HOSMC_N + 1];
+    int32_t composite_on, observer_on;
+} StateHeader;
+
+static size_t state_size(uint64_t neurons) { return sizeof(StateHeader) + 2 * neurons * sizeof(double); }
+
+static void take(const Instance *inst, unsigned char *into) {
+    StateHeader head;
+    memset(&head, 0, sizeof head);
+    uint64_t m = inst->law_ready ? inst->law.m : 0;
+    head.magic = STATE_MAGIC;
+    head.version = STATE_VERSION;
+    head.order = N;
+    head.params = NP;
+    head.size = state_size(m);
+    head.neurons = m;
+    head.machine_state = inst->state;
+    head.law_ready = inst->law_ready;
+    head.v = inst->v;
+    memcpy(head.failure, inst->failure, sizeof head.failure);
+    const HosmcLaw *law = &inst->law;
+    if (inst->law_ready) {
+        head.integral = law->integral;
+        memcpy(head.z, law->z, sizeof head.z);
+        head.varsigma_hat = law->varsigma_hat;
+        head.v_twist = law->v_twist;
+        head.v_sta = law->v_sta;
+        memcpy(head.composite, law->composite, sizeof head.composite);
+        memcpy(head.observer, law->observer, sizeof head.observer);
+        head.composite_on = law->composite_on;
+        head.observer_on = law->observer_on;
+    }
+    memcpy(into, &head, sizeof head);
+    if (m) memcpy(into + sizeof head, law->weights, 2 * m * sizeof(double));
+}
+
+/* why a record cannot be restored into this instance, or NULL */
+static const char *refusal(const Instance *inst, const unsigned char *data, size_t size, StateHeader *head) {
+    if (size < sizeof *head) return "shorter than its header";
+    memcpy(head, data, sizeof *head);
+    if (head->magic != STATE_MAGIC) return "not a state of this FMU (its mark is wrong)";
+    if (head->version != STATE_VERSION) return "of another version of this FMU";
+    if (head->order != N || head->params != NP) return "of a controller built for another order n";
+    if (head->size != size || head->size != state_size(head->neurons)) return "truncated or padded";
+    if (head->machine_state & ~ANY || !head->machine_state) return "in no state of the FMI 2.0 state machine";
+    if (head->law_ready && inst->law_ready && head->neurons != inst->law.m)
+        return "of another RBF layout (rbf_inputs, rbf_per_dim)";
+    char why[HOSMC_WHY_SIZE * 4];
+    if (head->law_ready && hosmc_check(head->v.params, why, sizeof why, NULL) > 0) return "holding refused parameters";
+    return NULL;
+}
+
+static fmi2Status restore(Instance *inst, const unsigned char *data, size_t size, const char *function) {
+    StateHeader head;
+    const char *why = refusal(inst, data, size, &head);
+    if (why) return fail(inst, 0, "%s: the state is %s; the instance is unchanged", function, why);
+    if (head.law_ready && !inst->law_ready) {
+        if (hosmc_law_init(&inst->law, head.v.params) != 0)
+            return fail(inst, 0, "%s: %s; the instance is unchanged", function, inst->law.why);
+        inst->law_ready = 1;
+        if (inst->law.m != head.neurons) {
+            hosmc_law_free(&inst->law);
+            inst->law_ready = 0;
+            return fail(inst, 0, "%s: the state is of another RBF layout; the instance is unchanged", function);
+        }
+    } else if (!head.law_ready && inst->law_ready) {
+        hosmc_law_free(&inst->law);
+        inst->law_ready = 0;
+    }
+    inst->v = head.v;
+    memcpy(inst->failure, head.failure, sizeof inst->failure);
+    inst->failure[sizeof inst->failure - 1] = '\0';
+    inst->state = head.machine_state;
+    if (inst->law_ready) {
+        HosmcLaw *law = &inst->law;
+        hosmc_law_setup(law, head.v.params);
+        law->integral = head.integral;
+        memcpy(law->z, head.z, sizeof law->z);
+        law->varsigma_hat = head.varsigma_hat;
+        law->v_twist = head.v_twist;
+        law->v_sta = head.v_sta;
+        memcpy(law->composite, head.composite, sizeof law->composite);
+        memcpy(law->observer, head.observer, sizeof law->observer);
+        law->composite_on = head.composite_on;
+        law->observer_on = head.observer_on;
+        memcpy(law->weights, data + sizeof head, 2 * law->m * sizeof(double));
+    }
+    return fmi2OK;
+}
+
+typedef struct {
+    size_t size;
+    unsigned char data[];
+} Snapshot;
+
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) {
+    Instance *inst = enter(c, "fmi2GetFMUstate", ANY);
+    if (!inst) return fmi2Error;
+    if (!s) return fail(inst, 0, "fmi2GetFMUstate: FMUstate is NULL");
+    size_t size = state_size(inst->law_ready ? inst->law.m : 0);
+    Snapshot *snap = *s ? *s : NULL;
+    if (snap && snap->size != size) { /* a state of another layout is replaced */
+        free(snap);
+        snap = NULL;
+    }
+    if (!snap) snap = malloc(sizeof *snap + size);
+    if (!snap) return fail(inst, 0, "fmi2GetFMUstate: out of memory");
+    snap->size = size;
+    take(inst, snap->data);
+    *s = snap;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) {
+    Instance *inst = enter(c, "fmi2SetFMUstate", ANY);
+    if (!inst) return fmi2Error;
+    if (!s) return fail(inst, 0, "fmi2SetFMUstate: FMUstate is NULL");
+    return restore(inst, ((Snapshot *)s)->data, ((Snapshot *)s)->size, "fmi2SetFMUstate");
+}
+
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) {
+    Instance *inst = enter(c, "fmi2FreeFMUstate", ANY);
+    if (!inst) return fmi2Error;
+    if (s) {
+        free(*s);
+        *s = NULL;
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *size) {
+    Instance *inst = enter(c, "fmi2SerializedFMUstateSize", ANY);
+    if (!inst) return fmi2Error;
+    if (!s || !size) return fail(inst, 0, "fmi2SerializedFMUstateSize: FMUstate or size is NULL");
+    *size = ((Snapshot *)s)->size;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte out[], size_t size) {
+    Instance *inst = enter(c, "fmi2SerializeFMUstate", ANY);
+    if (!inst) return fmi2Error;
+    if (!s || !out) return fail(inst, 0, "fmi2SerializeFMUstate: FMUstate or the buffer is NULL");
+    if (size < ((Snapshot *)s)->size)
+        return fail(inst, 0, "fmi2SerializeFMUstate: the buffer holds %zu bytes, the state %zu", size,
+                    ((Snapshot *)s)->size);
+    memcpy(out, ((Snapshot *)s)->data, ((Snapshot *)s)->size);
+    return fmi2OK;
+}
+
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte in[], size_t size, fmi2FMUstate *s) {
+    Instance *inst = enter(c, "fmi2DeSerializeFMUstate", ANY);
+    if (!inst) return fmi2Error;
+    if (!in || !s) return fail(inst, 0, "fmi2DeSerializeFMUstate: the bytes or FMUstate is NULL");
+    StateHeader head;
+    const char *why = refusal(inst, (const unsigned char *)in, size, &head);
+    if (why) return fail(inst, 0, "fmi2DeSerializeFMUstate: serialized state refused (it is %s); the instance is "
+                         "unchanged", why);
+    Snapshot *snap = malloc(sizeof *snap + size);
+    if (!snap) return fail(inst, 0, "fmi2DeSerializeFMUstate: out of memory");
+    snap->size = size;
+    memcpy(snap->data, in, size);
+    *s = snap;
+    return fmi2OK;
+}
