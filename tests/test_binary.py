@@ -35,7 +35,8 @@ def host(tmp_path_factory) -> Path:
 class Unpacked:
     """An FMU extracted into `folder`: its binary, GUID, resources URI and value references."""
 
-    def __init__(self, fmu: Path, folder: Path):
+    def __init__(self, fmu: Path, folder: Path, implementation: str = "python"):
+        self.fmu, self.implementation = fmu, implementation
         zipfile.ZipFile(fmu).extractall(folder)
         md = read_model_description(str(fmu))
         self.folder, self.guid = folder, md.guid
@@ -44,9 +45,14 @@ class Unpacked:
         self.vr = {v.name: v.valueReference for v in md.modelVariables}
 
 
-@pytest.fixture(scope="module")
-def controller(controller_fmu, tmp_path_factory) -> Unpacked:
-    return Unpacked(controller_fmu, tmp_path_factory.mktemp("c") / WEIRD)
+@pytest.fixture(scope="module", params=["python", "native"])
+def controller(request, controller_fmu, fmu_dir, tmp_path_factory) -> Unpacked:
+    """The controller FMU as each implementation builds it: every probe here holds for both."""
+    from hosmc.runner import builtin_fmu_path
+
+    fmu = controller_fmu if request.param == "python" else \
+        builtin_fmu_path(fmu_dir, "ArbfnnHosmc", 2, implementation="native")
+    return Unpacked(fmu, tmp_path_factory.mktemp("c") / WEIRD, request.param)
 
 
 def run(host: Path, fmu: Unpacked, *commands: str, uri: str | None = None, env: dict | None = None):
@@ -81,12 +87,12 @@ def test_the_header_and_the_python_side_agree():
         (adapter.INSTANTIATED, adapter.INITIALIZATION_MODE, adapter.STEP_COMPLETE)
 
 
-def test_the_binary_links_no_libpython_and_is_the_only_one(controller, controller_fmu):
+def test_the_binary_links_no_libpython_and_is_the_only_one(controller):
     needed = subprocess.run(["readelf", "-d", str(controller.binary)], capture_output=True, text=True).stdout
     undefined = subprocess.run(["nm", "-D", "--undefined-only", str(controller.binary)], capture_output=True,
                                text=True).stdout
     assert "libpython" not in needed and not re.search(r"\bPy\w+", undefined)
-    binaries = [n for n in zipfile.ZipFile(controller_fmu).namelist() if n.startswith("binaries/")]
+    binaries = [n for n in zipfile.ZipFile(controller.fmu).namelist() if n.startswith("binaries/")]
     assert binaries == ["binaries/linux64/ArbfnnHosmc.so"]  # pythonfmu's own binaries are gone
 
 
@@ -107,6 +113,8 @@ def test_every_resource_uri_form_instantiates_and_steps(host, controller, form):
     ("inst-me", None, "co-simulation only, and fmuType 0 \\(Model Exchange\\)"),
 ])
 def test_instantiate_refuses_with_a_message(host, controller, command, uri, message):
+    if uri and controller.implementation == "native":
+        pytest.skip("a native FMU reads no resources: it takes any fmuResourceLocation")
     lines, err = run(host, controller, command, "step=0,0.001", uri=uri)
     assert lines[0].endswith("NULL") and re.search(message, err), err
     assert statuses(lines) == [3]  # and the NULL component is refused, not dereferenced
@@ -132,8 +140,8 @@ def test_out_of_state_calls_answer_error_naming_call_and_state(host, controller,
     assert f"is not allowed in state {state}" in err
 
 
-def test_every_message_has_a_declared_category(host, controller, controller_fmu):
-    declared = {c.name for c in read_model_description(str(controller_fmu)).logCategories}
+def test_every_message_has_a_declared_category(host, controller):
+    declared = {c.name for c in read_model_description(str(controller.fmu)).logCategories}
     _, err = run(host, controller, *INIT, "step=0,0.001", "setr=@x[1],nan", "step=0.001,0.001", "step=0.001,0.001",
                  "free")
     categories = re.findall(r"^\[\d\] host (\S+):", err, re.M)
@@ -193,6 +201,8 @@ def test_serialization_copies_exactly_the_state_and_refuses_a_wrong_size(host, c
                                       ("[" * 100000, "RecursionError"), ("[1, 2]", "not a JSON object"),
                                       ("\\xff", "Expecting value|UnicodeDecodeError")])
 def test_a_crafted_state_is_refused_and_the_instance_goes_on(host, controller, text, why):
+    if controller.implementation == "native":  # a fixed binary record, not JSON: a short text is refused as such
+        why = "shorter than its header|its mark is wrong"
     lines, err = run(host, controller, *INIT, "step=0,0.001", f"deserialize-text={text}", "step=0.001,0.001", "free")
     assert statuses(lines) == [0, 0, 0, 0, 3, 0, 0]
     assert "serialized state refused" in err and re.search(why, err), err

@@ -31,7 +31,8 @@ typedef struct {
     double params[NP], pending[NP];
     unsigned char has_pending[NP];
     double x[N], yd[N + 1], out[HOSMC_NOUTPUTS];
-    int saturated, initialized, warned_long_step;
+    int saturated, initialized, warned_long_step, time_known;
+    double time; /* the end of the last step, or the start time */
 } Values;
 
 typedef struct {
@@ -58,23 +59,73 @@ static const char *state_name(int state) {
 
 static void say(Instance *inst, fmi2Status status, const char *format, ...) __attribute__((format(printf, 3, 4)));
 static void say(Instance *inst, fmi2Status status, const char *format, ...) {
-    if (!inst->cb.logger || (status == fmi2OK && !inst->logging_on)) return;
-    char text[HOSMC_WHY_SIZE * 8];
+    if (!inst->logging_on && status < fmi2Warning) return; /* errors and warnings always */
+    char text[HOSMC_WHY_SIZE * 8], escaped[2 * sizeof text];
     va_list args;
     va_start(args, format);
     vsnprintf(text, sizeof text, format, args);
     va_end(args);
     static const char *const categories[] = {"logAll", "logStatusWarning", "logStatusDiscard", "logStatusError",
                                              "logStatusFatal"};
-    inst->cb.logger(inst->cb.componentEnvironment, inst->name, status, categories[status], "%s", text);
+    if (!inst->cb.logger) {
+        if (status >= fmi2Error) fprintf(stderr, "%s (%s): %s\n", inst->name, categories[status], text);
+        return;
+    }
+    size_t j = 0; /* the text is the format: a host that formats it prints it, one that does not reads it */
+    for (size_t i = 0; text[i]; i++) {
+        if (text[i] == '%') escaped[j++] = '%';
+        escaped[j++] = text[i];
+    }
+    escaped[j] = '\0';
+    inst->cb.logger(inst->cb.componentEnvironment, inst->name, status, categories[status], escaped);
+}
+
+/* The live instances: a call with a pointer that is not one (freed, never made) is refused, not followed.
+ * Slots are taken and cleared with atomic operations, and looked up without a lock (constant work). */
+#define MAX_INSTANCES 1024
+static void *volatile live[MAX_INSTANCES];
+
+#if defined(_MSC_VER)
+#include <windows.h>
+#define TAKE(slot, value) (InterlockedCompareExchangePointer((PVOID volatile *)(slot), (value), NULL) == NULL)
+#define CLEAR(slot) InterlockedExchangePointer((PVOID volatile *)(slot), NULL)
+#define READ(slot) (*(slot))
+#else
+#define TAKE(slot, value) __atomic_compare_exchange_n((slot), &(void *){NULL}, (value), 0, __ATOMIC_SEQ_CST, \
+                                                      __ATOMIC_SEQ_CST)
+#define CLEAR(slot) __atomic_store_n((slot), NULL, __ATOMIC_SEQ_CST)
+#define READ(slot) __atomic_load_n((slot), __ATOMIC_SEQ_CST)
+#endif
+
+static int add_live(void *inst) {
+    for (int i = 0; i < MAX_INSTANCES; i++)
+        if (TAKE(&live[i], inst)) return 1;
+    return 0;
+}
+
+static int remove_live(void *inst) {
+    for (int i = 0; i < MAX_INSTANCES; i++)
+        if (READ(&live[i]) == inst) {
+            CLEAR(&live[i]);
+            return 1;
+        }
+    return 0;
+}
+
+static Instance *lookup(fmi2Component c, const char *function) {
+    for (int i = 0; c && i < MAX_INSTANCES; i++)
+        if (READ(&live[i]) == c) return c;
+    fprintf(stderr, "%s: %s called with %s, not a live instance of this FMU (freed, or never instantiated)\n",
+            HOSMC_MODEL_IDENTIFIER, function, c ? "a component pointer" : "a NULL component");
+    return NULL;
 }
 
 /* the instance, if the call is allowed in its state; else NULL after a message */
 static Instance *enter(fmi2Component c, const char *function, int allowed) {
-    Instance *inst = c;
+    Instance *inst = lookup(c, function);
     if (!inst) return NULL;
     if (!(inst->state & allowed)) {
-        say(inst, fmi2Error, "%s: %s: not allowed in state %s (FMI 2.0, section 4.2.4)%s", inst->name, function,
+        say(inst, fmi2Error, "%s: %s is not allowed in state %s (FMI 2.0, section 4.2.4)%s", inst->name, function,
             state_name(inst->state),
             inst->state == S_ERROR ? "; after an error only fmi2Reset, fmi2SetFMUstate, fmi2Get* and "
                                      "fmi2FreeInstance are allowed" : "");
@@ -123,10 +174,15 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     if (!guid || strcmp(guid, HOSMC_GUID) != 0)
         REFUSE("%s: fmi2Instantiate: GUID %s does not match this FMU's %s (FMI 2.0, 2.1.5: it must be identical)",
                label, guid ? guid : "(NULL)", HOSMC_GUID);
-#undef REFUSE
     Instance *inst = calloc(1, sizeof *inst);
     if (!inst) return NULL;
     memcpy(inst, &probe, sizeof probe);
+    if (!add_live(inst)) {
+        free(inst);
+        REFUSE("%s: fmi2Instantiate: %d instances of this FMU are alive already, the most it keeps", label,
+               MAX_INSTANCES);
+    }
+#undef REFUSE
     inst->logging_on = logging_on;
     inst->state = S_INSTANTIATED;
     defaults(inst);
@@ -134,8 +190,8 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
 }
 
 void fmi2FreeInstance(fmi2Component c) {
-    Instance *inst = c;
-    if (!inst) return;
+    Instance *inst = lookup(c, "fmi2FreeInstance");
+    if (!inst || !remove_live(inst)) return;
     if (inst->law_ready) hosmc_law_free(&inst->law);
     free(inst);
 }
@@ -156,6 +212,8 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tol_defined, fmi2Rea
     if (!isfinite(start) || (stop_defined && !(stop >= start)) || (tol_defined && !(tol > 0.0)))
         return fail(inst, 0, "fmi2SetupExperiment: refused: startTime %g must be finite, stopTime %g (if defined) "
                     "at least startTime, tolerance %g (if defined) positive", start, stop, tol);
+    inst->v.time = start;
+    inst->v.time_known = 1;
     return fmi2OK;
 }
 
@@ -329,15 +387,21 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
     (void)no_prior;
     Instance *inst = enter(c, "fmi2DoStep", S_STEP);
     if (!inst) return fmi2Error;
-    if (!(isfinite(t) && isfinite(h) && h >= 0.0))
-        return fail(inst, S_ERROR, "fmi2DoStep: currentCommunicationPoint %g and communicationStepSize %g must be "
-                    "finite, the step non-negative", t, h);
+    /* refusals that change nothing: the instance stays in Step Complete */
+    if (!isfinite(t) || !isfinite(h) || !(h > 0.0))
+        return fail(inst, 0, "fmi2DoStep refused: currentCommunicationPoint %.17g must be finite and "
+                    "communicationStepSize %.17g finite and positive", t, h);
+    if (inst->v.time_known && t < inst->v.time - 1e-9 * fmax(1.0, fabs(inst->v.time)))
+        return fail(inst, 0, "fmi2DoStep refused: currentCommunicationPoint %.17g s is before the end of the last "
+                    "step, %.17g s (restore an FMU state to go back in time)", t, inst->v.time);
     if (h > LONG_STEP_S && !inst->v.warned_long_step) {
         inst->v.warned_long_step = 1;
         say(inst, fmi2Warning, "%s: at t = %g s: a communication step of %g s is far beyond what a sampled "
             "sliding-mode law is made for (above %g s; its sampled-data stability needs roughly k_r g h < 2, 1-2 ms "
             "for the paper's gains); the step is taken, and this is said once", inst->name, t, h, LONG_STEP_S);
     }
+    if (!inst->law_ready) /* a state taken before initialization was restored */
+        return fail(inst, S_ERROR, "doStep called before exitInitializationMode");
     int pending = 0;
     for (int i = 0; i < NP; i++) pending |= inst->v.has_pending[i];
     if (pending) { /* the tunable changes made while stepping, as a whole (Controller.retune) */
@@ -368,58 +432,85 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
     o[9] = out.g_hat;
     o[10] = out.varsigma_hat;
     inst->v.saturated = out.saturated;
+    inst->v.time = t + h;
+    inst->v.time_known = 1;
     return fmi2OK;
 }
 
 fmi2Status fmi2CancelStep(fmi2Component c) {
-    Instance *inst = enter(c, "fmi2CancelStep", ANY);
-    return inst ? fail(inst, 0, "fmi2CancelStep: fmi2DoStep never returns fmi2Pending here") : fmi2Error;
+    Instance *inst = lookup(c, "fmi2CancelStep");
+    if (!inst) return fmi2Error;
+    say(inst, fmi2Error, "%s: fmi2CancelStep: this FMU never returns fmi2Pending, so there is no step to cancel "
+        "(state %s)", inst->name, state_name(inst->state));
+    return fmi2Error;
 }
 
-static fmi2Status no_status(fmi2Component c, const char *function) {
-    Instance *inst = enter(c, function, S_STEP | S_FAILED | S_TERMINATED);
-    return inst ? fail(inst, 0, "%s: no status of this kind: fmi2DoStep is never asynchronous", function) : fmi2Error;
+#define MAY_STATUS (S_STEP | S_FAILED | S_TERMINATED)
+
+static fmi2Status undefined_status(fmi2Component c, const char *function, int kind, const char *why) {
+    Instance *inst = enter(c, function, MAY_STATUS);
+    if (!inst) return fmi2Error;
+    say(inst, fmi2Error, "%s: %s(%d): %s", inst->name, function, kind, why);
+    return fmi2Error;
 }
+
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
-    (void)s; (void)value;
-    return no_status(c, "fmi2GetStatus");
+    (void)value;
+    return undefined_status(c, "fmi2GetStatus", (int)s, "there is no asynchronous step (fmi2DoStepStatus needs "
+                            "fmi2Pending)");
 }
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
-    (void)s; (void)value;
-    return no_status(c, "fmi2GetRealStatus");
+    Instance *inst = enter(c, "fmi2GetRealStatus", MAY_STATUS);
+    if (!inst) return fmi2Error;
+    if (s != fmi2LastSuccessfulTime || !value) {
+        say(inst, fmi2Error, "%s: fmi2GetRealStatus: only fmi2LastSuccessfulTime is defined (with a non-NULL value "
+            "pointer)", inst->name);
+        return fmi2Error;
+    }
+    *value = inst->v.time_known ? inst->v.time : NAN;
+    return fmi2OK;
 }
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
-    (void)s; (void)value;
-    return no_status(c, "fmi2GetIntegerStatus");
+    (void)value;
+    return undefined_status(c, "fmi2GetIntegerStatus", (int)s, "no integer status is defined");
 }
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
-    (void)s; (void)value;
-    return no_status(c, "fmi2GetBooleanStatus");
+    Instance *inst = enter(c, "fmi2GetBooleanStatus", MAY_STATUS);
+    if (!inst) return fmi2Error;
+    if (s != fmi2Terminated || !value) {
+        say(inst, fmi2Error, "%s: fmi2GetBooleanStatus: only fmi2Terminated is defined (with a non-NULL value "
+            "pointer)", inst->name);
+        return fmi2Error;
+    }
+    *value = fmi2False; /* the controller never asks to end the simulation */
+    return fmi2OK;
 }
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
-    (void)s; (void)value;
-    return no_status(c, "fmi2GetStringStatus");
+    (void)value;
+    return undefined_status(c, "fmi2GetStringStatus", (int)s, "there is no pending status");
 }
 
-static fmi2Status not_provided(fmi2Component c, const char *function) {
+static fmi2Status not_provided(fmi2Component c, const char *function, const char *why) {
     Instance *inst = enter(c, function, ANY);
-    return inst ? fail(inst, 0, "%s: not provided by this FMU (see its model description)", function) : fmi2Error;
+    if (!inst) return fmi2Error;
+    say(inst, fmi2Error, "%s: %s is not provided by this FMU (%s)", inst->name, function, why);
+    return fmi2Error;
 }
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                                        const fmi2Integer order[], const fmi2Real value[]) {
     (void)vr; (void)n; (void)order; (void)value;
-    return not_provided(c, "fmi2SetRealInputDerivatives");
+    return not_provided(c, "fmi2SetRealInputDerivatives", "canInterpolateInputs is false");
 }
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                                         const fmi2Integer order[], fmi2Real value[]) {
     (void)vr; (void)n; (void)order; (void)value;
-    return not_provided(c, "fmi2GetRealOutputDerivatives");
+    return not_provided(c, "fmi2GetRealOutputDerivatives", "maxOutputDerivativeOrder is 0");
 }
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
                                         const fmi2ValueReference z[], size_t nz, const fmi2Real dv[],
                                         fmi2Real dz[]) {
     (void)u; (void)nu; (void)z; (void)nz; (void)dv; (void)dz;
-    return not_provided(c, "fmi2GetDirectionalDerivative");
+    return not_provided(c, "fmi2GetDirectionalDerivative", "providesDirectionalDerivative is false");
 }
 
 /* ---- FMU state: a fixed-size, versioned record (the weights after it, 2 m doubles) ------------------- */
@@ -486,7 +577,11 @@ static const char *refusal(const Instance *inst, const unsigned char *data, size
     return NULL;
 }
 
-static fmi2Status restore(Instance *inst, const unsigned char *data, size_t size, const char *function) {
+/* FMI 2.0: a restore brings an instance in Error or Step Failed back to Step Complete; any other state stays
+ * (as the Python FMU's front does). A deserialized state does not know its time: the next step may start
+ * anywhere. */
+static fmi2Status restore(Instance *inst, const unsigned char *data, size_t size, const char *function,
+                          int deserialized) {
     StateHeader head;
     const char *why = refusal(inst, data, size, &head);
     if (why) return fail(inst, 0, "%s: the state is %s; the instance is unchanged", function, why);
@@ -506,7 +601,8 @@ static fmi2Status restore(Instance *inst, const unsigned char *data, size_t size
     inst->v = head.v;
     memcpy(inst->failure, head.failure, sizeof inst->failure);
     inst->failure[sizeof inst->failure - 1] = '\0';
-    inst->state = head.machine_state;
+    if (inst->state == S_ERROR || inst->state == S_FAILED) inst->state = S_STEP;
+    if (deserialized) inst->v.time_known = 0;
     if (inst->law_ready) {
         HosmcLaw *law = &inst->law;
         hosmc_law_setup(law, head.v.params);
@@ -524,24 +620,49 @@ static fmi2Status restore(Instance *inst, const unsigned char *data, size_t size
     return fmi2OK;
 }
 
-typedef struct {
+typedef struct Snapshot {
+    struct Snapshot *self; /* its own address: a pointer that is not a snapshot of this FMU is refused */
+    const Instance *owner;
+    int deserialized;
     size_t size;
     unsigned char data[];
 } Snapshot;
 
+/* the snapshot `s` if it is one of this instance's, else NULL after a message */
+static Snapshot *own_state(Instance *inst, void *s, const char *function) {
+    Snapshot *snap = s;
+    if (!snap || snap->self != snap || snap->owner != inst) {
+        say(inst, fmi2Error, "%s: %s: %s", inst->name, function,
+            snap ? "the FMU state was not made by this instance (or was freed)" : "NULL state pointer");
+        return NULL;
+    }
+    return snap;
+}
+
+static Snapshot *new_snapshot(Instance *inst, size_t size) {
+    Snapshot *snap = malloc(sizeof *snap + size);
+    if (snap) {
+        snap->self = snap;
+        snap->owner = inst;
+        snap->deserialized = 0;
+        snap->size = size;
+    }
+    return snap;
+}
+
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) {
     Instance *inst = enter(c, "fmi2GetFMUstate", ANY);
     if (!inst) return fmi2Error;
-    if (!s) return fail(inst, 0, "fmi2GetFMUstate: FMUstate is NULL");
+    if (!s) return fail(inst, 0, "fmi2GetFMUstate: NULL state pointer");
+    Snapshot *snap = NULL;
+    if (*s && !(snap = own_state(inst, *s, "fmi2GetFMUstate"))) return fmi2Error;
     size_t size = state_size(inst->law_ready ? inst->law.m : 0);
-    Snapshot *snap = *s ? *s : NULL;
-    if (snap && snap->size != size) { /* a state of another layout is replaced */
+    if (snap && snap->size != size) { /* the standard: a given state is overwritten; one of another size remade */
+        snap->self = NULL;
         free(snap);
         snap = NULL;
     }
-    if (!snap) snap = malloc(sizeof *snap + size);
-    if (!snap) return fail(inst, 0, "fmi2GetFMUstate: out of memory");
-    snap->size = size;
+    if (!snap && !(snap = new_snapshot(inst, size))) return fail(inst, 0, "fmi2GetFMUstate: out of memory");
     take(inst, snap->data);
     *s = snap;
     return fmi2OK;
@@ -550,51 +671,63 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) {
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) {
     Instance *inst = enter(c, "fmi2SetFMUstate", ANY);
     if (!inst) return fmi2Error;
-    if (!s) return fail(inst, 0, "fmi2SetFMUstate: FMUstate is NULL");
-    return restore(inst, ((Snapshot *)s)->data, ((Snapshot *)s)->size, "fmi2SetFMUstate");
+    Snapshot *snap = own_state(inst, s, "fmi2SetFMUstate");
+    if (!snap) return fmi2Error;
+    return restore(inst, snap->data, snap->size, "fmi2SetFMUstate", snap->deserialized);
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) {
     Instance *inst = enter(c, "fmi2FreeFMUstate", ANY);
     if (!inst) return fmi2Error;
-    if (s) {
-        free(*s);
-        *s = NULL;
-    }
+    if (!s || !*s) return fmi2OK; /* freeing NULL is allowed */
+    Snapshot *snap = own_state(inst, *s, "fmi2FreeFMUstate");
+    if (!snap) return fmi2Error;
+    snap->self = NULL;
+    free(snap);
+    *s = NULL;
     return fmi2OK;
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *size) {
     Instance *inst = enter(c, "fmi2SerializedFMUstateSize", ANY);
     if (!inst) return fmi2Error;
-    if (!s || !size) return fail(inst, 0, "fmi2SerializedFMUstateSize: FMUstate or size is NULL");
-    *size = ((Snapshot *)s)->size;
+    Snapshot *snap = own_state(inst, s, "fmi2SerializedFMUstateSize");
+    if (!snap) return fmi2Error;
+    if (!size) return fail(inst, 0, "fmi2SerializedFMUstateSize: NULL size pointer");
+    *size = snap->size;
     return fmi2OK;
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte out[], size_t size) {
     Instance *inst = enter(c, "fmi2SerializeFMUstate", ANY);
     if (!inst) return fmi2Error;
-    if (!s || !out) return fail(inst, 0, "fmi2SerializeFMUstate: FMUstate or the buffer is NULL");
-    if (size < ((Snapshot *)s)->size)
-        return fail(inst, 0, "fmi2SerializeFMUstate: the buffer holds %zu bytes, the state %zu", size,
-                    ((Snapshot *)s)->size);
-    memcpy(out, ((Snapshot *)s)->data, ((Snapshot *)s)->size);
+    Snapshot *snap = own_state(inst, s, "fmi2SerializeFMUstate");
+    if (!snap) return fmi2Error;
+    if (!out)
+        return fail(inst, 0, "fmi2SerializeFMUstate: the buffer is NULL (a buffer of the %zu bytes the serialized "
+                    "size said is needed); nothing was written", snap->size);
+    if (size != snap->size)
+        return fail(inst, 0, "fmi2SerializeFMUstate: the buffer given is %zu bytes and the serialized state is %zu "
+                    "bytes: they must be equal (ask for the serialized size first; the state may have changed "
+                    "since); nothing was written", size, snap->size);
+    memcpy(out, snap->data, snap->size);
     return fmi2OK;
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte in[], size_t size, fmi2FMUstate *s) {
     Instance *inst = enter(c, "fmi2DeSerializeFMUstate", ANY);
     if (!inst) return fmi2Error;
-    if (!in || !s) return fail(inst, 0, "fmi2DeSerializeFMUstate: the bytes or FMUstate is NULL");
+    if (!in || !s || size == 0)
+        return fail(inst, 0, "fmi2DeSerializeFMUstate: refused a state of %zu bytes (with non-NULL pointers); the "
+                    "slave is unchanged", size);
     StateHeader head;
     const char *why = refusal(inst, (const unsigned char *)in, size, &head);
-    if (why) return fail(inst, 0, "fmi2DeSerializeFMUstate: serialized state refused (it is %s); the instance is "
+    if (why) return fail(inst, 0, "fmi2DeSerializeFMUstate: serialized state refused (it is %s); the slave is "
                          "unchanged", why);
-    Snapshot *snap = malloc(sizeof *snap + size);
+    Snapshot *snap = new_snapshot(inst, size);
     if (!snap) return fail(inst, 0, "fmi2DeSerializeFMUstate: out of memory");
-    snap->size = size;
     memcpy(snap->data, in, size);
+    snap->deserialized = 1;
     *s = snap;
     return fmi2OK;
 }

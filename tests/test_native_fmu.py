@@ -1,0 +1,225 @@
+"""The native controller FMU against the Python one, as hosts see them: closed loops over every law and
+variant (T1-T4, the matched contenders, Duffing), `hosmc reproduce --native`, fmpy's validation, a binary
+rebuilt from the FMU's own sources by fmpy, and the refusals (each in a process of its own, so that a crash
+shows as a signal), worded alike by both FMUs."""
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+import zipfile
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hosmc.config.scenario import BUILTIN_DIR, load_scenario
+from hosmc.runner import run_scenario
+from hosmc.studies.compare import table_runs
+from hosmc.studies.matched import CONTENDERS
+from hosmc.studies.metrics import scored
+from hosmc.studies.sweep import apply
+from tests.conftest import ROOT
+
+pytestmark = pytest.mark.integration
+
+
+def native(scenario):
+    return replace(scenario, fmus=tuple(replace(f, implementation="native") if f.fmu == "ArbfnnHosmc" else f
+                                        for f in scenario.fmus))
+
+
+def closed_loops() -> list[tuple[str, object]]:
+    cases = [(f"{r['scenario']} {r.get('law_name', '')}", r) for r in table_runs()]
+    cases += [(f"T1 {name}", {"run": 0, "sample": 0, "seed": 0, "scenario": base,
+                              **{f"controller.{k}": v for k, v in settings.items()}})
+              for name, (base, settings, _) in CONTENDERS.items()]
+    return cases + [(name, name) for name in ("duffing_arbfnn", "duffing_tuned")]
+
+
+@pytest.mark.parametrize("label,case", closed_loops(), ids=[c[0] for c in closed_loops()])
+def test_a_closed_loop_with_the_native_controller_is_the_python_one(fmu_dir, label, case):
+    """Every law is continuous to the precision asked (1e-9 on every column, 1e-6 on the metrics): the
+    switching laws' signs never flip here (DROSMC's run is bit for bit the Python one); the ARBFNN laws differ
+    where numpy sums through BLAS (3e-13 at most, measured)."""
+    scenario = load_scenario(case) if isinstance(case, str) else apply(case, BUILTIN_DIR)
+    python, c = run_scenario(scenario, fmu_dir), run_scenario(native(scenario), fmu_dir)
+    assert python.completed and c.completed
+    columns = [k for k in python.frame if k != "time"]
+    assert list(c.frame) == list(python.frame)
+    for column in columns:
+        a, b = python.frame[column].to_numpy(float), c.frame[column].to_numpy(float)
+        assert np.max(np.abs(a - b)) <= 1e-9, column
+    expected, got = scored(python.frame, scenario.metrics), scored(c.frame, scenario.metrics)
+    for key, value in expected.items():
+        if isinstance(value, float) and math.isfinite(value):
+            assert abs(got[key] - value) <= 1e-6 * abs(value) + 1e-300, key
+
+
+def test_reproduce_native_prints_the_python_tables(fmu_dir, tmp_path):
+    runs = [subprocess.run([sys.executable, "-m", "hosmc", "reproduce", "--out", str(tmp_path / name), "--fmu-dir",
+                            str(fmu_dir), "--no-plots", *flags], capture_output=True, text=True, cwd=ROOT,
+                           timeout=600) for name, flags in (("python", []), ("native", ["--native"]))]
+    for done in runs:
+        assert done.returncode == 0, done.stderr
+    strip = lambda text: [line for line in text.splitlines() if not line.startswith("wrote ")]  # noqa: E731
+    assert strip(runs[0].stdout) == strip(runs[1].stdout)
+    assert "native" in runs[1].stderr or (fmu_dir / "native" / "ArbfnnHosmc.fmu").exists()
+
+
+@pytest.fixture(scope="module")
+def native_fmu(fmu_dir) -> Path:
+    from hosmc.runner import builtin_fmu_path
+
+    return builtin_fmu_path(fmu_dir, "ArbfnnHosmc", 2, implementation="native")  # rebuilt when stale
+
+
+def test_the_native_fmu_has_the_python_fmus_interface_and_validates(native_fmu, controller_fmu):
+    from fmpy import read_model_description
+    from fmpy.validation import validate_fmu
+
+    assert validate_fmu(str(native_fmu)) == []
+    ours, theirs = read_model_description(str(native_fmu)), read_model_description(str(controller_fmu))
+    fields = ("name", "valueReference", "type", "causality", "variability", "initial", "unit", "start", "min", "max",
+              "description", "declaredType")
+    row = lambda v: tuple(str(getattr(v, f, None)) for f in fields)  # noqa: E731
+    assert [row(v) for v in ours.modelVariables] == [row(v) for v in theirs.modelVariables]
+    assert ours.guid != theirs.guid and ours.generationTool.startswith("hosmc native")
+    with zipfile.ZipFile(native_fmu) as archive:
+        names = archive.namelist()
+    assert "binaries/linux64/ArbfnnHosmc.so" in names and not any(n.startswith("resources/") for n in names)
+    assert {f"sources/{s}" for s in ("hosmc_law.c", "hosmc_check.c", "fmi2_native.c", "hosmc_params.h")} <= set(names)
+
+
+def test_the_binary_links_only_libc_and_libm_and_exports_only_fmi2(native_fmu, tmp_path):
+    with zipfile.ZipFile(native_fmu) as archive:
+        binary = tmp_path / "b.so"
+        binary.write_bytes(archive.read("binaries/linux64/ArbfnnHosmc.so"))
+    needed = subprocess.run(["objdump", "-p", str(binary)], capture_output=True, text=True, check=True).stdout
+    libraries = sorted(line.split()[1] for line in needed.splitlines() if line.strip().startswith("NEEDED"))
+    assert libraries == ["libc.so.6", "libm.so.6"]
+    symbols = subprocess.run(["nm", "-D", "--defined-only", str(binary)], capture_output=True, text=True,
+                             check=True).stdout.split()
+    exported = [s for s in symbols if s.startswith(("fmi", "hosmc", "probe"))]
+    assert exported and all(s.startswith("fmi2") for s in exported)
+
+
+def test_fmpy_rebuilds_the_binary_from_the_sources_alone_and_gets_the_same_numbers(native_fmu, tmp_path):
+    """fmpy's build_platform_binary (CMake, the model description's <SourceFiles>, its own FMI headers) on
+    the FMU with its binary taken out: the rebuilt binary gives the shipped one's numbers, bit for bit."""
+    from fmpy import simulate_fmu
+    from fmpy.build import build_platform_binary
+
+    unzipped = tmp_path / "unzipped"
+    with zipfile.ZipFile(native_fmu) as archive:
+        for info in archive.infolist():
+            if not info.filename.startswith("binaries/"):
+                archive.extract(info, unzipped)
+    (tmp_path / "build").mkdir()
+    build_platform_binary(unzipped, build_dir=tmp_path / "build")
+    assert (unzipped / "binaries" / "linux64" / "ArbfnnHosmc.so").is_file()
+    start = {"x[1]": 0.1, "x[2]": -0.2, "yd[3]": 0.5}
+    before = simulate_fmu(str(native_fmu), stop_time=0.2, output_interval=0.001, start_values=start)
+    after = simulate_fmu(str(unzipped), stop_time=0.2, output_interval=0.001, start_values=start)
+    assert before.dtype.names == after.dtype.names and len(before) == 201
+    for name in before.dtype.names:
+        assert np.array_equal(before[name], after[name]), name
+
+
+PROBE = r'''
+import json, sys
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, calloc, free
+from fmpy.fmi2 import fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE
+
+path, case = sys.argv[1], sys.argv[2]
+md = read_model_description(path)
+vr = {v.name: v.valueReference for v in md.modelVariables}
+messages = []
+def logger(env, name, status, category, message):
+    messages.append(message.decode())
+slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier="ArbfnnHosmc", instanceName="ctl")
+callbacks = fmi2CallbackFunctions()
+callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+slave.instantiate(callbacks=callbacks, loggingOn=True)
+def status(call, *args):
+    try:
+        call(*args)
+        return 0
+    except Exception as err:
+        return getattr(err, "status", -1)
+result = {}
+slave.setupExperiment(startTime=0.0)
+slave.enterInitializationMode()
+if case == "bad_parameter":
+    slave.setReal([vr["k_2"]], [-1.0])
+    result["exit"] = status(slave.exitInitializationMode)
+elif case == "nan_input":
+    slave.exitInitializationMode()
+    slave.setReal([vr["x[1]"]], [0.1])
+    result["step1"] = status(slave.doStep, 0.0, 0.001)
+    result["u1"] = slave.getReal([vr["u"]])[0]
+    slave.setReal([vr["x[2]"]], [float("nan")])
+    result["step2"] = status(slave.doStep, 0.001, 0.001)
+    result["u2"] = slave.getReal([vr["u"]])[0]
+elif case == "fixed_while_stepping":
+    slave.exitInitializationMode()
+    result["set_r"] = status(slave.setInteger, [vr["r"]], [3])
+    result["set_k2"] = status(slave.setReal, [vr["k_2"]], [-5.0])
+    result["step"] = status(slave.doStep, 0.0, 0.001)
+elif case == "state":
+    slave.exitInitializationMode()
+    slave.setReal([vr["x[1]"], vr["x[2]"]], [0.1, -0.3])
+    for k in range(5):
+        slave.doStep(k * 0.001, 0.001)
+    saved = slave.serializeFMUstate(slave.getFMUstate())
+    us = []
+    for k in range(5, 10):
+        slave.doStep(k * 0.001, 0.001)
+        us.append(slave.getReal([vr["u"]])[0])
+    state = slave.deSerializeFMUstate(saved)
+    slave.setFMUstate(state)
+    again = []
+    for k in range(5, 10):
+        slave.doStep(k * 0.001, 0.001)
+        again.append(slave.getReal([vr["u"]])[0])
+    result["same"] = us == again
+    result["truncated"] = status(slave.deSerializeFMUstate, saved[:-8])
+    result["short"] = status(slave.deSerializeFMUstate, saved[:16])
+    crafted = bytearray(saved)
+    crafted[0] ^= 0xFF
+    result["crafted"] = status(slave.deSerializeFMUstate, bytes(crafted))
+    result["u_after"] = slave.getReal([vr["u"]])[0]
+    result["u_expected"] = again[-1]
+result["messages"] = [m for m in messages if m]
+print(json.dumps(result))
+'''
+
+
+def probe(fmu: Path, case: str) -> dict:
+    done = subprocess.run([sys.executable, "-c", PROBE, str(fmu), case], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, f"the host process ended with {done.returncode}: {done.stderr[-2000:]}"
+    return json.loads(done.stdout.splitlines()[-1])
+
+
+@pytest.mark.parametrize("case", ["bad_parameter", "nan_input", "fixed_while_stepping"])
+def test_both_fmus_refuse_alike_naming_the_variable(native_fmu, controller_fmu, case):
+    python, c = probe(controller_fmu, case), probe(native_fmu, case)
+    errors = lambda r: [m for m in r["messages"] if "ctl:" in m]  # noqa: E731
+    assert {k: v for k, v in c.items() if k != "messages"} == {k: v for k, v in python.items() if k != "messages"}
+    assert errors(c) and errors(c) == errors(python)
+    named = {"bad_parameter": "k_2", "nan_input": "x[2]", "fixed_while_stepping": "r (value reference"}[case]
+    assert any(named in m for m in errors(c))
+
+
+def test_the_native_state_round_trips_and_a_crafted_one_is_refused(native_fmu):
+    result = probe(native_fmu, "state")
+    assert result["same"], "the steps after a restored state differ from the first time"
+    assert result["truncated"] != 0 and result["short"] != 0 and result["crafted"] != 0
+    assert result["u_after"] == result["u_expected"]  # a refused state changed nothing
+    for words in ("truncated or padded", "shorter than its header", "mark is wrong"):
+        assert any(words in m for m in result["messages"]), words
