@@ -39,8 +39,10 @@ def _cmd_build(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     if args.native and args.fmi != 2:
         raise ScenarioError("(command line)", "--native", "the native controller is an FMI 2.0 FMU so far")
-    controller = (lambda: build_native_controller(out / f"{CONTROLLER}.fmu", args.n)) if args.native else \
-        (lambda: build_controller(out, args.n, fmi=args.fmi))
+    if args.target and not args.native:
+        raise ScenarioError("(command line)", "--target", "cross builds are of the native controller: add --native")
+    controller = (lambda: build_native_controller(out / f"{CONTROLLER}.fmu", args.n, tuple(args.target or ()))) \
+        if args.native else (lambda: build_controller(out, args.n, fmi=args.fmi))
     makers = [controller,
               *(lambda name=name: build_plant(out, name, args.fmi) for name in PLANTS)]
     with bar(len(makers), "build", args.progress, unit="FMU") as shown:
@@ -393,13 +395,16 @@ def make_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("build", help="build ArbfnnHosmc.fmu and the plant FMUs (CartPole.fmu, Duffing.fmu)",
                        formatter_class=formatter,
                        epilog="examples:\n  hosmc build --out fmus --n 2\n  hosmc build --out fmus3 --fmi 3\n"
-                              "  hosmc build --out rig --native")
+                              "  hosmc build --out rig --native --target win64 --target aarch64-linux")
     p.add_argument("--out", required=True, help="folder to write the FMUs to")
     p.add_argument("--n", type=int, default=2, help="system order of the controller FMU (default 2)")
     p.add_argument("--fmi", type=int, choices=(2, 3), default=2,
                    help="FMI version of the FMUs: 2 (default) or 3 (docs/guide.md: which version for which tool)")
     p.add_argument("--native", action="store_true", help="the controller as a native FMU: C, with its sources, "
                    "no Python at run time (FMI 2.0; the plants stay Python FMUs)")
+    p.add_argument("--target", action="append", choices=("win64", "aarch64-linux"),
+                   help="with --native: also a binary for this platform, cross-compiled (repeatable; needs Debian's "
+                        "gcc-mingw-w64-x86-64 or gcc-aarch64-linux-gnu)")
     _add_progress(p)
     p.set_defaults(func=_cmd_build)
 

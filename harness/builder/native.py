@@ -26,7 +26,18 @@ HEADERS = ("hosmc_law.h",)
 FMI2_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 GENERATION_TOOL = "hosmc native (C)"
 OUTPUTS = ("u", "e", "sigma", "s_0", "s_1", "s_2", "s_3", "drive", "f_hat", "g_hat", "varsigma_hat")
-CFLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-fPIC", "-fvisibility=hidden", "-Wall", "-Wextra")
+CFLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-fvisibility=hidden", "-Wall", "-Wextra")
+# --target: (compiler, where the binary goes in the FMU, extra flags, the Debian package of the compiler).
+# FMI 2.0 names win64 and linux64 but no aarch64 Linux folder: such a binary goes into aarch64-linux, the
+# FMI 3.0 platform tuple (an FMI 2.0 importer on aarch64 that looks in linux64 only, as fmpy does, builds
+# the binary from the FMU's sources instead, or takes an FMU built on the target).
+TARGETS = {
+    "host": (None, "binaries/{folder}/{identifier}.so", ("-fPIC",), None),
+    "win64": ("x86_64-w64-mingw32-gcc", "binaries/win64/{identifier}.dll",
+              ("-D__USE_MINGW_ANSI_STDIO=1", "-static-libgcc"), "gcc-mingw-w64-x86-64"),
+    "aarch64-linux": ("aarch64-linux-gnu-gcc", "binaries/aarch64-linux/{identifier}.so", ("-fPIC",),
+                      "gcc-aarch64-linux-gnu"),
+}
 
 
 def fmi_headers() -> Path:
@@ -93,11 +104,13 @@ def native_description(python_description: str, guid: str) -> str:
     return text
 
 
-def compile_native(sources: Path, out: Path, compiler: str | None = None, extra: tuple = ()) -> Path:
-    """The FMU's binary from its sources folder alone (what an importer does with them)."""
-    cc = compiler or shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
+def compile_native(sources: Path, out: Path, target: str = "host") -> Path:
+    """The FMU's binary for `target` from its sources folder alone (what an importer does with them)."""
+    compiler, _, extra, package = TARGETS[target]
+    cc = shutil.which(compiler) if compiler else shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
     if cc is None:
-        raise BuildError("no C compiler (gcc or cc) on PATH: the native FMU's binary cannot be built")
+        raise BuildError(f"no C compiler for --target {target} on PATH" +
+                         (f" ({compiler}: apt-get install {package})" if package else " (gcc or cc)"))
     cmd = [cc, *CFLAGS, "-shared", "-o", str(out), *[str(sources / s) for s in SOURCES], f"-I{sources}", *extra,
            "-lm"]
     done = subprocess.run(cmd, capture_output=True, text=True)
@@ -126,8 +139,12 @@ def is_current_native(fmu: Path, n: int) -> bool:
         return False
 
 
-def build_native_controller(dest: Path, n: int = 2) -> Path:
-    """ArbfnnHosmc.fmu for system order n, native (FMI 2.0 co-simulation), at dest."""
+def build_native_controller(dest: Path, n: int = 2, targets: tuple[str, ...] = ("host",)) -> Path:
+    """ArbfnnHosmc.fmu for system order n, native (FMI 2.0 co-simulation), at dest, with a binary for the
+    building machine and for each cross `target` (TARGETS)."""
+    unknown = [t for t in targets if t not in TARGETS]
+    if unknown:
+        raise BuildError(f"no target {unknown[0]!r}: one of {', '.join(TARGETS)}")
     from hosmc.builder.package import CONTROLLER, binary_folder, build_controller
 
     dest = Path(dest)
@@ -146,12 +163,16 @@ def build_native_controller(dest: Path, n: int = 2) -> Path:
         (sources / "hosmc_vrs.h").write_text(vrs_header(python_description, n, guid, CONTROLLER), encoding="utf-8")
         (sources / "hosmc_build.txt").write_text(f"# what hosmc built this FMU from (not a source file)\nn={n}\n"
                                                  f"digest={native_digest(n)}\n", encoding="utf-8")
-        binary = compile_native(sources, Path(tmp) / f"{CONTROLLER}.so")
+        binaries = {}
+        for target in dict.fromkeys(("host", *targets)):  # the building machine's binary always
+            place = TARGETS[target][1].format(folder=binary_folder(2), identifier=CONTROLLER)
+            binaries[place] = compile_native(sources, Path(tmp) / f"{target}-{Path(place).name}", target)
         dest.parent.mkdir(parents=True, exist_ok=True)
         partial = dest.with_name(dest.name + ".partial")
         with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as archive:
             archive.writestr("modelDescription.xml", native_description(python_description, guid))
-            archive.write(binary, f"binaries/{binary_folder(2)}/{CONTROLLER}.so")
+            for place, binary in binaries.items():
+                archive.write(binary, place)
             for path in sorted(sources.iterdir()):
                 archive.write(path, f"sources/{path.name}")
         os.replace(partial, dest)
