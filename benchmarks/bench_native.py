@@ -75,10 +75,11 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="hosmc_bench_native_") as tmp:
         work = Path(tmp)
         python_c, native_c = (c_host_timing(f, args.steps, work) for f in (fmu_dir / "ArbfnnHosmc.fmu", native))
-        rows = [["Python FMU", python_c["instantiate_s"] * 1e3, python_c["median"], python_c["p99"], python_c["max"]],
-                ["native FMU", native_c["instantiate_s"] * 1e3, native_c["median"], native_c["p99"], native_c["max"]],
-                ["ratio", python_c["instantiate_s"] / native_c["instantiate_s"], python_c["median"] / native_c["median"],
-                 python_c["p99"] / native_c["p99"], python_c["max"] / native_c["max"]]]
+        keys = ("median", "p99", "max")
+        rows = [["Python FMU", python_c["instantiate_s"] * 1e3, *(python_c[k] for k in keys)],
+                ["native FMU", native_c["instantiate_s"] * 1e3, *(native_c[k] for k in keys)],
+                ["ratio", python_c["instantiate_s"] / native_c["instantiate_s"],
+                 *(python_c[k] / native_c[k] for k in keys)]]
         print(f"The controller in a C host ({args.steps} steps of 1 ms; doStep in microseconds)")
         print(table(["FMU", "1st instantiate ms", "doStep median", "p99", "max"], rows))
         t1 = {native: t1_seconds(fmu_dir, native) for native in (False, True)}
