@@ -224,6 +224,10 @@ int hosmc_check(const double *p, char *why, size_t size, HosmcProblem *first) {
         }
     }
     int law = (int)p[P_law]; /* the chosen law's own problems */
+    if (law != HOSMC_LAW_ARBFNN_CROSMC && law != HOSMC_LAW_DROSMC && law != HOSMC_LAW_PID && law != HOSMC_LAW_STA &&
+        law != HOSMC_LAW_QC_HOSM && law != HOSMC_LAW_ESO_STA)
+        add(&pr, P_law, p, "this law has no native (C) implementation yet: use the Python FMU (implementation = "
+            "\"python\"), or port it to fmu_src/native/hosmc_law.c");
     int eso[] = {P_eso_bandwidth}, eso_power[] = {N + 1};
     if (law == HOSMC_LAW_ARBFNN_CROSMC) {
         for (int i = 0; i < N; i++)

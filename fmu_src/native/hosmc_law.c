@@ -372,7 +372,7 @@ int hosmc_law_step(HosmcLaw *law, const double *x, const double *yd, double h, H
         }
         u_raw = (shared_term(law, e, s, yd[N]) - f_est - terms - law->v_sta) / g_est;
         break;
-    default: { /* ARBFNN-CROSMC */
+    default: { /* ARBFNN-CROSMC (hosmc_check refuses a law number this file does not know) */
         int inputs = law->inputs;
         double head2 = 0.0, v[N + 1];
         for (int i = 0; i < inputs; i++) {
