@@ -223,3 +223,33 @@ def test_the_native_state_round_trips_and_a_crafted_one_is_refused(native_fmu):
     assert result["u_after"] == result["u_expected"]  # a refused state changed nothing
     for words in ("truncated or padded", "shorter than its header", "mark is wrong"):
         assert any(words in m for m in result["messages"]), words
+
+
+def test_after_initialization_the_native_fmu_allocates_opens_and_locks_nothing(native_fmu, controller_fmu, tmp_path):
+    """Counted by an LD_PRELOAD interposer (tests/native/rt_probe.c) over 5,000 steps of fmi2SetReal, fmi2DoStep
+    and fmi2GetReal. The Python FMU under the same probe is the control: the probe sees its allocations and
+    locks (the interpreter's), so a zero is a measurement."""
+    from hosmc.builder.native import fmi_headers
+
+    probe, host = tmp_path / "rt_probe.so", tmp_path / "rt_host"
+    native_dir = ROOT / "tests" / "native"
+    subprocess.run(["gcc", "-O2", "-shared", "-fPIC", "-o", str(probe), str(native_dir / "rt_probe.c"), "-ldl"],
+                   check=True)
+    subprocess.run(["gcc", "-O1", "-o", str(host), str(native_dir / "rt_host.c"), f"-I{fmi_headers()}", "-ldl",
+                    "-lm"], check=True)
+    counts = {}
+    for name, fmu in (("native", native_fmu), ("python", controller_fmu)):
+        folder = tmp_path / name
+        zipfile.ZipFile(fmu).extractall(folder)
+        from fmpy import read_model_description
+
+        md = read_model_description(str(fmu))
+        vr = {v.name: v.valueReference for v in md.modelVariables}
+        done = subprocess.run([str(host), str(folder / "binaries" / "linux64" / "ArbfnnHosmc.so"), md.guid, "5000",
+                               str(vr["x[1]"]), str(vr["x[2]"]), str(vr["u"]), (folder / "resources").as_uri()],
+                              capture_output=True, text=True, timeout=300, env={"LD_PRELOAD": str(probe)})
+        assert done.returncode == 0, done.stdout + done.stderr
+        words = done.stdout.split()
+        counts[name] = {words[i]: int(words[i + 1]) for i in range(0, 8, 2)}
+    assert counts["native"] == {"allocations": 0, "opens": 0, "locks": 0, "failures": 0}
+    assert counts["python"]["failures"] == 0 and counts["python"]["allocations"] > 0 and counts["python"]["locks"] > 0
