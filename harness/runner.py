@@ -45,11 +45,11 @@ def controller_order(fmu: Path) -> int | None:
     return n or None
 
 
-_NATIVE = {"on": False}  # `--native`: every built-in controller of this process's runs is the native build
+_NATIVE = {"on": False}  # `--native`: every built-in FMU of this process's runs is the native build
 
 
 def use_native(on: bool = True) -> None:
-    """Make every built-in controller the native (C) build, whatever its scenario says (`--native`)."""
+    """Make every built-in FMU (FMI 2.0) the native (C) build, whatever its scenario says (`--native`)."""
     _NATIVE["on"] = on
 
 
@@ -63,14 +63,15 @@ def builtin_fmu_path(fmu_dir: Path, name: str, n: int | None, enumerations: bool
     fmi = fmi or 2
     if fmi == 3:
         fmu_dir = fmu_dir / "fmi3"
-    if name == CONTROLLER and (implementation == "native" or _NATIVE["on"]) and fmi == 2 and enumerations:
-        from hosmc.builder.native import build_native_controller, is_current_native
+    if (implementation == "native" or _NATIVE["on"]) and fmi == 2 and enumerations:
+        from hosmc.builder.native import build_native, is_current_native
 
         n = n or 2
-        path = fmu_dir / "native" / (f"{CONTROLLER}.fmu" if n == 2 else f"n{n}/{CONTROLLER}.fmu")
-        if not is_current_native(path, n):
-            say(f"building {path} (native, n = {n}, FMI 2.0; once, until its sources change)")
-            build_native_controller(path, n)
+        path = fmu_dir / "native" / (f"{name}.fmu" if name != CONTROLLER or n == 2 else f"n{n}/{name}.fmu")
+        if not is_current_native(path, name, n):
+            say(f"building {path} (native, FMI 2.0{f', n = {n}' if name == CONTROLLER else ''}; once, until its "
+                "sources change)")
+            build_native(name, path, n)
         return path
     if name == CONTROLLER:
         n = n or 2

@@ -51,7 +51,7 @@ def controller(request, controller_fmu, fmu_dir, tmp_path_factory) -> Unpacked:
     from hosmc.runner import builtin_fmu_path
 
     fmu = controller_fmu if request.param == "python" else \
-        builtin_fmu_path(fmu_dir, "ArbfnnHosmc", 2, implementation="native")
+        builtin_fmu_path(fmu_dir, "ArbfnnHosmc", 2, fmi=2, implementation="native")
     return Unpacked(fmu, tmp_path_factory.mktemp("c") / WEIRD, request.param)
 
 

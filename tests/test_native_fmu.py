@@ -27,8 +27,8 @@ pytestmark = pytest.mark.integration
 
 
 def native(scenario):
-    return replace(scenario, fmus=tuple(replace(f, implementation="native") if f.fmu == "ArbfnnHosmc" else f
-                                        for f in scenario.fmus))
+    """Every built-in FMU of the scenario native: controller and plant."""
+    return replace(scenario, fmus=tuple(replace(f, implementation="native") for f in scenario.fmus))
 
 
 def closed_loops() -> list[tuple[str, object]]:
@@ -40,10 +40,11 @@ def closed_loops() -> list[tuple[str, object]]:
 
 
 @pytest.mark.parametrize("label,case", closed_loops(), ids=[c[0] for c in closed_loops()])
-def test_a_closed_loop_with_the_native_controller_is_the_python_one(fmu_dir, label, case):
-    """Every law is continuous to the precision asked (1e-9 on every column, 1e-6 on the metrics): the
-    switching laws' signs never flip here (DROSMC's run is bit for bit the Python one); the ARBFNN laws differ
-    where numpy sums through BLAS (3e-13 at most, measured)."""
+def test_a_closed_loop_of_native_fmus_is_the_python_one(fmu_dir, label, case):
+    """Native controller and native plant against both Python FMUs. Every law is continuous to the precision
+    asked (1e-9 on every column, 1e-6 on the metrics): the switching laws' signs never flip here (DROSMC's run
+    is bit for bit the Python one); the ARBFNN laws differ where numpy sums through BLAS (3e-13 at most,
+    measured)."""
     scenario = load_scenario(case) if isinstance(case, str) else apply(case, BUILTIN_DIR)
     python, c = run_scenario(scenario, fmu_dir), run_scenario(native(scenario), fmu_dir)
     assert python.completed and c.completed
@@ -69,19 +70,27 @@ def test_reproduce_native_prints_the_python_tables(fmu_dir, tmp_path):
     assert "native" in runs[1].stderr or (fmu_dir / "native" / "ArbfnnHosmc.fmu").exists()
 
 
-@pytest.fixture(scope="module")
-def native_fmu(fmu_dir) -> Path:
+def native_build(fmu_dir: Path, name: str) -> Path:
     from hosmc.runner import builtin_fmu_path
 
-    return builtin_fmu_path(fmu_dir, "ArbfnnHosmc", 2, implementation="native")  # rebuilt when stale
+    return builtin_fmu_path(fmu_dir, name, 2, fmi=2, implementation="native")  # rebuilt when stale
 
 
-def test_the_native_fmu_has_the_python_fmus_interface_and_validates(native_fmu, controller_fmu):
+@pytest.fixture(scope="module")
+def native_fmu(fmu_dir) -> Path:
+    return native_build(fmu_dir, "ArbfnnHosmc")
+
+
+@pytest.mark.parametrize("name", ["ArbfnnHosmc", "CartPole", "Duffing"])
+def test_each_native_fmu_has_its_python_fmus_interface_and_validates(fmu_dir, name):
     from fmpy import read_model_description
     from fmpy.validation import validate_fmu
 
+    from hosmc.runner import builtin_fmu_path
+
+    native_fmu, python_fmu = native_build(fmu_dir, name), builtin_fmu_path(fmu_dir, name, 2)
     assert validate_fmu(str(native_fmu)) == []
-    ours, theirs = read_model_description(str(native_fmu)), read_model_description(str(controller_fmu))
+    ours, theirs = read_model_description(str(native_fmu)), read_model_description(str(python_fmu))
     fields = ("name", "valueReference", "type", "causality", "variability", "initial", "unit", "start", "min", "max",
               "description", "declaredType")
     row = lambda v: tuple(str(getattr(v, f, None)) for f in fields)  # noqa: E731
@@ -89,8 +98,8 @@ def test_the_native_fmu_has_the_python_fmus_interface_and_validates(native_fmu, 
     assert ours.guid != theirs.guid and ours.generationTool.startswith("hosmc native")
     with zipfile.ZipFile(native_fmu) as archive:
         names = archive.namelist()
-    assert "binaries/linux64/ArbfnnHosmc.so" in names and not any(n.startswith("resources/") for n in names)
-    assert {f"sources/{s}" for s in ("hosmc_law.c", "hosmc_check.c", "fmi2_native.c", "hosmc_params.h")} <= set(names)
+    assert f"binaries/linux64/{name}.so" in names and not any(n.startswith("resources/") for n in names)
+    assert {f"sources/{s}" for s in ("fmi2_front.c", "hosmc_text.c", "hosmc_params.h", "hosmc_vrs.h")} <= set(names)
 
 
 def test_the_binary_links_only_libc_and_libm_and_exports_only_fmi2(native_fmu, tmp_path):
@@ -136,11 +145,12 @@ from fmpy.fmi2 import fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE
 
 path, case = sys.argv[1], sys.argv[2]
 md = read_model_description(path)
+identifier = md.coSimulation.modelIdentifier
 vr = {v.name: v.valueReference for v in md.modelVariables}
 messages = []
 def logger(env, name, status, category, message):
     messages.append(message.decode())
-slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier="ArbfnnHosmc", instanceName="ctl")
+slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=identifier, instanceName="ctl")
 callbacks = fmi2CallbackFunctions()
 callbacks.logger = fmi2CallbackLoggerTYPE(logger)
 callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
@@ -171,6 +181,24 @@ elif case == "fixed_while_stepping":
     result["set_r"] = status(slave.setInteger, [vr["r"]], [3])
     result["set_k2"] = status(slave.setReal, [vr["k_2"]], [-5.0])
     result["step"] = status(slave.doStep, 0.0, 0.001)
+elif case == "plant_bad_parameter":
+    slave.setReal([vr["pole_mass_kg"]], [-1.0])
+    slave.setReal([vr["fall_limit_rad"]], [0.0])
+    result["exit"] = status(slave.exitInitializationMode)
+elif case == "plant_nan_input":
+    slave.exitInitializationMode()
+    result["step1"] = status(slave.doStep, 0.0, 0.001)
+    result["theta1"] = slave.getReal([vr["theta"]])[0]
+    slave.setReal([vr["tau_d"]], [float("inf")])
+    result["step2"] = status(slave.doStep, 0.001, 0.001)
+    result["theta2"] = slave.getReal([vr["theta"]])[0]
+elif case == "plant_retune":
+    slave.exitInitializationMode()
+    result["set_good"] = status(slave.setReal, [vr["pole_mass_kg"]], [0.3])
+    result["step1"] = status(slave.doStep, 0.0, 0.001)
+    result["set_bad"] = status(slave.setReal, [vr["pole_mass_kg"]], [-0.3])
+    result["theta"] = slave.getReal([vr["theta"]])[0]
+    result["fallen"] = slave.getBoolean([vr["fallen"]])[0]
 elif case == "state":
     slave.exitInitializationMode()
     slave.setReal([vr["x[1]"], vr["x[2]"]], [0.1, -0.3])
@@ -206,13 +234,18 @@ def probe(fmu: Path, case: str) -> dict:
     return json.loads(done.stdout.splitlines()[-1])
 
 
-@pytest.mark.parametrize("case", ["bad_parameter", "nan_input", "fixed_while_stepping"])
-def test_both_fmus_refuse_alike_naming_the_variable(native_fmu, controller_fmu, case):
-    python, c = probe(controller_fmu, case), probe(native_fmu, case)
+@pytest.mark.parametrize("name,case", [("ArbfnnHosmc", "bad_parameter"), ("ArbfnnHosmc", "nan_input"),
+                                       ("ArbfnnHosmc", "fixed_while_stepping"), ("CartPole", "plant_bad_parameter"),
+                                       ("CartPole", "plant_nan_input"), ("CartPole", "plant_retune")])
+def test_both_fmus_refuse_alike_naming_the_variable(fmu_dir, name, case):
+    from hosmc.runner import builtin_fmu_path
+
+    python, c = probe(builtin_fmu_path(fmu_dir, name, 2), case), probe(native_build(fmu_dir, name), case)
     errors = lambda r: [m for m in r["messages"] if "ctl:" in m]  # noqa: E731
     assert {k: v for k, v in c.items() if k != "messages"} == {k: v for k, v in python.items() if k != "messages"}
     assert errors(c) and errors(c) == errors(python)
-    named = {"bad_parameter": "k_2", "nan_input": "x[2]", "fixed_while_stepping": "r (value reference"}[case]
+    named = {"bad_parameter": "k_2", "nan_input": "x[2]", "fixed_while_stepping": "r (value reference",
+             "plant_bad_parameter": "pole_mass_kg", "plant_nan_input": "tau_d", "plant_retune": "pole_mass_kg"}[case]
     assert any(named in m for m in errors(c))
 
 

@@ -22,6 +22,7 @@ from hosmc.fmu_src.parameters import default_values
 from tests.conftest import ROOT
 
 pytestmark = pytest.mark.integration
+COMMON = ROOT / "fmu_common" / "native"
 
 STEPS = 25  # per parameter set
 PER_LAW = 10_000  # compared steps per law, over the orders it takes
@@ -38,8 +39,9 @@ def probes(tmp_path_factory) -> dict[int, ctypes.CDLL]:
         write_params_header(folder, n)
         lib = folder / "probe.so"
         subprocess.run(["gcc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-ffp-contract=off", "-fPIC",
-                        "-shared", f"-I{folder}", f"-I{NATIVE_SOURCES}", str(NATIVE_SOURCES / "hosmc_law.c"),
-                        str(NATIVE_SOURCES / "hosmc_check.c"),
+                        "-shared", f"-I{folder}", f"-I{NATIVE_SOURCES}", f"-I{COMMON}",
+                        str(NATIVE_SOURCES / "hosmc_law.c"), str(NATIVE_SOURCES / "hosmc_check.c"),
+                        str(COMMON / "hosmc_text.c"),
                         str(ROOT / "tests" / "native" / "law_probe.c"), "-o", str(lib), "-lm"], check=True)
         cdll = ctypes.CDLL(str(lib))
         cdll.probe_new.restype = ctypes.c_void_p

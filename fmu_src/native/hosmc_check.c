@@ -11,6 +11,7 @@
 #include <string.h>
 
 #include "hosmc_law.h"
+#include "hosmc_text.h"
 
 /* No fused multiply-add: the Python reference rounds every product (aarch64 compilers fuse by default). */
 #if defined(__clang__)
@@ -21,52 +22,14 @@
 
 #define N HOSMC_N
 
-typedef struct {
-    char *text;
-    size_t size, used;
-    int count;
-    HosmcProblem *first;
-} Problems;
 
-/* a value as Python shows it: an integer parameter's value is an int */
-static void shown(int index, double v, char *out, size_t size) {
-    if ((hosmc_param_flags[index] & 1) && isfinite(v) && v == floor(v) && fabs(v) < 1e18)
-        snprintf(out, size, "%lld", (long long)v);
-    else
-        hosmc_repr(v, out, size);
-}
-
-static void add(Problems *pr, int index, const double *p, const char *format, ...)
-    __attribute__((format(printf, 4, 5)));
-
-static void add(Problems *pr, int index, const double *p, const char *format, ...) {
-    char value[48], reason[HOSMC_WHY_SIZE];
-    va_list args;
-    va_start(args, format);
-    vsnprintf(reason, sizeof reason, format, args);
-    va_end(args);
-    shown(index, p[index], value, sizeof value);
-    if (pr->count == 0 && pr->first) {
-        pr->first->index = index;
-        snprintf(pr->first->value, sizeof pr->first->value, "%s", value);
-        snprintf(pr->first->reason, sizeof pr->first->reason, "%s", reason);
-    }
-    if (pr->used < pr->size) {
-        int k = snprintf(pr->text + pr->used, pr->size - pr->used, "%sparameter %s = %s is invalid: %s",
-                         pr->count ? "; " : "", hosmc_param_names[index], value, reason);
-        pr->used += k > 0 ? (size_t)k : 0;
-        if (pr->used > pr->size) pr->used = pr->size;
-    }
-    pr->count++;
-}
-
-static void r_text(int index, const double *p, char *out, size_t size) { shown(index, p[index], out, size); }
+static void r_text(int index, const double *p, char *out, size_t size) { hosmc_shown(index, p[index], out, size); }
 
 /* power_problems: float(v) ** power overflows */
-static void powers(Problems *pr, const double *p, const int *indices, const int *exponents, int count) {
+static void powers(HosmcProblems *pr, const double *p, const int *indices, const int *exponents, int count) {
     for (int i = 0; i < count; i++)
         if (!isfinite(pow(p[indices[i]], exponents[i])))
-            add(pr, indices[i], p, "too large: the law computes its power %d, which overflows a double", exponents[i]);
+            hosmc_problem(pr, indices[i], p, "too large: the law computes its power %d, which overflows a double", exponents[i]);
 }
 
 static double digits9(double v) {
@@ -124,7 +87,7 @@ static void roots_text(const double complex *roots, int count, char *out, size_t
     }
 }
 
-static void hurwitz(Problems *pr, const double *p, const HosmcLaw *c) {
+static void hurwitz(HosmcProblems *pr, const double *p, const HosmcLaw *c) {
     char names[1024], roots[512], value[48];
     double complex found[16];
     double coefficients[N + 1];
@@ -141,7 +104,7 @@ static void hurwitz(Problems *pr, const double *p, const HosmcLaw *c) {
                                      hosmc_param_names[index], value);
         }
         roots_text(found, count, roots, sizeof roots);
-        add(pr, N > 1 ? P_LAMBDA(0) : P_lambda_I, p, "the surface polynomial p^%d + ... with %s is not Hurwitz: roots "
+        hosmc_problem(pr, N > 1 ? P_LAMBDA(0) : P_lambda_I, p, "the surface polynomial p^%d + ... with %s is not Hurwitz: roots "
             "%s (set surface_pole > 0 for all poles at -p)", N, names, roots);
     }
     int r = (int)p[P_r];
@@ -157,7 +120,7 @@ static void hurwitz(Problems *pr, const double *p, const HosmcLaw *c) {
                                      hosmc_param_names[P_ALPHA(j)], value);
         }
         roots_text(found, count, roots, sizeof roots);
-        add(pr, P_ALPHA(0), p, "the surface filter polynomial p^%d + ... with %s is not Hurwitz: roots %s", r - 1,
+        hosmc_problem(pr, P_ALPHA(0), p, "the surface filter polynomial p^%d + ... with %s is not Hurwitz: roots %s", r - 1,
             names, roots);
     }
 }
@@ -169,77 +132,51 @@ static double nominal_g0(const double *p) {
     return 1.0 / total / length;
 }
 
-/* check_values for one parameter */
-static void check_value(Problems *pr, const double *p, int i) {
-    double v = p[i], lo = hosmc_param_min[i], hi = hosmc_param_max[i];
-    int flags = hosmc_param_flags[i];
-    if (!isfinite(v)) {
-        add(pr, i, p, "not finite");
-        return;
-    }
-    if ((flags & 1) && v != floor(v)) {
-        add(pr, i, p, "not an integer");
-        return;
-    }
-    if (isfinite(lo) && (v < lo || ((flags & 2) && v == lo))) add(pr, i, p, "must be %s %g", flags & 2 ? ">" : ">=", lo);
-    if (isfinite(hi) && v > hi) add(pr, i, p, "must be <= %g", hi);
-}
-
-int hosmc_check_value(int index, double value, char *why, size_t size) {
-    double p[HOSMC_NPARAMS];
-    memcpy(p, hosmc_param_defaults, sizeof p);
-    p[index] = value;
-    Problems pr = {why, size, 0, 0, NULL};
-    why[0] = '\0';
-    check_value(&pr, p, index);
-    return pr.count;
-}
-
 int hosmc_check(const double *p, char *why, size_t size, HosmcProblem *first) {
-    Problems pr = {why, size, 0, 0, first};
+    HosmcProblems pr = {why, size, 0, 0, first};
     why[0] = '\0';
     char a[48], b[48], c[48];
-    for (int i = 0; i < HOSMC_NPARAMS; i++) check_value(&pr, p, i);
+    hosmc_check_all(&pr, p);
     if (pr.count) return pr.count;
     if (p[P_g_min] >= p[P_g_max]) {
         hosmc_repr(p[P_g_max], a, sizeof a);
-        add(&pr, P_g_min, p, "must be below g_max = %s", a);
+        hosmc_problem(&pr, P_g_min, p, "must be below g_max = %s", a);
     }
     if ((int)p[P_nominal_model] != HOSMC_NOMINAL_CARTPOLE) { /* _nominal_problems */
-        if (!(p[P_g_min] <= p[P_g_0] && p[P_g_0] <= p[P_g_max])) add(&pr, P_g_0, p, "must lie within [g_min, g_max]");
+        if (!(p[P_g_min] <= p[P_g_0] && p[P_g_0] <= p[P_g_max])) hosmc_problem(&pr, P_g_0, p, "must lie within [g_min, g_max]");
     } else if (N != 2) {
-        add(&pr, P_nominal_model, p, "the cart-pole model needs n = 2, this FMU has n = %d", N);
+        hosmc_problem(&pr, P_nominal_model, p, "the cart-pole model needs n = 2, this FMU has n = %d", N);
     } else {
         double g0 = nominal_g0(p);
         if (!isfinite(g0)) {
             hosmc_repr(p[P_nom_cart_mass_kg], a, sizeof a);
             hosmc_repr(p[P_nom_pole_mass_kg], b, sizeof b);
             hosmc_repr(p[P_nom_half_length_m], c, sizeof c);
-            add(&pr, P_nom_half_length_m, p, "the nominal g_n(0) cannot be computed from nom_cart_mass_kg = %s, "
+            hosmc_problem(&pr, P_nom_half_length_m, p, "the nominal g_n(0) cannot be computed from nom_cart_mass_kg = %s, "
                 "nom_pole_mass_kg = %s, nom_half_length_m = %s", a, b, c);
         } else if (!(p[P_g_min] <= g0 && g0 <= p[P_g_max])) {
             hosmc_repr(p[P_g_min], a, sizeof a);
             hosmc_repr(p[P_g_max], b, sizeof b);
-            add(&pr, P_g_min, p, "the nominal g_n(0) = %.4g must lie within [g_min, g_max] = [%s, %s]", g0, a, b);
+            hosmc_problem(&pr, P_g_min, p, "the nominal g_n(0) = %.4g must lie within [g_min, g_max] = [%s, %s]", g0, a, b);
         }
     }
     int law = (int)p[P_law]; /* the chosen law's own problems */
     if (law != HOSMC_LAW_ARBFNN_CROSMC && law != HOSMC_LAW_DROSMC && law != HOSMC_LAW_PID && law != HOSMC_LAW_STA &&
         law != HOSMC_LAW_QC_HOSM && law != HOSMC_LAW_ESO_STA)
-        add(&pr, P_law, p, "this law has no native (C) implementation yet: use the Python FMU (implementation = "
+        hosmc_problem(&pr, P_law, p, "this law has no native (C) implementation yet: use the Python FMU (implementation = "
             "\"python\"), or port it to fmu_src/native/hosmc_law.c");
     int eso[] = {P_eso_bandwidth}, eso_power[] = {N + 1};
     if (law == HOSMC_LAW_ARBFNN_CROSMC) {
         for (int i = 0; i < N; i++)
             if (p[P_RBF_LO(i)] > p[P_RBF_HI(i)]) {
                 hosmc_repr(p[P_RBF_HI(i)], a, sizeof a);
-                add(&pr, P_RBF_LO(i), p, "must not exceed rbf_hi[%d] = %s", i + 1, a);
+                hosmc_problem(&pr, P_RBF_LO(i), p, "must not exceed rbf_hi[%d] = %s", i + 1, a);
             }
         if ((int)p[P_uncertainty_estimator] == HOSMC_ESTIMATOR_ESO) powers(&pr, p, eso, eso_power, 1);
     } else if (law == HOSMC_LAW_ESO_STA) {
         powers(&pr, p, eso, eso_power, 1);
     } else if (law == HOSMC_LAW_QC_HOSM && N > 3) {
-        add(&pr, P_law, p, "the quasi-continuous law is written for n <= 3, this FMU has n = %d", N);
+        hosmc_problem(&pr, P_law, p, "the quasi-continuous law is written for n <= 3, this FMU has n = %d", N);
     }
     int r = (int)p[P_r];
     int indices[] = {P_eps, P_surface_pole, P_zeta_pole}, exponents[] = {2, N, r - 1 > 1 ? r - 1 : 1};

@@ -261,45 +261,6 @@ static void project_onto(double *w, size_t m, double room_down, double room_up, 
 }
 
 /* --- one sample (Controller.step) ---------------------------------------------------------------------- */
-void hosmc_repr(double v, char *out, size_t size) {
-    if (isnan(v)) {
-        snprintf(out, size, "nan");
-        return;
-    }
-    if (isinf(v)) {
-        snprintf(out, size, v > 0 ? "inf" : "-inf");
-        return;
-    }
-    char sci[40];
-    int digits = 1;
-    for (; digits < 17; digits++) { /* the shortest digits that read back as v, as Python's repr */
-        snprintf(sci, sizeof sci, "%.*e", digits - 1, v);
-        if (strtod(sci, NULL) == v) break;
-    }
-    snprintf(sci, sizeof sci, "%.*e", digits - 1, v);
-    char *mark = strchr(sci, 'e');
-    int exponent = atoi(mark + 1);
-    *mark = '\0';
-    char mantissa[24];
-    size_t k = 0;
-    for (const char *c = sci; *c; c++)
-        if (*c >= '0' && *c <= '9') mantissa[k++] = *c;
-    mantissa[k] = '\0';
-    const char *minus = v < 0 || (v == 0 && signbit(v)) ? "-" : "";
-    if (exponent < -4 || exponent >= 16) { /* d.ddde+XX */
-        snprintf(out, size, "%s%c%s%s%se%c%02d", minus, mantissa[0], k > 1 ? "." : "", mantissa + 1, "",
-                 exponent < 0 ? '-' : '+', abs(exponent));
-    } else if (exponent < 0) { /* 0.000ddd */
-        snprintf(out, size, "%s0.%0*d%s", minus, -exponent - 1, 0, mantissa);
-        if (exponent == -1) snprintf(out, size, "%s0.%s", minus, mantissa);
-    } else if ((int)k <= exponent + 1) { /* ddd00.0 */
-        snprintf(out, size, "%s%s%0*d.0", minus, mantissa, exponent + 1 - (int)k, 0);
-        if ((int)k == exponent + 1) snprintf(out, size, "%s%s.0", minus, mantissa);
-    } else { /* ddd.ddd */
-        snprintf(out, size, "%s%.*s.%s", minus, exponent + 1, mantissa, mantissa + exponent + 1);
-    }
-}
-
 static int refuse(HosmcLaw *law, const char *variable, double value, const char *reason) {
     char text[40];
     hosmc_repr(value, text, sizeof text);

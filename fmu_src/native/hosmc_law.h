@@ -12,8 +12,7 @@
 #include <stddef.h>
 
 #include "hosmc_params.h"
-
-#define HOSMC_WHY_SIZE 512
+#include "hosmc_text.h"
 
 typedef struct {
     double u, e, sigma, s[HOSMC_R_MAX], drive, f_hat, g_hat, varsigma_hat;
@@ -50,19 +49,8 @@ void hosmc_law_free(HosmcLaw *law);
  * (the states unchanged). */
 int hosmc_law_step(HosmcLaw *law, const double *x, const double *yd, double h, HosmcOutput *out);
 
-/* The first problem of a refused set, by parts (ParameterError's variable, value and reason). */
-typedef struct {
-    int index;
-    char value[48], reason[HOSMC_WHY_SIZE];
-} HosmcProblem;
-
 /* Every problem of a parameter set, as parameters.validate words them ("; "-joined into why): their count;
  * `first` (may be NULL) gets the first one's parts. */
 int hosmc_check(const double *params, char *why, size_t size, HosmcProblem *first);
-/* A value's own problems (check_values of one parameter), as fmi2Set* refuses them while stepping. */
-int hosmc_check_value(int index, double value, char *why, size_t size);
-
-/* Python's repr of a float (the messages name values as the Python FMU does) */
-void hosmc_repr(double v, char *out, size_t size);
 
 #endif

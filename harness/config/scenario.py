@@ -36,7 +36,7 @@ class FmuSpec:
     n: int | None = None  # system order for the built-in controller
     parameters: Mapping[str, Any] = field(default_factory=dict)
     fmi: int | None = None  # FMI version: of the built-in's build (None: 2), or what a file must be (None: any)
-    implementation: str = "python"  # of the built-in controller: "python" (pythonfmu) or "native" (C)
+    implementation: str = "python"  # of a built-in FMU: "python" (pythonfmu) or "native" (C)
 
     def __post_init__(self):  # immutable: a change is a new spec (dataclasses.replace, with_parameter)
         object.__setattr__(self, "parameters", MappingProxyType(dict(self.parameters)))
@@ -383,9 +383,9 @@ def _read_fmus(fmus_sec: _Section, file: str, base: Path) -> list[FmuSpec]:
         fmi = sec.take("fmi", int, None, check=lambda v: None if v in (2, 3) else "must be 2 or 3 (the FMI version)")
         implementation = sec.take("implementation", str, "python", check=lambda v: None if v in IMPLEMENTATIONS
                                   else f"must be one of {', '.join(map(repr, IMPLEMENTATIONS))}")
-        if implementation == "native" and (fmu != CONTROLLER or (fmi or 2) != 2):
-            raise ScenarioError(file, sec.key("implementation"), f"a native build exists for the built-in {CONTROLLER} "
-                                "controller as an FMI 2.0 FMU (the plants and FMI 3.0 are not ported yet)")
+        if implementation == "native" and (fmu not in BUILTIN_FMUS or (fmi or 2) != 2):
+            raise ScenarioError(file, sec.key("implementation"), "a native build exists for the built-in FMUs ("
+                                f"{', '.join(BUILTIN_FMUS)}) as FMI 2.0 FMUs (FMI 3.0 is not ported yet)")
         params = sec.take("parameters", dict, {})
         for pname, pvalue in params.items():
             if isinstance(pvalue, (dict, list)) or (isinstance(pvalue, str) and not ITEM_NAME.fullmatch(pvalue)):

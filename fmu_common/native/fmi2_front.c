@@ -1,7 +1,7 @@
 /*
- * The native controller FMU's FMI 2.0 co-simulation front: the C laws (hosmc_law.c) behind the Python FMU's
- * own interface (the same variables and value references: hosmc_vrs.h is generated from its model
- * description). Only libc and libm at run time; no allocation, file or lock in fmi2DoStep.
+ * The native FMUs' FMI 2.0 co-simulation front, one for every model (hosmc_model.h): a model behind its
+ * Python FMU's own interface (the same variables and value references: hosmc_vrs.h is generated from that
+ * FMU's model description). Only libc and libm at run time; no allocation, file or lock in fmi2DoStep.
  *
  * The state machine is FMI 2.0's (section 4.2.4): a call outside its states is refused with fmi2Error and
  * changes nothing; an error in fmi2DoStep or fmi2ExitInitializationMode moves the instance to Error, from
@@ -15,12 +15,12 @@
 #include <string.h>
 
 #include "fmi2Functions.h"
-#include "hosmc_law.h"
-#include "hosmc_vrs.h"
+#include "hosmc_model.h"
 
-#define N HOSMC_N
 #define NP HOSMC_NPARAMS
-#define LONG_STEP_S 0.1
+#define NI (HOSMC_NINPUTS > 0 ? HOSMC_NINPUTS : 1)
+#define NO (HOSMC_NOUTPUTS > 0 ? HOSMC_NOUTPUTS : 1)
+#define NF (HOSMC_NFLAGS > 0 ? HOSMC_NFLAGS : 1)
 
 enum { S_INSTANTIATED = 1, S_INIT = 2, S_STEP = 4, S_FAILED = 8, S_TERMINATED = 16, S_ERROR = 32 };
 #define MAY_GET (S_INIT | S_STEP | S_FAILED | S_TERMINATED | S_ERROR)
@@ -30,8 +30,9 @@ enum { S_INSTANTIATED = 1, S_INIT = 2, S_STEP = 4, S_FAILED = 8, S_TERMINATED = 
 typedef struct {
     double params[NP], pending[NP];
     unsigned char has_pending[NP];
-    double x[N], yd[N + 1], out[HOSMC_NOUTPUTS];
-    int saturated, initialized, warned_long_step, time_known;
+    double inputs[NI], outputs[NO];
+    unsigned char flags[NF];
+    int initialized, time_known;
     double time; /* the end of the last step, or the start time */
 } Values;
 
@@ -40,8 +41,8 @@ typedef struct {
     fmi2CallbackFunctions cb;
     int logging_on, state;
     Values v;
-    HosmcLaw law;
-    int law_ready;
+    HosmcModel *model; /* hosmc_model_size() bytes, made at instantiation */
+    int model_ready;   /* initialized: its memory is held */
     char failure[HOSMC_WHY_SIZE * 4];
 } Instance;
 
@@ -146,11 +147,16 @@ static fmi2Status fail(Instance *inst, int next_state, const char *format, ...) 
     return fmi2Error;
 }
 
+static void drop_model(Instance *inst) {
+    if (inst->model_ready) hosmc_model_free(inst->model);
+    inst->model_ready = 0;
+    memset(inst->model, 0, hosmc_model_size());
+}
+
 static void defaults(Instance *inst) {
     memset(&inst->v, 0, sizeof inst->v);
     memcpy(inst->v.params, hosmc_param_defaults, sizeof inst->v.params);
-    if (inst->law_ready) hosmc_law_free(&inst->law);
-    inst->law_ready = 0;
+    drop_model(inst);
     inst->failure[0] = '\0';
 }
 
@@ -175,9 +181,16 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
         REFUSE("%s: fmi2Instantiate: GUID %s does not match this FMU's %s (FMI 2.0, 2.1.5: it must be identical)",
                label, guid ? guid : "(NULL)", HOSMC_GUID);
     Instance *inst = calloc(1, sizeof *inst);
-    if (!inst) return NULL;
+    HosmcModel *model = calloc(1, hosmc_model_size());
+    if (!inst || !model) {
+        free(inst);
+        free(model);
+        return NULL;
+    }
     memcpy(inst, &probe, sizeof probe);
+    inst->model = model;
     if (!add_live(inst)) {
+        free(inst->model);
         free(inst);
         REFUSE("%s: fmi2Instantiate: %d instances of this FMU are alive already, the most it keeps", label,
                MAX_INSTANCES);
@@ -192,7 +205,8 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
 void fmi2FreeInstance(fmi2Component c) {
     Instance *inst = lookup(c, "fmi2FreeInstance");
     if (!inst || !remove_live(inst)) return;
-    if (inst->law_ready) hosmc_law_free(&inst->law);
+    drop_model(inst);
+    free(inst->model);
     free(inst);
 }
 
@@ -228,15 +242,12 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     Instance *inst = enter(c, "fmi2ExitInitializationMode", S_INIT);
     if (!inst) return fmi2Error;
     char why[HOSMC_WHY_SIZE * 4];
-    if (hosmc_check(inst->v.params, why, sizeof why, NULL) > 0) {
+    if (hosmc_model_check(inst->v.params, why, sizeof why, NULL) > 0 ||
+        hosmc_model_init(inst->model, inst->v.params, inst->v.outputs, inst->v.flags, why, sizeof why) != 0) {
         snprintf(inst->failure, sizeof inst->failure, "%s", why);
         return fail(inst, S_ERROR, "%s", why);
     }
-    if (hosmc_law_init(&inst->law, inst->v.params) != 0) {
-        snprintf(inst->failure, sizeof inst->failure, "%s", inst->law.why);
-        return fail(inst, S_ERROR, "%s", inst->law.why);
-    }
-    inst->law_ready = 1;
+    inst->model_ready = 1;
     inst->v.initialized = 1;
     inst->state = S_STEP;
     return fmi2OK;
@@ -278,10 +289,9 @@ static double read_value(const Instance *inst, fmi2ValueReference vr) {
     int index = hosmc_vr_index[vr];
     switch (hosmc_vr_class[vr]) {
     case VR_PARAM: return inst->v.has_pending[index] ? inst->v.pending[index] : inst->v.params[index];
-    case VR_X: return inst->v.x[index];
-    case VR_YD: return inst->v.yd[index];
-    case VR_OUTPUT: return inst->v.out[index];
-    default: return inst->v.saturated;
+    case VR_INPUT: return inst->v.inputs[index];
+    case VR_OUTPUT: return inst->v.outputs[index];
+    default: return inst->v.flags[index];
     }
 }
 
@@ -304,7 +314,7 @@ static fmi2Status get_values(fmi2Component c, const char *function, int type, co
 /* why a variable may not be set now (adapter.settable), or NULL */
 static const char *settable(const Instance *inst, fmi2ValueReference vr) {
     int cls = hosmc_vr_class[vr];
-    if (cls == VR_X || cls == VR_YD) return NULL;
+    if (cls == VR_INPUT) return NULL;
     if (inst->state & (S_INSTANTIATED | S_INIT)) return cls == VR_PARAM ? NULL : "is an output: it cannot be set";
     if (cls == VR_PARAM && (hosmc_param_flags[hosmc_vr_index[vr]] & 4)) return NULL;
     if (cls == VR_PARAM)
@@ -341,10 +351,10 @@ static fmi2Status set_values(fmi2Component c, const char *function, int type, co
                 inst->v.has_pending[index] = 1;
             } else {
                 inst->v.params[index] = v;
+                hosmc_model_flags(inst->v.params, inst->v.outputs, inst->v.flags);
             }
             break;
-        case VR_X: inst->v.x[index] = v; break;
-        default: inst->v.yd[index] = v; break;
+        default: inst->v.inputs[index] = v; break;
         }
     }
     return fmi2OK;
@@ -394,44 +404,29 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
     if (inst->v.time_known && t < inst->v.time - 1e-9 * fmax(1.0, fabs(inst->v.time)))
         return fail(inst, 0, "fmi2DoStep refused: currentCommunicationPoint %.17g s is before the end of the last "
                     "step, %.17g s (restore an FMU state to go back in time)", t, inst->v.time);
-    if (h > LONG_STEP_S && !inst->v.warned_long_step) {
-        inst->v.warned_long_step = 1;
-        say(inst, fmi2Warning, "%s: at t = %g s: a communication step of %g s is far beyond what a sampled "
-            "sliding-mode law is made for (above %g s; its sampled-data stability needs roughly k_r g h < 2, 1-2 ms "
-            "for the paper's gains); the step is taken, and this is said once", inst->name, t, h, LONG_STEP_S);
-    }
-    if (!inst->law_ready) /* a state taken before initialization was restored */
+    if (!inst->model_ready) /* a state taken before initialization was restored */
         return fail(inst, S_ERROR, "doStep called before exitInitializationMode");
     int pending = 0;
     for (int i = 0; i < NP; i++) pending |= inst->v.has_pending[i];
-    if (pending) { /* the tunable changes made while stepping, as a whole (Controller.retune) */
+    if (pending) { /* the tunable changes made while stepping, as a whole */
         double merged[NP];
-        char why[HOSMC_WHY_SIZE * 4];
+        char why[HOSMC_WHY_SIZE * 4], text[HOSMC_WHY_SIZE * 5];
         memcpy(merged, inst->v.params, sizeof merged);
         for (int i = 0; i < NP; i++)
             if (inst->v.has_pending[i]) merged[i] = inst->v.pending[i];
         memset(inst->v.has_pending, 0, sizeof inst->v.has_pending);
         HosmcProblem first;
-        if (hosmc_check(merged, why, sizeof why, &first) > 0)
-            return fail(inst, S_ERROR, "parameter %s = %s refused at t = %g: %s (previous values kept)",
-                        hosmc_param_names[first.index], first.value, t, first.reason);
+        if (hosmc_model_check(merged, why, sizeof why, &first) > 0) {
+            hosmc_model_retune_refused(text, sizeof text, why, &first, t);
+            return fail(inst, S_ERROR, "%s", text);
+        }
         memcpy(inst->v.params, merged, sizeof merged);
-        hosmc_law_setup(&inst->law, merged);
+        hosmc_model_retune(inst->model, merged);
     }
-    HosmcOutput out;
-    if (hosmc_law_step(&inst->law, inst->v.x, inst->v.yd, h, &out) != 0)
-        return fail(inst, S_ERROR, "at t = %g s: %s (state and output kept from the last good step)", t,
-                    inst->law.why);
-    double *o = inst->v.out;
-    o[0] = out.u;
-    o[1] = out.e;
-    o[2] = out.sigma;
-    for (int j = 0; j < HOSMC_R_MAX; j++) o[3 + j] = out.s[j];
-    o[7] = out.drive;
-    o[8] = out.f_hat;
-    o[9] = out.g_hat;
-    o[10] = out.varsigma_hat;
-    inst->v.saturated = out.saturated;
+    char why[HOSMC_WHY_SIZE * 2];
+    int done = hosmc_model_step(inst->model, inst->v.inputs, t, h, inst->v.outputs, inst->v.flags, why, sizeof why);
+    if (done < 0) return fail(inst, S_ERROR, "%s", why);
+    if (done > 0) say(inst, fmi2Warning, "%s: %s", inst->name, why);
     inst->v.time = t + h;
     inst->v.time_known = 1;
     return fmi2OK;
@@ -520,45 +515,30 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
 
 typedef struct {
     uint32_t magic, version, order, params;
-    uint64_t size, neurons;
-    int32_t machine_state, law_ready;
+    uint64_t size, extra;
+    int32_t machine_state, model_ready;
     Values v;
     char failure[HOSMC_WHY_SIZE * 4];
-    /* the law's states (not its set-up: that follows from the parameters) */
-    double integral, z[HOSMC_R_MAX - 1], varsigma_hat, v_twist, v_sta, composite[2], observer[HOSMC_N + 1];
-    int32_t composite_on, observer_on;
-} StateHeader;
+} StateHeader; /* then the model's states (hosmc_model_save), `extra` bytes */
 
-static size_t state_size(uint64_t neurons) { return sizeof(StateHeader) + 2 * neurons * sizeof(double); }
+static size_t state_size(uint64_t extra) { return sizeof(StateHeader) + extra; }
 
 static void take(const Instance *inst, unsigned char *into) {
     StateHeader head;
     memset(&head, 0, sizeof head);
-    uint64_t m = inst->law_ready ? inst->law.m : 0;
+    uint64_t extra = inst->model_ready ? hosmc_model_state_size(inst->model) : 0;
     head.magic = STATE_MAGIC;
     head.version = STATE_VERSION;
-    head.order = N;
+    head.order = HOSMC_NINPUTS;
     head.params = NP;
-    head.size = state_size(m);
-    head.neurons = m;
+    head.size = state_size(extra);
+    head.extra = extra;
     head.machine_state = inst->state;
-    head.law_ready = inst->law_ready;
+    head.model_ready = inst->model_ready;
     head.v = inst->v;
     memcpy(head.failure, inst->failure, sizeof head.failure);
-    const HosmcLaw *law = &inst->law;
-    if (inst->law_ready) {
-        head.integral = law->integral;
-        memcpy(head.z, law->z, sizeof head.z);
-        head.varsigma_hat = law->varsigma_hat;
-        head.v_twist = law->v_twist;
-        head.v_sta = law->v_sta;
-        memcpy(head.composite, law->composite, sizeof head.composite);
-        memcpy(head.observer, law->observer, sizeof head.observer);
-        head.composite_on = law->composite_on;
-        head.observer_on = law->observer_on;
-    }
     memcpy(into, &head, sizeof head);
-    if (m) memcpy(into + sizeof head, law->weights, 2 * m * sizeof(double));
+    if (extra) hosmc_model_save(inst->model, into + sizeof head);
 }
 
 /* why a record cannot be restored into this instance, or NULL */
@@ -567,13 +547,12 @@ static const char *refusal(const Instance *inst, const unsigned char *data, size
     memcpy(head, data, sizeof *head);
     if (head->magic != STATE_MAGIC) return "not a state of this FMU (its mark is wrong)";
     if (head->version != STATE_VERSION) return "of another version of this FMU";
-    if (head->order != N || head->params != NP) return "of a controller built for another order n";
-    if (head->size != size || head->size != state_size(head->neurons)) return "truncated or padded";
+    if (head->order != HOSMC_NINPUTS || head->params != NP) return "of a build with other variables (another n)";
+    if (head->size != size || head->size != state_size(head->extra)) return "truncated or padded";
     if (head->machine_state & ~ANY || !head->machine_state) return "in no state of the FMI 2.0 state machine";
-    if (head->law_ready && inst->law_ready && head->neurons != inst->law.m)
-        return "of another RBF layout (rbf_inputs, rbf_per_dim)";
     char why[HOSMC_WHY_SIZE * 4];
-    if (head->law_ready && hosmc_check(head->v.params, why, sizeof why, NULL) > 0) return "holding refused parameters";
+    if (head->model_ready && hosmc_model_check(head->v.params, why, sizeof why, NULL) > 0)
+        return "holding refused parameters";
     return NULL;
 }
 
@@ -585,38 +564,32 @@ static fmi2Status restore(Instance *inst, const unsigned char *data, size_t size
     StateHeader head;
     const char *why = refusal(inst, data, size, &head);
     if (why) return fail(inst, 0, "%s: the state is %s; the instance is unchanged", function, why);
-    if (head.law_ready && !inst->law_ready) {
-        if (hosmc_law_init(&inst->law, head.v.params) != 0)
-            return fail(inst, 0, "%s: %s; the instance is unchanged", function, inst->law.why);
-        inst->law_ready = 1;
-        if (inst->law.m != head.neurons) {
-            hosmc_law_free(&inst->law);
-            inst->law_ready = 0;
-            return fail(inst, 0, "%s: the state is of another RBF layout; the instance is unchanged", function);
+    if (head.model_ready) { /* the model made anew for the record's parameters, then its states read */
+        HosmcModel *fresh = calloc(1, hosmc_model_size());
+        double outputs[NO];
+        unsigned char flags[NF];
+        char text[HOSMC_WHY_SIZE * 4];
+        if (!fresh) return fail(inst, 0, "%s: out of memory; the instance is unchanged", function);
+        if (hosmc_model_init(fresh, head.v.params, outputs, flags, text, sizeof text) != 0 ||
+            hosmc_model_state_size(fresh) != head.extra ||
+            hosmc_model_load(fresh, data + sizeof head, (size_t)head.extra) != 0) {
+            hosmc_model_free(fresh);
+            free(fresh);
+            return fail(inst, 0, "%s: the state does not fit its own parameters; the instance is unchanged",
+                        function);
         }
-    } else if (!head.law_ready && inst->law_ready) {
-        hosmc_law_free(&inst->law);
-        inst->law_ready = 0;
+        drop_model(inst);
+        free(inst->model);
+        inst->model = fresh;
+        inst->model_ready = 1;
+    } else {
+        drop_model(inst);
     }
     inst->v = head.v;
     memcpy(inst->failure, head.failure, sizeof inst->failure);
     inst->failure[sizeof inst->failure - 1] = '\0';
     if (inst->state == S_ERROR || inst->state == S_FAILED) inst->state = S_STEP;
     if (deserialized) inst->v.time_known = 0;
-    if (inst->law_ready) {
-        HosmcLaw *law = &inst->law;
-        hosmc_law_setup(law, head.v.params);
-        law->integral = head.integral;
-        memcpy(law->z, head.z, sizeof law->z);
-        law->varsigma_hat = head.varsigma_hat;
-        law->v_twist = head.v_twist;
-        law->v_sta = head.v_sta;
-        memcpy(law->composite, head.composite, sizeof law->composite);
-        memcpy(law->observer, head.observer, sizeof law->observer);
-        law->composite_on = head.composite_on;
-        law->observer_on = head.observer_on;
-        memcpy(law->weights, data + sizeof head, 2 * law->m * sizeof(double));
-    }
     return fmi2OK;
 }
 
@@ -656,7 +629,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) {
     if (!s) return fail(inst, 0, "fmi2GetFMUstate: NULL state pointer");
     Snapshot *snap = NULL;
     if (*s && !(snap = own_state(inst, *s, "fmi2GetFMUstate"))) return fmi2Error;
-    size_t size = state_size(inst->law_ready ? inst->law.m : 0);
+    size_t size = state_size(inst->model_ready ? hosmc_model_state_size(inst->model) : 0);
     if (snap && snap->size != size) { /* the standard: a given state is overwritten; one of another size remade */
         snap->self = NULL;
         free(snap);
