@@ -17,9 +17,8 @@ import subprocess
 import tempfile
 import uuid
 import zipfile
-from pathlib import Path
-
 from dataclasses import dataclass
+from pathlib import Path
 
 from hosmc.builder.native_header import NATIVE_SOURCES, c_name, params_header, table_header
 from hosmc.errors import BuildError
