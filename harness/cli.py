@@ -30,7 +30,7 @@ def _add_fmu_dir(parser) -> None:
 
 
 def _cmd_build(args) -> int:
-    from hosmc.builder.native import build_native_controller
+    from hosmc.builder.native import build_native
     from hosmc.builder.package import CONTROLLER, build_controller, build_plant
     from hosmc.config.catalog import PLANTS
     from hosmc.progress import bar
@@ -38,13 +38,16 @@ def _cmd_build(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if args.native and args.fmi != 2:
-        raise ScenarioError("(command line)", "--native", "the native controller is an FMI 2.0 FMU so far")
+        raise ScenarioError("(command line)", "--native", "the native FMUs are FMI 2.0 FMUs so far")
     if args.target and not args.native:
-        raise ScenarioError("(command line)", "--target", "cross builds are of the native controller: add --native")
-    controller = (lambda: build_native_controller(out / f"{CONTROLLER}.fmu", args.n, tuple(args.target or ()))) \
-        if args.native else (lambda: build_controller(out, args.n, fmi=args.fmi))
-    makers = [controller,
-              *(lambda name=name: build_plant(out, name, args.fmi) for name in PLANTS)]
+        raise ScenarioError("(command line)", "--target", "cross builds are of the native FMUs: add --native")
+    targets = tuple(args.target or ())
+    if args.native:
+        makers = [lambda name=name: build_native(name, out / f"{name}.fmu", args.n, targets)
+                  for name in (CONTROLLER, *PLANTS)]
+    else:
+        makers = [lambda: build_controller(out, args.n, fmi=args.fmi),
+                  *(lambda name=name: build_plant(out, name, args.fmi) for name in PLANTS)]
     with bar(len(makers), "build", args.progress, unit="FMU") as shown:
         paths = []
         for make in makers:
@@ -400,8 +403,8 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--n", type=int, default=2, help="system order of the controller FMU (default 2)")
     p.add_argument("--fmi", type=int, choices=(2, 3), default=2,
                    help="FMI version of the FMUs: 2 (default) or 3 (docs/guide.md: which version for which tool)")
-    p.add_argument("--native", action="store_true", help="the controller as a native FMU: C, with its sources, "
-                   "no Python at run time (FMI 2.0; the plants stay Python FMUs)")
+    p.add_argument("--native", action="store_true", help="native FMUs: C, with their sources, no Python at run "
+                   "time (FMI 2.0)")
     p.add_argument("--target", action="append", choices=("win64", "aarch64-linux"),
                    help="with --native: also a binary for this platform, cross-compiled (repeatable; needs Debian's "
                         "gcc-mingw-w64-x86-64 or gcc-aarch64-linux-gnu)")

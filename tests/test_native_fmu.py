@@ -286,3 +286,18 @@ def test_after_initialization_the_native_fmu_allocates_opens_and_locks_nothing(n
         counts[name] = {words[i]: int(words[i + 1]) for i in range(0, 8, 2)}
     assert counts["native"] == {"allocations": 0, "opens": 0, "locks": 0, "failures": 0}
     assert counts["python"]["failures"] == 0 and counts["python"]["allocations"] > 0 and counts["python"]["locks"] > 0
+
+
+def test_hosmc_build_native_builds_every_fmu_in_c_and_refuses_targets_without_it(tmp_path, capsys):
+    from fmpy import read_model_description
+
+    from hosmc.cli import main
+
+    assert main(["build", "--out", str(tmp_path / "rig"), "--native", "--no-progress"]) == 0
+    built = capsys.readouterr().out.split()
+    assert [Path(p).name for p in built] == ["ArbfnnHosmc.fmu", "CartPole.fmu", "Duffing.fmu"]
+    for path in built:
+        assert read_model_description(path).generationTool.startswith("hosmc native")
+    assert main(["build", "--out", str(tmp_path / "x"), "--target", "win64"]) == 2
+    assert "--target" in capsys.readouterr().err
+    assert main(["build", "--out", str(tmp_path / "y"), "--native", "--fmi", "3"]) == 2
