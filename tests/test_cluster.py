@@ -139,6 +139,27 @@ def test_a_tuning_of_16_trials_on_the_cluster_gives_the_local_trials(study, clus
                                   columns(tmp_path / "remote" / "trials.csv"))
 
 
+def _cmdline(pid: int) -> bytes:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return b""
+
+
+def _children(parents: set[int]) -> list[int]:
+    """The processes whose parent is one of `parents` (Linux /proc)."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                parent = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            if parent in parents:
+                found.append(int(entry.name))
+    return found
+
+
 @needs_namespaces
 def test_a_worker_killed_mid_study_loses_no_run_and_a_crash_is_retried_once(cluster, fmu_dir, tmp_path):
     """With the scheduler's default configuration (allowed-failures 3, saturation 1.1): a worker SIGKILLed
@@ -153,20 +174,21 @@ def test_a_worker_killed_mid_study_loses_no_run_and_a_crash_is_retried_once(clus
     crashes = [0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
     (tmp_path / "study.toml").write_text(f'base = "crash.toml"\n[grid]\n"dut.crash" = {crashes}\n')
     killed: list[int] = []
+    _, nannies = cluster
 
     def kill_a_busy_worker() -> None:
-        with Client(address, timeout=30) as client:
-            deadline = time.monotonic() + 60
-            while time.monotonic() < deadline:
-                busy = [w for w, keys in client.processing().items() if keys]
-                if busy:
-                    pid = client.run(os.getpid, workers=busy[:1])[busy[0]]
-                    os.kill(pid, signal.SIGKILL)
-                    killed.append(pid)
+        """SIGKILL a worker process while it runs a run: the parent of a run process under our nannies (found
+        in /proc: a Dask client in this thread would share the test's event loop)."""
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not killed:
+            for worker in _children({n.pid for n in nannies}):
+                if any(b"hosmc.studies.runhost" in _cmdline(c) for c in _children({worker})):
+                    os.kill(worker, signal.SIGKILL)
+                    killed.append(worker)
                     return
-                time.sleep(0.2)
+            time.sleep(0.1)
 
-    killer = threading.Timer(0.5, kill_a_busy_worker)
+    killer = threading.Timer(1.0, kill_a_busy_worker)
     killer.start()
     frame = run_sweep(load_sweep(tmp_path / "study.toml"), fmu_dir, scheduler=address, progress=False)
     killer.join()
