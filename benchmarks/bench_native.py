@@ -32,7 +32,7 @@ def c_host_timing(fmu: Path, steps: int, work: Path) -> dict:
     exe = work / "timing_host"
     if not exe.exists():
         subprocess.run(["gcc", "-O2", "-o", str(exe), str(HERE / "native" / "timing_host.c"), f"-I{fmi_headers()}",
-                        "-ldl", "-lm"], check=True)
+                        f"-I{HERE.parent / 'tests' / 'native'}", "-ldl", "-lm"], check=True)
     folder = work / fmu.stem / fmu.parent.name
     zipfile.ZipFile(fmu).extractall(folder)
     md = read_model_description(str(fmu))

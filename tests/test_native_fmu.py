@@ -39,32 +39,57 @@ def closed_loops() -> list[tuple[str, object]]:
     return cases + [(name, name) for name in ("duffing_arbfnn", "duffing_tuned")]
 
 
-@pytest.mark.parametrize("label,case", closed_loops(), ids=[c[0] for c in closed_loops()])
-def test_a_closed_loop_of_native_fmus_is_the_python_one(fmu_dir, label, case):
+def _closed_loop_differences(case, fmu_dir: str) -> dict:
+    """One case run with both Python FMUs and with both native ones (in a worker process): the largest
+    difference of each column, and each metric's relative difference."""
+    scenario = load_scenario(case) if isinstance(case, str) else apply(case, BUILTIN_DIR)
+    python, c = run_scenario(scenario, Path(fmu_dir)), run_scenario(native(scenario), Path(fmu_dir))
+    columns = {k: float(np.max(np.abs(python.frame[k].to_numpy(float) - c.frame[k].to_numpy(float))))
+               for k in python.frame if k != "time"} if list(c.frame) == list(python.frame) else {}
+    expected, got = scored(python.frame, scenario.metrics), scored(c.frame, scenario.metrics)
+    metrics = {k: abs(got[k] - v) / max(abs(v), 1e-300) for k, v in expected.items()
+               if isinstance(v, float) and math.isfinite(v)}
+    return {"completed": python.completed and c.completed, "same_columns": list(c.frame) == list(python.frame),
+            "columns": columns, "metrics": metrics}
+
+
+@pytest.fixture(scope="module")
+def closed_loop_differences(fmu_dir) -> dict:
+    """Every closed loop of closed_loops(), two at a time (the machine's two cores)."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from hosmc.runner import builtin_fmu_path
+
+    for name in ("ArbfnnHosmc", "CartPole", "Duffing"):  # built once here, not by two workers at once
+        builtin_fmu_path(fmu_dir, name, 2)
+        builtin_fmu_path(fmu_dir, name, 2, fmi=2, implementation="native")
+    cases = closed_loops()
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
+        found = pool.map(_closed_loop_differences, [case for _, case in cases], [str(fmu_dir)] * len(cases))
+        return dict(zip([label for label, _ in cases], found))
+
+
+@pytest.mark.parametrize("label", [c[0] for c in closed_loops()])
+def test_a_closed_loop_of_native_fmus_is_the_python_one(closed_loop_differences, label):
     """Native controller and native plant against both Python FMUs. Every law is continuous to the precision
     asked (1e-9 on every column, 1e-6 on the metrics): the switching laws' signs never flip here (DROSMC's run
     is bit for bit the Python one); the ARBFNN laws differ where numpy sums through BLAS (3e-13 at most,
     measured)."""
-    scenario = load_scenario(case) if isinstance(case, str) else apply(case, BUILTIN_DIR)
-    python, c = run_scenario(scenario, fmu_dir), run_scenario(native(scenario), fmu_dir)
-    assert python.completed and c.completed
-    columns = [k for k in python.frame if k != "time"]
-    assert list(c.frame) == list(python.frame)
-    for column in columns:
-        a, b = python.frame[column].to_numpy(float), c.frame[column].to_numpy(float)
-        assert np.max(np.abs(a - b)) <= 1e-9, column
-    expected, got = scored(python.frame, scenario.metrics), scored(c.frame, scenario.metrics)
-    for key, value in expected.items():
-        if isinstance(value, float) and math.isfinite(value):
-            assert abs(got[key] - value) <= 1e-6 * abs(value) + 1e-300, key
+    found = closed_loop_differences[label]
+    assert found["completed"] and found["same_columns"] and found["columns"]
+    assert max(found["columns"].values()) <= 1e-9, found["columns"]
+    assert max(found["metrics"].values()) <= 1e-6, found["metrics"]
 
 
 def test_reproduce_native_prints_the_python_tables(fmu_dir, tmp_path):
-    runs = [subprocess.run([sys.executable, "-m", "hosmc", "reproduce", "--out", str(tmp_path / name), "--fmu-dir",
-                            str(fmu_dir), "--no-plots", *flags], capture_output=True, text=True, cwd=ROOT,
-                           timeout=600) for name, flags in (("python", []), ("native", ["--native"]))]
-    for done in runs:
-        assert done.returncode == 0, done.stderr
+    procs = [subprocess.Popen([sys.executable, "-m", "hosmc", "reproduce", "--out", str(tmp_path / name),
+                               "--fmu-dir", str(fmu_dir), "--no-plots", *flags], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True, cwd=ROOT)
+             for name, flags in (("python", []), ("native", ["--native"]))]  # both at once: two cores
+    runs = [subprocess.CompletedProcess(p.args, 0, *p.communicate(timeout=600)) for p in procs]
+    for proc, done in zip(procs, runs):
+        assert proc.returncode == 0, done.stderr
     strip = lambda text: [line for line in text.splitlines() if not line.startswith("wrote ")]  # noqa: E731
     assert strip(runs[0].stdout) == strip(runs[1].stdout)
     assert "native" in runs[1].stderr or (fmu_dir / "native" / "ArbfnnHosmc.fmu").exists()
@@ -228,10 +253,16 @@ print(json.dumps(result))
 '''
 
 
-def probe(fmu: Path, case: str) -> dict:
-    done = subprocess.run([sys.executable, "-c", PROBE, str(fmu), case], capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0, f"the host process ended with {done.returncode}: {done.stderr[-2000:]}"
-    return json.loads(done.stdout.splitlines()[-1])
+def probe(*fmus: Path, case: str) -> list[dict]:
+    """The PROBE case in one process per FMU, all at once; a crash fails here with its signal."""
+    procs = [subprocess.Popen([sys.executable, "-c", PROBE, str(fmu), case], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for fmu in fmus]
+    results = []
+    for proc in procs:
+        out, err = proc.communicate(timeout=120)
+        assert proc.returncode == 0, f"the host process ended with {proc.returncode}: {err[-2000:]}"
+        results.append(json.loads(out.splitlines()[-1]))
+    return results
 
 
 @pytest.mark.parametrize("name,case", [("ArbfnnHosmc", "bad_parameter"), ("ArbfnnHosmc", "nan_input"),
@@ -240,7 +271,7 @@ def probe(fmu: Path, case: str) -> dict:
 def test_both_fmus_refuse_alike_naming_the_variable(fmu_dir, name, case):
     from hosmc.runner import builtin_fmu_path
 
-    python, c = probe(builtin_fmu_path(fmu_dir, name, 2), case), probe(native_build(fmu_dir, name), case)
+    python, c = probe(builtin_fmu_path(fmu_dir, name, 2), native_build(fmu_dir, name), case=case)
     errors = lambda r: [m for m in r["messages"] if "ctl:" in m]  # noqa: E731
     assert {k: v for k, v in c.items() if k != "messages"} == {k: v for k, v in python.items() if k != "messages"}
     assert errors(c) and errors(c) == errors(python)
@@ -250,7 +281,7 @@ def test_both_fmus_refuse_alike_naming_the_variable(fmu_dir, name, case):
 
 
 def test_the_native_state_round_trips_and_a_crafted_one_is_refused(native_fmu):
-    result = probe(native_fmu, "state")
+    (result,) = probe(native_fmu, case="state")
     assert result["same"], "the steps after a restored state differ from the first time"
     assert result["truncated"] != 0 and result["short"] != 0 and result["crafted"] != 0
     assert result["u_after"] == result["u_expected"]  # a refused state changed nothing

@@ -4,19 +4,10 @@
  *
  * usage: timing_host BINARY GUID RESOURCE_URI STEPS VR_X1 VR_X2 VR_U
  */
-#include <dlfcn.h>
 #include <math.h>
-#include <stdarg.h>
-#include <stdio.h>
-#include <stdlib.h>
 #include <time.h>
 
-#include "fmi2Functions.h"
-
-static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
-                   fmi2String message, ...) {
-    (void)env, (void)name, (void)status, (void)category, (void)message;
-}
+#include "fmi2_loader.h"
 
 static double now(void) {
     struct timespec ts;
@@ -24,43 +15,32 @@ static double now(void) {
     return ts.tv_sec + 1e-9 * ts.tv_nsec;
 }
 
-#define GET(type, name) type name = (type)dlsym(lib, #name); if (!name) return 2;
 
 int main(int argc, char **argv) {
     if (argc < 8) return 2;
-    void *lib = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL);
-    if (!lib) return 2;
-    GET(fmi2InstantiateTYPE *, fmi2Instantiate)
-    GET(fmi2SetupExperimentTYPE *, fmi2SetupExperiment)
-    GET(fmi2EnterInitializationModeTYPE *, fmi2EnterInitializationMode)
-    GET(fmi2ExitInitializationModeTYPE *, fmi2ExitInitializationMode)
-    GET(fmi2SetRealTYPE *, fmi2SetReal)
-    GET(fmi2GetRealTYPE *, fmi2GetReal)
-    GET(fmi2DoStepTYPE *, fmi2DoStep)
-    GET(fmi2FreeInstanceTYPE *, fmi2FreeInstance)
-    fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
+    Fmi2Calls fmi;
+    if (fmi2_load(argv[1], &fmi) != 0) return 2;
+    fmi2CallbackFunctions callbacks = {fmi2_quiet_logger, calloc, free, NULL, NULL};
     double start = now();
-    fmi2Component c = fmi2Instantiate("bench", fmi2CoSimulation, argv[2], argv[3], &callbacks, fmi2False, fmi2False);
+    fmi2Component c = fmi.Instantiate("bench", fmi2CoSimulation, argv[2], argv[3], &callbacks, fmi2False, fmi2False);
     printf("instantiate_s %.9g\n", now() - start);
     if (!c) return 1;
     int steps = atoi(argv[4]);
     fmi2ValueReference x[2] = {(fmi2ValueReference)atoi(argv[5]), (fmi2ValueReference)atoi(argv[6])};
     fmi2ValueReference u = (fmi2ValueReference)atoi(argv[7]);
-    fmi2SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0);
-    fmi2EnterInitializationMode(c);
-    fmi2ExitInitializationMode(c);
+    if (fmi2_initialize(&fmi, c)) return 1;
     double *took = malloc(sizeof(double) * (size_t)steps), sink = 0.0;
     for (int k = 0; k < steps; k++) {
         double t = k * 1e-3, values[2] = {0.1 * cos(3.0 * t), -0.3 * sin(3.0 * t)}, out;
-        fmi2SetReal(c, x, 2, values);
+        fmi.SetReal(c, x, 2, values);
         double before = now();
-        if (fmi2DoStep(c, t, 1e-3, fmi2True) != fmi2OK) return 1;
+        if (fmi.DoStep(c, t, 1e-3, fmi2True) != fmi2OK) return 1;
         took[k] = now() - before;
-        fmi2GetReal(c, &u, 1, &out);
+        fmi.GetReal(c, &u, 1, &out);
         sink += out;
     }
     for (int k = 0; k < steps; k++) printf("%.9g\n", took[k]);
     fprintf(stderr, "checksum %.17g\n", sink);
-    fmi2FreeInstance(c);
+    fmi.FreeInstance(c);
     return 0;
 }

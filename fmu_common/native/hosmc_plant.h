@@ -1,6 +1,9 @@
 /*
- * What the native plants share (the twin of fmu_common/plant.py): the checks of a communication step's
- * inputs and length, and the refusal of a state that left the floats, in the Python plant's words.
+ * What the native plants share (the twin of fmu_common/plant.py): the model's record (its parameters and a
+ * state of HOSMC_PLANT_STATES numbers, which are its outputs), the checks and retune words, the FMU-state
+ * functions, the checks of a communication step's inputs and length, and the refusal of a state that left the
+ * floats, in the Python plant's words. A plant file defines HOSMC_PLANT_STATES, includes this header, and gives
+ * hosmc_plant_initial(params, state), hosmc_model_flags and hosmc_model_step.
  */
 #ifndef HOSMC_PLANT_H
 #define HOSMC_PLANT_H
@@ -10,7 +13,60 @@
 
 #include "hosmc_model.h"
 
+#include <string.h>
+
 #define HOSMC_MAX_SUBSTEPS 1000000 /* plant.MAX_SUBSTEPS */
+
+struct HosmcModel {
+    double p[HOSMC_NPARAMS];
+    double state[HOSMC_PLANT_STATES];
+};
+
+static void hosmc_plant_initial(const double *params, double *state);
+
+size_t hosmc_model_size(void) { return sizeof(HosmcModel); }
+
+int hosmc_model_check(const double *params, char *why, size_t size, HosmcProblem *first) {
+    HosmcProblems pr = {why, size, 0, 0, first};
+    why[0] = '\0';
+    return hosmc_check_all(&pr, params);
+}
+
+int hosmc_model_init(HosmcModel *m, const double *params, double *outputs, unsigned char *flags, char *why,
+                     size_t size) {
+    (void)why, (void)size;
+    memcpy(m->p, params, sizeof m->p);
+    hosmc_plant_initial(params, m->state);
+    memcpy(outputs, m->state, sizeof m->state);
+    hosmc_model_flags(params, outputs, flags);
+    return 0;
+}
+
+void hosmc_model_free(HosmcModel *m) { (void)m; }
+
+void hosmc_model_retune(HosmcModel *m, const double *params) { memcpy(m->p, params, sizeof m->p); }
+
+void hosmc_model_retune_refused(char *out, size_t size, const char *all, const HosmcProblem *first, double t) {
+    (void)first;
+    snprintf(out, size, "at t = %g s: %s", t, all);
+}
+
+size_t hosmc_model_state_size(const HosmcModel *m) { return sizeof m->state; }
+
+void hosmc_model_save(const HosmcModel *m, unsigned char *out) { memcpy(out, m->state, sizeof m->state); }
+
+int hosmc_model_load(HosmcModel *m, const unsigned char *in, size_t size) {
+    if (size != sizeof m->state) return -1;
+    memcpy(m->state, in, sizeof m->state);
+    return 0;
+}
+
+/* the new state made the model's and its outputs, the flags updated */
+static void hosmc_plant_commit(HosmcModel *m, const double *state, double *outputs, unsigned char *flags) {
+    memcpy(m->state, state, sizeof m->state);
+    memcpy(outputs, state, sizeof m->state);
+    hosmc_model_flags(m->p, outputs, flags);
+}
 
 /* The input names in the model description's order (the plant's INPUTS). */
 static const char *hosmc_input_name(int i) {

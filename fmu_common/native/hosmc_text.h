@@ -8,6 +8,14 @@
 
 #include <stddef.h>
 
+/* No fused multiply-add in any native FMU: the Python reference rounds every product (aarch64 compilers fuse
+ * by default; an importer's compiler flags are not ours). Every model file includes this header first. */
+#if defined(__clang__)
+#pragma STDC FP_CONTRACT OFF
+#elif defined(__GNUC__)
+#pragma GCC optimize("fp-contract=off")
+#endif
+
 #define HOSMC_WHY_SIZE 512
 
 /* The first problem of a refused set, by parts (ParameterError's variable, value and reason). */

@@ -59,14 +59,7 @@ int hosmc_model_step(HosmcModel *m, const double *inputs, double t, double h, do
         snprintf(why, size, "at t = %g s: %s (state and output kept from the last good step)", t, m->law.why);
         return -1;
     }
-    outputs[0] = o.u;
-    outputs[1] = o.e;
-    outputs[2] = o.sigma;
-    for (int j = 0; j < HOSMC_R_MAX; j++) outputs[3 + j] = o.s[j];
-    outputs[7] = o.drive;
-    outputs[8] = o.f_hat;
-    outputs[9] = o.g_hat;
-    outputs[10] = o.varsigma_hat;
+    hosmc_law_outputs(&o, outputs);
     flags[0] = (unsigned char)o.saturated;
     if (h > LONG_STEP_S && !m->warned_long_step) {
         m->warned_long_step = 1;

@@ -13,13 +13,6 @@
 #include "hosmc_law.h"
 #include "hosmc_text.h"
 
-/* No fused multiply-add: the Python reference rounds every product (aarch64 compilers fuse by default). */
-#if defined(__clang__)
-#pragma STDC FP_CONTRACT OFF
-#elif defined(__GNUC__)
-#pragma GCC optimize("fp-contract=off")
-#endif
-
 #define N HOSMC_N
 
 

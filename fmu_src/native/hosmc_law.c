@@ -4,13 +4,6 @@
  */
 #include "hosmc_law.h"
 
-/* No fused multiply-add: the Python reference rounds every product (aarch64 compilers fuse by default). */
-#if defined(__clang__)
-#pragma STDC FP_CONTRACT OFF
-#elif defined(__GNUC__)
-#pragma GCC optimize("fp-contract=off")
-#endif
-
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -266,6 +259,17 @@ static int refuse(HosmcLaw *law, const char *variable, double value, const char 
     hosmc_repr(value, text, sizeof text);
     snprintf(law->why, sizeof law->why, "%s = %s: %s", variable, text, reason);
     return -1;
+}
+
+void hosmc_law_outputs(const HosmcOutput *o, double *out) {
+    out[0] = o->u;
+    out[1] = o->e;
+    out[2] = o->sigma;
+    for (int j = 0; j < HOSMC_R_MAX; j++) out[3 + j] = o->s[j];
+    out[7] = o->drive;
+    out[8] = o->f_hat;
+    out[9] = o->g_hat;
+    out[10] = o->varsigma_hat;
 }
 
 int hosmc_law_step(HosmcLaw *law, const double *x, const double *yd, double h, HosmcOutput *out) {

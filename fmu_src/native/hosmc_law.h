@@ -48,6 +48,8 @@ void hosmc_law_free(HosmcLaw *law);
 /* u_k from x[0..n-1], yd[0..n] and the step h; every state advanced to t_k + h. 0, or -1 with law->why
  * (the states unchanged). */
 int hosmc_law_step(HosmcLaw *law, const double *x, const double *yd, double h, HosmcOutput *out);
+/* The Real outputs in the FMU's order: u, e, sigma, s_0..s_3, drive, f_hat, g_hat, varsigma_hat */
+void hosmc_law_outputs(const HosmcOutput *o, double *out);
 
 /* Every problem of a parameter set, as parameters.validate words them ("; "-joined into why): their count;
  * `first` (may be NULL) gets the first one's parts. */

@@ -8,51 +8,18 @@
 #include <string.h>
 
 #include "hosmc_model.h"
+#define HOSMC_PLANT_STATES 4
 #include "hosmc_plant.h"
-
-#if defined(__clang__)
-#pragma STDC FP_CONTRACT OFF
-#elif defined(__GNUC__)
-#pragma GCC optimize("fp-contract=off")
-#endif
-
-struct HosmcModel {
-    double p[HOSMC_NPARAMS];
-    double state[4];
-};
-
-size_t hosmc_model_size(void) { return sizeof(HosmcModel); }
-
-int hosmc_model_check(const double *params, char *why, size_t size, HosmcProblem *first) {
-    HosmcProblems pr = {why, size, 0, 0, first};
-    why[0] = '\0';
-    return hosmc_check_all(&pr, params);
-}
 
 void hosmc_model_flags(const double *params, const double *outputs, unsigned char *flags) {
     flags[0] = fabs(outputs[2]) > params[P_fall_limit_rad]; /* a NaN limit: not fallen */
 }
 
-int hosmc_model_init(HosmcModel *m, const double *params, double *outputs, unsigned char *flags, char *why,
-                     size_t size) {
-    (void)why, (void)size;
-    memcpy(m->p, params, sizeof m->p);
-    m->state[0] = params[P_x_0_m];
-    m->state[1] = params[P_v_0_m_s];
-    m->state[2] = params[P_theta_0_rad];
-    m->state[3] = params[P_omega_0_rad_s];
-    memcpy(outputs, m->state, sizeof m->state);
-    hosmc_model_flags(params, outputs, flags);
-    return 0;
-}
-
-void hosmc_model_free(HosmcModel *m) { (void)m; }
-
-void hosmc_model_retune(HosmcModel *m, const double *params) { memcpy(m->p, params, sizeof m->p); }
-
-void hosmc_model_retune_refused(char *out, size_t size, const char *all, const HosmcProblem *first, double t) {
-    (void)first;
-    snprintf(out, size, "at t = %g s: %s", t, all);
+static void hosmc_plant_initial(const double *params, double *state) {
+    state[0] = params[P_x_0_m];
+    state[1] = params[P_v_0_m_s];
+    state[2] = params[P_theta_0_rad];
+    state[3] = params[P_omega_0_rad_s];
 }
 
 /* dynamics.dynamics: d/dt [x_cart, v_cart, theta, omega]; -1 where Python's math.sin(inf) raises */
@@ -97,16 +64,6 @@ int hosmc_model_step(HosmcModel *m, const double *inputs, double t, double h, do
         for (int j = 0; j < 4; j++) s[j] += sixth * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
     }
     if (hosmc_plant_finite(s, 4, t, why, size)) return -1;
-    memcpy(m->state, s, sizeof s);
-    memcpy(outputs, s, sizeof s);
-    hosmc_model_flags(m->p, outputs, flags);
-    return 0;
-}
-
-size_t hosmc_model_state_size(const HosmcModel *m) { return sizeof m->state; }
-void hosmc_model_save(const HosmcModel *m, unsigned char *out) { memcpy(out, m->state, sizeof m->state); }
-int hosmc_model_load(HosmcModel *m, const unsigned char *in, size_t size) {
-    if (size != sizeof m->state) return -1;
-    memcpy(m->state, in, sizeof m->state);
+    hosmc_plant_commit(m, s, outputs, flags);
     return 0;
 }

@@ -28,18 +28,9 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "fmi2Functions.h"
+#include "fmi2_loader.h"
 
-static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
-                   fmi2String message, ...) {
-    (void)env;
-    va_list args;
-    va_start(args, message);
-    fprintf(stderr, "[%d] %s %s: ", status, name ? name : "?", category ? category : "(null)");
-    vfprintf(stderr, message, args);
-    fprintf(stderr, "\n");
-    va_end(args);
-}
+#define logger fmi2_print_logger
 
 static struct {
     fmi2InstantiateTYPE *Instantiate;

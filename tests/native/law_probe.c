@@ -23,14 +23,7 @@ void *probe_new(const double *params) {
 int probe_step(void *handle, const double *x, const double *yd, double h, double *out) {
     HosmcOutput o;
     if (hosmc_law_step(handle, x, yd, h, &o) != 0) return -1;
-    out[0] = o.u;
-    out[1] = o.e;
-    out[2] = o.sigma;
-    for (int j = 0; j < HOSMC_R_MAX; j++) out[3 + j] = o.s[j];
-    out[7] = o.drive;
-    out[8] = o.f_hat;
-    out[9] = o.g_hat;
-    out[10] = o.varsigma_hat;
+    hosmc_law_outputs(&o, out);
     out[11] = o.saturated;
     return 0;
 }

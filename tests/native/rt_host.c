@@ -5,26 +5,16 @@
  * usage: rt_host BINARY GUID STEPS VR_X1 VR_X2 VR_U [RESOURCE_URI]  (run with LD_PRELOAD=rt_probe.so)
  */
 #define _GNU_SOURCE
-#include <dlfcn.h>
 #include <math.h>
-#include <stdio.h>
-#include <stdlib.h>
 #include <time.h>
 
-#include "fmi2Functions.h"
-
-
-static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
-                   fmi2String message, ...) {
-    (void)env, (void)name, (void)status, (void)category, (void)message;
-}
+#include "fmi2_loader.h"
 
 static int compare(const void *a, const void *b) {
     double x = *(const double *)a, y = *(const double *)b;
     return (x > y) - (x < y);
 }
 
-#define GET(type, name) type name = (type)dlsym(lib, #name); if (!name) return 2;
 
 int main(int argc, char **argv) {
     if (argc < 7) return 2;
@@ -35,25 +25,16 @@ int main(int argc, char **argv) {
         printf("run with LD_PRELOAD=rt_probe.so\n");
         return 2;
     }
-    void *lib = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL);
-    if (!lib) return 2;
-    GET(fmi2InstantiateTYPE *, fmi2Instantiate)
-    GET(fmi2SetupExperimentTYPE *, fmi2SetupExperiment)
-    GET(fmi2EnterInitializationModeTYPE *, fmi2EnterInitializationMode)
-    GET(fmi2ExitInitializationModeTYPE *, fmi2ExitInitializationMode)
-    GET(fmi2SetRealTYPE *, fmi2SetReal)
-    GET(fmi2GetRealTYPE *, fmi2GetReal)
-    GET(fmi2DoStepTYPE *, fmi2DoStep)
-    fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
-    fmi2Component c = fmi2Instantiate("rt", fmi2CoSimulation, argv[2], argc > 7 ? argv[7] : "file:///nowhere", &callbacks, fmi2False,
+    Fmi2Calls fmi;
+    if (fmi2_load(argv[1], &fmi) != 0) return 2;
+    fmi2CallbackFunctions callbacks = {fmi2_quiet_logger, calloc, free, NULL, NULL};
+    fmi2Component c = fmi.Instantiate("rt", fmi2CoSimulation, argv[2], argc > 7 ? argv[7] : "file:///nowhere", &callbacks, fmi2False,
                                       fmi2False);
     if (!c) return 1;
     int steps = atoi(argv[3]);
     fmi2ValueReference x[2] = {(fmi2ValueReference)atoi(argv[4]), (fmi2ValueReference)atoi(argv[5])};
     fmi2ValueReference u = (fmi2ValueReference)atoi(argv[6]);
-    fmi2SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0);
-    fmi2EnterInitializationMode(c);
-    fmi2ExitInitializationMode(c);
+    if (fmi2_initialize(&fmi, c)) return 1;
     double *took = calloc((size_t)steps, sizeof(double)), out = 0.0;
     struct timespec a, b;
     int failures = 0;
@@ -61,9 +42,9 @@ int main(int argc, char **argv) {
     for (int k = 0; k < steps; k++) {
         double t = k * 1e-3, values[2] = {0.1 * cos(3.0 * t), -0.3 * sin(3.0 * t)};
         clock_gettime(CLOCK_MONOTONIC, &a);
-        failures += fmi2SetReal(c, x, 2, values) != fmi2OK;
-        failures += fmi2DoStep(c, t, 1e-3, fmi2True) != fmi2OK;
-        failures += fmi2GetReal(c, &u, 1, &out) != fmi2OK;
+        failures += fmi.SetReal(c, x, 2, values) != fmi2OK;
+        failures += fmi.DoStep(c, t, 1e-3, fmi2True) != fmi2OK;
+        failures += fmi.GetReal(c, &u, 1, &out) != fmi2OK;
         clock_gettime(CLOCK_MONOTONIC, &b);
         took[k] = (b.tv_sec - a.tv_sec) + 1e-9 * (b.tv_nsec - a.tv_nsec);
     }
