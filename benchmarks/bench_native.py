@@ -1,9 +1,9 @@
-"""The native controller FMU against the Python one, measured in one run: doStep in a C host (median, p99,
-max), the first fmi2Instantiate, T1 over 10 s in our master, and `hosmc compare --no-search`.
+"""The native FMUs against the Python ones, measured in one run: the controller's doStep in a C host (median,
+p99, max) and its first fmi2Instantiate, T1 over 10 s in our master, and `hosmc compare --no-search`.
 
     python -m benchmarks.bench_native [--steps 20000] [--no-compare]
 
-Both FMUs are built fresh; the plant is the Python CartPole in both T1 runs (only the controller differs).
+Every FMU is built fresh. T1 and compare run with every FMU Python, and with every FMU native (`--native`).
 """
 from __future__ import annotations
 
@@ -83,8 +83,8 @@ def main() -> None:
         print(f"The controller in a C host ({args.steps} steps of 1 ms; doStep in microseconds)")
         print(table(["FMU", "1st instantiate ms", "doStep median", "p99", "max"], rows))
         t1 = {native: t1_seconds(fmu_dir, native) for native in (False, True)}
-        print(f"\nT1 over 10 s (10,000 steps) in our master, Python plant: Python controller {t1[False]:.3g} s, "
-              f"native controller {t1[True]:.3g} s, ratio {t1[False] / t1[True]:.3g}")
+        print(f"\nT1 over 10 s (10,000 steps) in our master: Python FMUs {t1[False]:.3g} s, native FMUs "
+              f"{t1[True]:.3g} s, ratio {t1[False] / t1[True]:.3g}")
         if not args.no_compare:
             c = {native: compare_seconds(fmu_dir, native, work / f"compare{native}") for native in (False, True)}
             print(f"hosmc compare --no-search --workers 2: without --native {c[False]:.3g} s, with {c[True]:.3g} s, "

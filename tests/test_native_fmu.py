@@ -1,4 +1,4 @@
-"""The native controller FMU against the Python one, as hosts see them: closed loops over every law and
+"""The native FMUs against the Python ones, as hosts see them: closed loops over every law and
 variant (T1-T4, the matched contenders, Duffing), `hosmc reproduce --native`, fmpy's validation, a binary
 rebuilt from the FMU's own sources by fmpy, and the refusals (each in a process of its own, so that a crash
 shows as a signal), worded alike by both FMUs."""
