@@ -27,8 +27,16 @@ from .common import build_fmus, table
 HERE = Path(__file__).resolve().parent
 
 
-def c_host_timing(fmu: Path, steps: int, work: Path) -> dict:
-    """(first instantiation s, doStep percentiles us) of `fmu` in the C timing host."""
+def c_host_timing(fmu: Path, steps: int, work: Path, rounds: int = 3) -> dict:
+    """(first instantiation s, doStep percentiles us) of `fmu` in the C timing host: of the round (a fresh
+    process each) with the lowest median, this VM's clock and neighbours being noisy; `medians`: every round's."""
+    found = [_c_host_round(fmu, steps, work / f"round{i}") for i in range(rounds)]
+    best = min(found, key=lambda r: r["median"])
+    return {**best, "medians": [round(r["median"], 3) for r in found]}
+
+
+def _c_host_round(fmu: Path, steps: int, work: Path) -> dict:
+    work.mkdir(parents=True, exist_ok=True)
     exe = work / "timing_host"
     if not exe.exists():
         subprocess.run(["gcc", "-O2", "-o", str(exe), str(HERE / "native" / "timing_host.c"), f"-I{fmi_headers()}",
@@ -80,7 +88,8 @@ def main() -> None:
                 ["native FMU", native_c["instantiate_s"] * 1e3, *(native_c[k] for k in keys)],
                 ["ratio", python_c["instantiate_s"] / native_c["instantiate_s"],
                  *(python_c[k] / native_c[k] for k in keys)]]
-        print(f"The controller in a C host ({args.steps} steps of 1 ms; doStep in microseconds)")
+        print(f"The controller in a C host ({args.steps} steps of 1 ms; doStep in microseconds; the best of 3 "
+              f"rounds by median, the rounds' medians: Python {python_c['medians']}, native {native_c['medians']})")
         print(table(["FMU", "1st instantiate ms", "doStep median", "p99", "max"], rows))
         t1 = {native: t1_seconds(fmu_dir, native) for native in (False, True)}
         print(f"\nT1 over 10 s (10,000 steps) in our master: Python FMUs {t1[False]:.3g} s, native FMUs "

@@ -30,6 +30,7 @@ enum { S_INSTANTIATED = 1, S_INIT = 2, S_STEP = 4, S_FAILED = 8, S_TERMINATED = 
 typedef struct {
     double params[NP], pending[NP];
     unsigned char has_pending[NP];
+    int any_pending; /* some has_pending is set: doStep looks no further when it is not */
     double inputs[NI], outputs[NO];
     unsigned char flags[NF];
     int initialized, time_known;
@@ -349,6 +350,7 @@ static fmi2Status set_values(fmi2Component c, const char *function, int type, co
             if (inst->state == S_STEP) {
                 inst->v.pending[index] = v;
                 inst->v.has_pending[index] = 1;
+                inst->v.any_pending = 1;
             } else {
                 inst->v.params[index] = v;
                 hosmc_model_flags(inst->v.params, inst->v.outputs, inst->v.flags);
@@ -406,15 +408,14 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
                     "step, %.17g s (restore an FMU state to go back in time)", t, inst->v.time);
     if (!inst->model_ready) /* a state taken before initialization was restored */
         return fail(inst, S_ERROR, "doStep called before exitInitializationMode");
-    int pending = 0;
-    for (int i = 0; i < NP; i++) pending |= inst->v.has_pending[i];
-    if (pending) { /* the tunable changes made while stepping, as a whole */
+    if (inst->v.any_pending) { /* the tunable changes made while stepping, as a whole */
         double merged[NP];
         char why[HOSMC_WHY_SIZE * 4], text[HOSMC_WHY_SIZE * 5];
         memcpy(merged, inst->v.params, sizeof merged);
         for (int i = 0; i < NP; i++)
             if (inst->v.has_pending[i]) merged[i] = inst->v.pending[i];
         memset(inst->v.has_pending, 0, sizeof inst->v.has_pending);
+        inst->v.any_pending = 0;
         HosmcProblem first;
         if (hosmc_model_check(merged, why, sizeof why, &first) > 0) {
             hosmc_model_retune_refused(text, sizeof text, why, &first, t);

@@ -8,11 +8,13 @@
 
 #include <stddef.h>
 
-/* No fused multiply-add in any native FMU: the Python reference rounds every product (aarch64 compilers fuse
- * by default; an importer's compiler flags are not ours). Every model file includes this header first. */
+/* No fused multiply-add in any native FMU: the Python reference rounds every product, and an importer's
+ * compiler flags are not ours (GCC fuses by default outside ISO C modes wherever the target has an FMA:
+ * aarch64 always, x86-64 with -mfma). Clang takes the standard pragma; GCC ignores it and takes its optimize
+ * pragma instead, which also stops inlining across the files (0.3 us a step here), so only where it can fuse. */
 #if defined(__clang__)
 #pragma STDC FP_CONTRACT OFF
-#elif defined(__GNUC__)
+#elif defined(__GNUC__) && (defined(__aarch64__) || defined(__FMA__) || defined(__ARM_FEATURE_FMA))
 #pragma GCC optimize("fp-contract=off")
 #endif
 
