@@ -35,6 +35,7 @@ import sys
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
@@ -48,7 +49,9 @@ from hosmc.studies.cluster import dask_client, failed_row, settle
 from hosmc.studies.journal import Journal
 from hosmc.studies.limits import MAX_RUNS, NO_WORKER_WAIT_S, RUN_TIMEOUT_S
 from hosmc.studies.metrics import METRIC_NAMES, scored
-from hosmc.studies.shipment import Shipment, Task, ship
+
+if TYPE_CHECKING:  # shipment imports distributed: the run processes that import this module never need it
+    from hosmc.studies.shipment import Shipment, Task
 
 SETTLE_MARGIN_S = 60.0  # the run process keeps the time limit; the loop's backstop waits this much longer
 
@@ -344,6 +347,8 @@ def run_settings(runs: list[dict], base_dir: Path, fmu_dir: Path, workers: int =
         sys.stderr.write(f"resuming: {len(rows)} of {len(runs)} runs recorded in {book.path}, {len(pending)} to run\n")
     fmu_dir = Path(fmu_dir)
     if pending:
+        from hosmc.studies.shipment import Shipment, ship
+
         shipment = Shipment()
         packed = pack(pending, Path(base_dir), fmu_dir, shipment)
         with contextlib.ExitStack() as stack:
