@@ -33,7 +33,7 @@ typedef struct {
     int any_pending; /* some has_pending is set: doStep looks no further when it is not */
     double inputs[NI], outputs[NO];
     unsigned char flags[NF];
-    int initialized, time_known;
+    int time_known;
     double time; /* the end of the last step, or the start time */
 } Values;
 
@@ -249,7 +249,6 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
         return fail(inst, S_ERROR, "%s", why);
     }
     inst->model_ready = 1;
-    inst->v.initialized = 1;
     inst->state = S_STEP;
     return fmi2OK;
 }
