@@ -339,6 +339,11 @@ def _cmd_list(args) -> int:
     print("sweeps (hosmc sweep NAME):")
     for path in sorted(BUILTIN_SWEEPS.glob("*.toml")):
         print(f"  {path.stem}")
+    from hosmc.rig.config import builtin_rigs
+
+    print("rigs (hosmc rig NAME, hosmc rig-plant NAME):")
+    for path in builtin_rigs():
+        print(f"  {path.stem:<12} {read_toml(path).get('description', '')}")
     print("FMUs (fmu = NAME in a scenario):")
     for name, fmu in BUILTIN_FMUS.items():
         print(f"  {name:<12} {fmu.summary}")
@@ -346,6 +351,30 @@ def _cmd_list(args) -> int:
     for law in LAWS:
         print(f"  {law.number} = {law.name:<14} {law.summary}")
     return 0
+
+
+def _cmd_rig(args) -> int:
+    """Either side of a rig: the controller (`hosmc rig`) or the bench (`hosmc rig-plant`)."""
+    from hosmc.rig.side import open_rig
+
+    rig, paths = open_rig(args.rig, _fmu_dir(args), "python" if args.python else "native")
+    role = "controller" if args.command == "rig" else "bench"
+    out = Path(args.out) if args.out else Path("hosmc_rigs") / rig.name / role
+    if args.command == "rig":
+        from hosmc.rig.controller import run_controller as run_side
+    else:
+        from hosmc.rig.bench import run_bench as run_side
+    status = run_side(rig, paths, out, args.lockstep, args.duration, True if args.busy_wait else None, args.cpu,
+                      args.rt_priority, args.max_overruns)
+    summary = json.loads((out / "metrics.json").read_text())
+    print(f"results in {out}", file=sys.stderr)
+    frames, timing = summary["frames"], summary["timing"]
+    print(f"{summary['steps']} steps; frames: {frames['fresh']} fresh, {frames['lost']} lost, {frames['duplicate']} "
+          f"repeated, {frames['out_of_order']} late, {frames['wrong_size']} wrong size, {frames['non_finite']} "
+          f"non-finite; overruns {timing['overruns']}")
+    for event in summary.get("failsafe", {}).get("events", []):
+        print(f"  fail-safe {event['event']} at t = {event['time_s']:.6g} s: {event['reason']}")
+    return status
 
 
 def _add_study_options(parser, out_help: str, resume_help: str, what: str) -> None:
@@ -502,6 +531,26 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     _add_progress(p)
     p.set_defaults(func=_cmd_reproduce)
+
+    for command, text in (("rig", "run the controller against a test bench over UDP at a fixed period"),
+                          ("rig-plant", "serve a plant FMU as a UDP test bench (the rig's other side)")):
+        p = sub.add_parser(command, help=text, formatter_class=formatter,
+                           epilog=f"examples:\n  hosmc {command} cartpole_udp\n"
+                                  f"  hosmc {command} my_rig.toml --lockstep --out out/rig")
+        p.add_argument("rig", help="a rig .toml file, or a built-in one by name (cartpole_udp)")
+        p.add_argument("--out", help="folder for result.csv, trace.csv and metrics.json (default "
+                                     "hosmc_rigs/RIG/controller or bench)")
+        p.add_argument("--duration", type=_positive_seconds, metavar="S", help="seconds to run (default: the rig's)")
+        p.add_argument("--lockstep", action="store_true", help="one step per frame of the other side, no clock "
+                       "(both sides): the loop over the socket computes what `hosmc run` computes")
+        p.add_argument("--python", action="store_true", help="the Python (pythonfmu) FMU instead of the native one")
+        p.add_argument("--busy-wait", action="store_true", help="spin to each deadline instead of sleeping")
+        p.add_argument("--cpu", type=int, metavar="N", help="pin the loop to core N")
+        p.add_argument("--rt-priority", type=int, metavar="P", help="SCHED_FIFO priority P (1-99), if the OS allows")
+        p.add_argument("--max-overruns", type=int, metavar="N",
+                       help=f"end the run after more than N missed deadlines (exit status {EXIT_OVERRUNS})")
+        _add_fmu_dir(p)
+        p.set_defaults(func=_cmd_rig)
 
     p = sub.add_parser("metrics", help="the metrics of a saved result.csv", formatter_class=formatter,
                        epilog="examples:\n  hosmc metrics out/t1/result.csv --json\n"

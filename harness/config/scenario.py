@@ -42,7 +42,7 @@ class FmuSpec:
         object.__setattr__(self, "parameters", MappingProxyType(dict(self.parameters)))
 
     def __reduce__(self):  # a read-only mapping does not pickle: send a plain copy
-        return (FmuSpec, (self.name, self.fmu, self.n, dict(self.parameters), self.fmi))
+        return (FmuSpec, (self.name, self.fmu, self.n, dict(self.parameters), self.fmi, self.implementation))
 
 
 @dataclass(frozen=True)
