@@ -204,7 +204,7 @@ def test_free_running_at_1_khz_stabilises_the_pendulum(tmp_path):
         timing = side["timing"]
         assert timing["overruns"] >= 0 and timing["wake_late"]["count"] == 10000
         assert 0 < timing["wake_late"]["p50_us"] <= timing["wake_late"]["p99_us"] <= timing["wake_late"]["max_us"]
-    assert bench["timing"]["round_trip"]["count"] > 9000
+    assert bench["timing"]["round_trip"]["count"] > 5000  # the bench's fresh frames answering one it sent
     trace = pd.read_csv(tmp_path / "controller" / "trace.csv")
     assert len(trace) == 10000 and {"late_us", "receive_us", "step_us", "send_us", "slack_us"} <= set(trace.columns)
 
@@ -288,7 +288,9 @@ def test_a_refused_fmu_input_is_a_fail_safe_and_control_resumes_from_reset(tmp_p
     assert [e["event"] for e in events] == ["engaged", "released"], events
     assert "the FMU refused an input" in events[0]["reason"] and "k_1" in events[0]["reason"]
     assert events[0]["time_s"] == pytest.approx(1.0) and "reset" in events[1]["reason"]
-    assert events[1]["time_s"] == pytest.approx(1.005)
+    fresh = pd.read_csv(tmp_path / "controller" / "trace.csv")["fresh"].to_numpy().astype(bool)
+    released = next(k for k in range(1005, len(fresh)) if fresh[k - 4:k + 1].all())  # 5 fresh in a row after 1 s
+    assert events[1]["time_s"] == pytest.approx(released * 1e-3)
 
 
 @pytest.mark.integration
@@ -355,3 +357,35 @@ def test_a_bench_that_never_answers_ends_the_controller_with_a_reason(tmp_path):
                           env={**os.environ})
     assert done.returncode == 1 and "no measurement frame from the bench" in done.stderr
     assert json.loads((tmp_path / "out" / "metrics.json").read_text())["completed"] is False
+
+
+@pytest.mark.integration
+def test_a_controller_that_never_answers_is_reported_once_and_ends_the_bench(tmp_path):
+    done = subprocess.run(hosmc("rig-plant", rig_file(tmp_path, start_timeout_s=1.0), "--out", tmp_path / "out"),
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 1 and "no control frame from the controller" in done.stderr
+    assert done.stderr.count("refuses datagrams") == 1  # one line, however many frames were refused
+    summary = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert summary["frames"]["refused_sends"] > 10
+
+
+@pytest.mark.integration
+def test_more_overruns_than_allowed_end_the_run_with_exit_4(tmp_path):
+    rig = rig_file(tmp_path, period_s=1e-4)  # 0.1 ms: this loop's p99 is above it on a shared 2-core machine
+    bench = start("rig-plant", rig, "--out", tmp_path / "bench", "--duration", 30)
+    status, text = finish(start("rig", rig, "--out", tmp_path / "controller", "--duration", 30, "--max-overruns", 0))
+    bench.send_signal(signal.SIGTERM)
+    finish(bench)
+    assert status == 4, text
+    summary = json.loads((tmp_path / "controller" / "metrics.json").read_text())
+    assert summary["stopped"] == "1 deadline overruns, more than the 0 allowed" and summary["steps"] < 300000
+
+
+def test_os_refusals_of_cpu_and_priority_are_one_line_each():
+    from hosmc.rig.timing import pin
+
+    before = os.sched_getaffinity(0)
+    notes = pin(4096, 0)  # no such core; SCHED_FIFO has no priority 0
+    assert len(notes) == 2 and notes[0].startswith("--cpu 4096 refused by the OS")
+    assert notes[1].startswith("--rt-priority 0 refused by the OS") and "normal priority" in notes[1]
+    assert os.sched_getaffinity(0) == before

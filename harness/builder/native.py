@@ -222,7 +222,7 @@ def build_native(name: str, dest: Path, n: int = 2, targets: tuple[str, ...] = (
             binaries[place] = compile_native(sources, Path(tmp) / f"{target}-{Path(place).name}", target,
                                              compiled_sources(name))
         dest.parent.mkdir(parents=True, exist_ok=True)
-        partial = dest.with_name(dest.name + ".partial")
+        partial = dest.with_name(f".{dest.name}.{os.getpid()}.partial")  # two processes may build at once
         with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as archive:
             archive.writestr("modelDescription.xml", native_description(python_description, guid,
                                                                         compiled_sources(name)))
