@@ -25,8 +25,8 @@ def _add_fmu_dir(parser) -> None:
     parser.add_argument("--fmu-dir", help="where the built-in FMUs are (built there if missing or stale; default "
                                           "$HOSMC_FMU_DIR, else ~/.cache/hosmc/fmus/<interpreter>/, shared by "
                                           "every command)")
-    parser.add_argument("--native", action="store_true", help="every built-in controller as its native (C) FMU "
-                        "(FMI 2.0), whatever the scenario's `implementation` says")
+    parser.add_argument("--native", action="store_true", help="every built-in FMU as its native (C) build, "
+                        "whatever the scenario's `implementation` says")
 
 
 def _cmd_build(args) -> int:
@@ -37,13 +37,11 @@ def _cmd_build(args) -> int:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    if args.native and args.fmi != 2:
-        raise ScenarioError("(command line)", "--native", "the native FMUs are FMI 2.0 FMUs so far")
     if args.target and not args.native:
         raise ScenarioError("(command line)", "--target", "cross builds are of the native FMUs: add --native")
     targets = tuple(args.target or ())
     if args.native:
-        makers = [lambda name=name: build_native(name, out / f"{name}.fmu", args.n, targets)
+        makers = [lambda name=name: build_native(name, out / f"{name}.fmu", args.n, targets, args.fmi)
                   for name in (CONTROLLER, *PLANTS)]
     else:
         makers = [lambda: build_controller(out, args.n, fmi=args.fmi),
@@ -433,7 +431,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--fmi", type=int, choices=(2, 3), default=2,
                    help="FMI version of the FMUs: 2 (default) or 3 (docs/guide.md: which version for which tool)")
     p.add_argument("--native", action="store_true", help="native FMUs: C, with their sources, no Python at run "
-                   "time (FMI 2.0)")
+                   "time (FMI 2.0 or, with --fmi 3, 3.0)")
     p.add_argument("--target", action="append", choices=("win64", "aarch64-linux"),
                    help="with --native: also a binary for this platform, cross-compiled (repeatable; needs Debian's "
                         "gcc-mingw-w64-x86-64 or gcc-aarch64-linux-gnu)")

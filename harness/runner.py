@@ -49,7 +49,7 @@ _NATIVE = {"on": False}  # `--native`: every built-in FMU of this process's runs
 
 
 def use_native(on: bool = True) -> None:
-    """Make every built-in FMU (FMI 2.0) the native (C) build, whatever its scenario says (`--native`)."""
+    """Make every built-in FMU the native (C) build, whatever its scenario says (`--native`)."""
     _NATIVE["on"] = on
 
 
@@ -63,15 +63,15 @@ def builtin_fmu_path(fmu_dir: Path, name: str, n: int | None, enumerations: bool
     fmi = fmi or 2
     if fmi == 3:
         fmu_dir = fmu_dir / "fmi3"
-    if (implementation == "native" or _NATIVE["on"]) and fmi == 2 and enumerations:
+    if (implementation == "native" or _NATIVE["on"]) and enumerations:
         from hosmc.builder.native import build_native, is_current_native
 
         n = n or 2
         path = fmu_dir / "native" / (f"{name}.fmu" if name != CONTROLLER or n == 2 else f"n{n}/{name}.fmu")
-        if not is_current_native(path, name, n):
-            say(f"building {path} (native, FMI 2.0{f', n = {n}' if name == CONTROLLER else ''}; once, until its "
-                "sources change)")
-            build_native(name, path, n)
+        if not is_current_native(path, name, n, fmi):
+            say(f"building {path} (native, FMI {fmi}.0{f', n = {n}' if name == CONTROLLER else ''}; once, until "
+                "its sources change)")
+            build_native(name, path, n, fmi=fmi)
         return path
     if name == CONTROLLER:
         n = n or 2

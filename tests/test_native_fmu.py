@@ -331,4 +331,9 @@ def test_hosmc_build_native_builds_every_fmu_in_c_and_refuses_targets_without_it
         assert read_model_description(path).generationTool.startswith("hosmc native")
     assert main(["build", "--out", str(tmp_path / "x"), "--target", "win64"]) == 2
     assert "--target" in capsys.readouterr().err
-    assert main(["build", "--out", str(tmp_path / "y"), "--native", "--fmi", "3"]) == 2
+    assert main(["build", "--out", str(tmp_path / "y"), "--native", "--fmi", "3", "--no-progress"]) == 0
+    for path in capsys.readouterr().out.split():
+        model = read_model_description(path)
+        assert model.fmiVersion == "3.0" and model.generationTool.startswith("hosmc native")
+        names = zipfile.ZipFile(path).namelist()
+        assert "sources/buildDescription.xml" in names and "sources/fmi3_front.c" in names

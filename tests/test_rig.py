@@ -232,7 +232,7 @@ def relayed(tmp_path: Path, plan: dict, duration: float, **changes) -> tuple[dic
 @pytest.mark.integration
 def test_faults_are_counted_and_the_fail_safe_engages_and_releases(tmp_path):
     plan = {"seed": 3, "drop": 0.03, "duplicate": 0.01, "reorder": 0.01, "nan": 0.01, "truncate": 0.005,
-            "delay": {"at_seq": 1500, "hold_s": 0.05}, "silence": {"at_seq": 3500, "for_s": 0.5}}
+            "delay": {"at_seq": 1000, "hold_s": 0.05}, "silence": {"at_seq": 2500, "for_s": 0.5}}
     controller, _, log = relayed(tmp_path, plan, 5.0)
     frames = controller["frames"]
     first, newest = frames["first_seq"], frames["newest_seq"]
@@ -251,7 +251,8 @@ def test_faults_are_counted_and_the_fail_safe_engages_and_releases(tmp_path):
     trace = pd.read_csv(tmp_path / "controller" / "trace.csv")
     events = controller["failsafe"]["events"]
     engaged = [e for e in events if e["event"] == "engaged"]
-    assert len(engaged) >= 2 and all(e["reason"] == "no fresh measurement for 20 periods" for e in engaged)
+    assert len(engaged) >= 2 and all(e["reason"] == "no fresh measurement for 20 periods" for e in engaged), \
+        (events, frames, {k: len(v) for k, v in hit.items()})
     fresh = trace["fresh"].to_numpy().astype(bool)
     safe = trace["failsafe"].to_numpy().astype(bool)
     sent = trace["sent.controller.u"].to_numpy()

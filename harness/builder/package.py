@@ -222,9 +222,15 @@ def python_record() -> str:
             f"executable={sys.executable}\nversion={sys.version_info[0]}.{sys.version_info[1]}\n")
 
 
+# the Python FMUs' binary: the instance core, the resource location, the Python host, binding and back end
+PYTHON_BINARY_SOURCES = ("hosmc_instances.c", "hosmc_location.c", "python_host.c", "python_binding.c",
+                         "python_backend.c")
+
+
 def compile_binary(out: Path, identifier: str, entry: str, guid: str, binding: bool = True, fmi: int = 2,
                    time_vr: int | None = None) -> Path:
-    """Compile the core (fmu_common/binary/hosmc_core.c) with the FMI 2.0 or 3.0 front for one FMU. It links
+    """Compile the Python back end and the instance core (fmu_common/binary/: PYTHON_BINARY_SOURCES) with the
+    FMI 2.0 or 3.0 front for one FMU. It links
     no libpython (-Wl,--no-undefined proves it): the Python C API is resolved at run time from the process;
     only the front's fmi2* / fmi3* functions are exported (-fvisibility=hidden)."""
     compiler = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
@@ -235,7 +241,7 @@ def compile_binary(out: Path, identifier: str, entry: str, guid: str, binding: b
         raise BuildError(f"no Python.h under {include}: install the Python development headers")
     folder = _folder(COMMON) / "binary"
     cmd = [compiler, "-shared", "-fPIC", "-O2", "-Wall", "-fvisibility=hidden", "-o", str(out),
-           str(folder / "hosmc_core.c"), str(folder / f"fmi{fmi}_binary.c"), f"-I{include}",
+           *[str(folder / f) for f in PYTHON_BINARY_SOURCES], str(folder / f"fmi{fmi}_front.c"), f"-I{include}",
            f"-I{Path(fmpy.__file__).parent / 'c-code'}", f"-I{folder}",
            f'-DHOSMC_MODEL_IDENTIFIER="{identifier}"', f'-DHOSMC_GUID="{guid}"', f'-DHOSMC_SLAVE_MODULE="{entry}"',
            f'-DHOSMC_SLAVE_CLASS="{identifier}"', *([] if binding else ["-DHOSMC_NO_BINDING=1"]),

@@ -383,9 +383,9 @@ def _read_fmus(fmus_sec: _Section, file: str, base: Path) -> list[FmuSpec]:
         fmi = sec.take("fmi", int, None, check=lambda v: None if v in (2, 3) else "must be 2 or 3 (the FMI version)")
         implementation = sec.take("implementation", str, "python", check=lambda v: None if v in IMPLEMENTATIONS
                                   else f"must be one of {', '.join(map(repr, IMPLEMENTATIONS))}")
-        if implementation == "native" and (fmu not in BUILTIN_FMUS or (fmi or 2) != 2):
+        if implementation == "native" and fmu not in BUILTIN_FMUS:
             raise ScenarioError(file, sec.key("implementation"), "a native build exists for the built-in FMUs ("
-                                f"{', '.join(BUILTIN_FMUS)}) as FMI 2.0 FMUs (FMI 3.0 is not ported yet)")
+                                f"{', '.join(BUILTIN_FMUS)}); an FMU file is taken as it is")
         params = sec.take("parameters", dict, {})
         for pname, pvalue in params.items():
             if isinstance(pvalue, (dict, list)) or (isinstance(pvalue, str) and not ITEM_NAME.fullmatch(pvalue)):

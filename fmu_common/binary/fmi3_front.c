@@ -1,10 +1,11 @@
 /*
- * The hosmc FMI 3.0 co-simulation front: the FMI 3.0 API over the shared core (hosmc_core.c), for the same
- * pythonfmu slaves as the FMI 2.0 front.
+ * The FMI 3.0 co-simulation front, for either back end (hosmc_backend.h), over the instance core
+ * (hosmc_instances.c), as the FMI 2.0 front: the Python host of the pythonfmu FMUs, or a native C model.
  *
  * What differs from FMI 2.0, and is decided here:
  *   - resourcePath is an absolute path (FMI 3.0, 2.3.1), taken as it is; a file URI is read as the FMI 2.0
- *     front reads it. The instantiationToken must equal the model description's.
+ *     front reads it (a native model reads no resources, and ignores it). The instantiationToken must equal
+ *     the model description's.
  *   - The states are Instantiated, Initialization Mode, Step Mode and Terminated: there is no Event Mode
  *     (hasEventMode = false; eventModeUsed = true is refused at instantiation, as the Reference FMUs do) and no
  *     Configuration Mode (no structural parameters). Every fmi3Error, a refused argument or call included,
@@ -14,11 +15,11 @@
  *   - fmi3DoStep answers its flags: no event, no termination request, no early return, and lastSuccessfulTime
  *     the time reached (the step's start when it was refused). fmi3Discard leaves the instance in Step Mode
  *     ("in the same state as before the call").
- *   - Arrays: the adapter tells how many values each value reference moves (fmu_common/arrays.py); a call is
- *     expanded into the elements' value references, and nValues must be their number.
+ *   - Arrays: the back end tells how many values each value reference moves (fmu_common/arrays.py: the adapter,
+ *     or the native FMU's generated table); a call is expanded into the elements' value references, and
+ *     nValues must be their number.
  *   - An Enumeration moves with fmi3Get/SetInt64, Integers with fmi3Get/SetInt32; fmi3Boolean is a C bool.
  */
-#define _GNU_SOURCE
 #include <math.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -26,15 +27,22 @@
 #include <string.h>
 
 #include "fmi3Functions.h"
-#include "hosmc_core.h"
+#include "hosmc_backend.h"
+#ifndef HOSMC_NO_RESOURCES
+#include "hosmc_location.h"
+#endif
 
 #ifndef HOSMC_TIME_VR
 #error "define HOSMC_TIME_VR: the value reference of the independent variable time (fmi3_description.py)"
 #endif
 
+/* the states in which each call is allowed (FMI 3.0, 4.2): one table */
 #define STEP_MODE HOSMC_STEP_COMPLETE /* the core's Step Complete is FMI 3.0's Step Mode */
 #define MAY_GET (HOSMC_INSTANTIATED | HOSMC_INITIALIZATION_MODE | STEP_MODE | HOSMC_TERMINATED)
 #define MAY_SET (HOSMC_INSTANTIATED | HOSMC_INITIALIZATION_MODE | STEP_MODE)
+static const struct {
+    int enter_init, exit_init, terminate, step;
+} ALLOWED = {HOSMC_INSTANTIATED, HOSMC_INITIALIZATION_MODE, STEP_MODE, STEP_MODE};
 
 static const char *state_name(int state) {
     switch (state) {
@@ -57,18 +65,16 @@ static const Front FMI3 = {3, "fmi3", "FMI 3.0, sections 2.3 and 4.2",
  * or an out-of-state call included (2.2.4: those must return fmi3Error), as the Reference FMUs do. From
  * Terminated, an FMU state restored or fmi3Reset goes on. */
 static fmi3Status finish(fmi3Instance c, int status) {
-    if (status >= ST_ERROR) enter_error_state(c, status);
+    if (status >= ST_ERROR) hosmc_enter_error_state(c, status);
     return (fmi3Status)status;
 }
-
-#define LEAVE3(gil, value) do { int r_ = (value); py.release(gil); return finish(c, r_); } while (0)
 
 /* ---- instances ---------------------------------------------------------------------------------- */
 
 const char *fmi3GetVersion(void) { return fmi3Version; }
 
 fmi3Status fmi3SetDebugLogging(fmi3Instance c, fmi3Boolean on, size_t n, const fmi3String categories[]) {
-    return finish(c, set_debug_logging_core(c, "fmi3SetDebugLogging", on, n, categories));
+    return finish(c, hosmc_set_debug_logging(c, "fmi3SetDebugLogging", on, n, categories));
 }
 
 fmi3Instance fmi3InstantiateCoSimulation(fmi3String name, fmi3String token, fmi3String resource_path,
@@ -78,7 +84,7 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String name, fmi3String token, fmi3
                                          fmi3LogMessageCallback log_message,
                                          fmi3IntermediateUpdateCallback intermediate_update) {
     (void)early_return_allowed, (void)required, (void)intermediate_update; /* never returns early */
-    char error[16384], text[16384 + 256], folder[4096];
+    char text[HOSMC_MESSAGE_SIZE + 512];
     const char *label = name ? name : HOSMC_MODEL_IDENTIFIER;
     Host host = {3, environment, NULL, (Fmi3Logger)log_message};
 #define REFUSE(...) do { snprintf(text, sizeof text, __VA_ARGS__); \
@@ -93,13 +99,20 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String name, fmi3String token, fmi3
     if (n_required > 0)
         REFUSE("%s: fmi3InstantiateCoSimulation: %zu requiredIntermediateVariables were asked, but this FMU has no "
                "intermediate update (providesIntermediateUpdate = false)", label, n_required);
+#ifdef HOSMC_NO_RESOURCES
+    (void)resource_path; /* a native FMU reads no resources */
+    const char *folder = NULL;
+#else
+    char error[HOSMC_MESSAGE_SIZE], folder[4096];
     if (!resource_path)
         REFUSE("%s: fmi3InstantiateCoSimulation: resourcePath is NULL, and this FMU cannot work without its "
                "resources folder (the slave's Python lives there)", label);
-    if (!resource_folder(resource_path, "resourcePath", folder, sizeof folder, error, sizeof error))
+    if (!hosmc_resource_folder(resource_path, "resourcePath", folder, sizeof folder, error, sizeof error) ||
+        !hosmc_backend_check_resources(folder, resource_path, error, sizeof error))
         REFUSE("%s: fmi3InstantiateCoSimulation: %s", label, error);
+#endif
 #undef REFUSE
-    return open_instance_core(&FMI3, &host, name, folder, visible, logging_on);
+    return hosmc_open(&FMI3, &host, name, folder, visible, logging_on);
 }
 
 /* The other interface types: refused with a message (the model description lists co-simulation only). */
@@ -129,46 +142,30 @@ fmi3Instance fmi3InstantiateScheduledExecution(fmi3String name, fmi3String token
     return other_interface(name, environment, log_message, "fmi3InstantiateScheduledExecution");
 }
 
-void fmi3FreeInstance(fmi3Instance c) { free_instance_core(c, "fmi3FreeInstance"); }
+void fmi3FreeInstance(fmi3Instance c) { hosmc_free(c, "fmi3FreeInstance"); }
 
 /* ---- the state machine's calls ------------------------------------------------------------------ */
 
 fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean tol_defined, fmi3Float64 tol, fmi3Float64 start,
                                        fmi3Boolean stop_defined, fmi3Float64 stop) {
-    int refused;
-    Instance *inst = enter(c, "fmi3EnterInitializationMode", HOSMC_INSTANTIATED, NULL, &refused);
-    if (!inst) return finish(c, refused);
-    if (!isfinite(start) || (stop_defined && !(stop >= start)) || (tol_defined && !(tol > 0.0))) {
-        say(inst, ST_ERROR, "%s: fmi3EnterInitializationMode: refused: startTime %g must be finite, stopTime %g (if "
-            "defined) at least startTime, tolerance %g (if defined) positive", inst->name, start, stop, tol);
-        return finish(c, fmi3Error);
-    }
-    PyGILState_STATE gil = py.ensure();
-    inst->time = start;
-    inst->time_known = 1;
-    int status = invoke(inst, "setup_experiment", tuple_of(3, tol_defined ? py.float_from(tol) : none_ref(),
-                                                           py.float_from(start), stop_defined ? py.float_from(stop) : none_ref()), NULL);
-    if (status <= ST_WARNING) {
-        int entered = invoke(inst, "enter_initialization_mode", NULL, NULL);
-        status = entered > status ? entered : status;
-    }
-    LEAVE3(gil, settle(inst, status, HOSMC_INITIALIZATION_MODE));
+    return finish(c, hosmc_setup(c, "fmi3EnterInitializationMode", ALLOWED.enter_init, tol_defined, tol, start,
+                                 stop_defined, stop, HOSMC_INITIALIZATION_MODE));
 }
 
 fmi3Status fmi3ExitInitializationMode(fmi3Instance c) {
-    return finish(c, transition(c, "fmi3ExitInitializationMode", HOSMC_INITIALIZATION_MODE,
-                                  "exit_initialization_mode", STEP_MODE));
+    return finish(c, hosmc_transition(c, "fmi3ExitInitializationMode", ALLOWED.exit_init, BE_EXIT_INITIALIZATION,
+                                      STEP_MODE));
 }
 
 fmi3Status fmi3Terminate(fmi3Instance c) {
-    return finish(c, transition(c, "fmi3Terminate", STEP_MODE, "terminate", HOSMC_TERMINATED));
+    return finish(c, hosmc_transition(c, "fmi3Terminate", ALLOWED.terminate, BE_TERMINATE, HOSMC_TERMINATED));
 }
 
-fmi3Status fmi3Reset(fmi3Instance c) { return finish(c, reset_core(c, "fmi3Reset")); }
+fmi3Status fmi3Reset(fmi3Instance c) { return finish(c, hosmc_reset(c, "fmi3Reset")); }
 
 /* A call this FMU does not provide (a mode, a capability): the core's refusal naming why, then Terminated. */
 static fmi3Status unsupported(fmi3Instance c, const char *function, const char *why) {
-    return finish(c, not_provided(c, function, why));
+    return finish(c, hosmc_not_provided(c, function, why));
 }
 
 #define NO_EVENT_MODE "this FMU has no Event Mode (hasEventMode = false)"
@@ -252,13 +249,14 @@ static long expand(Instance *inst, const char *function, const fmi3ValueReferenc
     size_t total = 0;
     for (size_t i = 0; i < nvr; i++) {
         if (vr[i] >= inst->extent_count || inst->extent[vr[i]] == 0) {
-            say(inst, ST_ERROR, "%s: %s: no variable has value reference %u", inst->name, function, (unsigned)vr[i]);
+            hosmc_say(inst, ST_ERROR, "%s: %s: no variable has value reference %u", inst->name, function,
+                      (unsigned)vr[i]);
             return -1;
         }
         total += inst->extent[vr[i]];
     }
     if (total != nvalues) {
-        say(inst, ST_ERROR, "%s: %s: nValues is %zu, but the %zu value references hold %zu values (an array moves "
+        hosmc_say(inst, ST_ERROR, "%s: %s: nValues is %zu, but the %zu value references hold %zu values (an array moves "
             "all its elements)", inst->name, function, nvalues, nvr, total);
         return -1;
     }
@@ -268,7 +266,7 @@ static long expand(Instance *inst, const char *function, const fmi3ValueReferenc
     }
     unsigned *expanded = total <= local_size ? local : (unsigned *)malloc(total * sizeof(unsigned));
     if (!expanded) {
-        say(inst, ST_ERROR, "%s: %s: out of memory", inst->name, function);
+        hosmc_say(inst, ST_ERROR, "%s: %s: out of memory", inst->name, function);
         return -1;
     }
     size_t j = 0;
@@ -278,28 +276,27 @@ static long expand(Instance *inst, const char *function, const fmi3ValueReferenc
     return (long)total;
 }
 
-static fmi3Status values(fmi3Instance c, const char *function, int set, int kind, int ctype, int bind_kind,
+static fmi3Status values(fmi3Instance c, const char *function, int set, int kind, int ctype,
                          const fmi3ValueReference vr[], size_t nvr, const void *in, void *out, size_t nvalues);
 
 /* A call that names the independent variable `time`: its value is the instance's time (the start time, then
  * the end of the last step); it cannot be set (FMI 3.0, 2.4.7.4). The rest is asked one value reference at a
  * time. */
 static fmi3Status with_time(Instance *inst, fmi3Instance c, const char *function, int set, int kind, int ctype,
-                            int bind_kind, const fmi3ValueReference vr[], size_t nvr, const void *in, void *out,
-                            size_t nvalues) {
+                            const fmi3ValueReference vr[], size_t nvr, void *out, size_t nvalues) {
     if (set || ctype != C_DOUBLE) {
-        say(inst, ST_ERROR, "%s: %s: time (value reference %u) is the independent variable: it is read with "
+        hosmc_say(inst, ST_ERROR, "%s: %s: time (value reference %u) is the independent variable: it is read with "
             "fmi3GetFloat64 and never set", inst->name, function, (unsigned)HOSMC_TIME_VR);
         return finish(c, fmi3Error);
     }
     size_t total = 0; /* every count first: nothing is written unless the host's array holds them all */
     for (size_t i = 0; i < nvr; i++) {
         if (vr[i] != HOSMC_TIME_VR && (vr[i] >= inst->extent_count || inst->extent[vr[i]] == 0))
-            return values(c, function, 0, kind, ctype, bind_kind, &vr[i], 1, NULL, out, 0); /* says which */
+            return values(c, function, 0, kind, ctype, &vr[i], 1, NULL, out, 0); /* says which */
         total += vr[i] == HOSMC_TIME_VR ? 1 : inst->extent[vr[i]];
     }
     if (total != nvalues) {
-        say(inst, ST_ERROR, "%s: %s: nValues is %zu, but the %zu value references name %zu values (time counts "
+        hosmc_say(inst, ST_ERROR, "%s: %s: nValues is %zu, but the %zu value references name %zu values (time counts "
             "one); nothing was written", inst->name, function, nvalues, nvr, total);
         return finish(c, fmi3Error);
     }
@@ -309,8 +306,7 @@ static fmi3Status with_time(Instance *inst, fmi3Instance c, const char *function
         if (vr[i] == HOSMC_TIME_VR) {
             ((double *)out)[at] = inst->time;
         } else {
-            fmi3Status status = values(c, function, 0, kind, ctype, bind_kind, &vr[i], 1, NULL,
-                                       (double *)out + at, count);
+            fmi3Status status = values(c, function, 0, kind, ctype, &vr[i], 1, NULL, (double *)out + at, count);
             if (status > fmi3Warning) return status;
         }
         at += count;
@@ -318,70 +314,59 @@ static fmi3Status with_time(Instance *inst, fmi3Instance c, const char *function
     return fmi3OK;
 }
 
-/* One typed get or set: the state allowed, the arrays expanded, then the direct binding (Float64 and Boolean of
- * a bound slave: no Python) or the adapter (adapter.KINDS3 numbers `kind`). bind_kind < 0: never bound. */
-static fmi3Status values(fmi3Instance c, const char *function, int set, int kind, int ctype, int bind_kind,
+/* One typed get or set: the state allowed, the arrays expanded, then the back end (KINDS3 numbers `kind`:
+ * 0 Float64, 1 Int32, 2 Boolean, 3 String, 4 Int64). */
+static fmi3Status values(fmi3Instance c, const char *function, int set, int kind, int ctype,
                          const fmi3ValueReference vr[], size_t nvr, const void *in, void *out, size_t nvalues) {
     int refused;
-    Instance *inst = enter(c, function, set ? MAY_SET : MAY_GET, NULL, &refused);
+    Instance *inst = hosmc_enter(c, function, set ? MAY_SET : MAY_GET, &refused);
     if (!inst) return finish(c, refused);
     if (nvr > 0 && (!vr || !(set ? in : out))) {
-        say(inst, ST_ERROR, "%s: %s: NULL value reference or value array", inst->name, function);
+        hosmc_say(inst, ST_ERROR, "%s: %s: NULL value reference or value array", inst->name, function);
         return finish(c, fmi3Error);
     }
     for (size_t i = 0; i < nvr; i++)
         if (vr[i] == HOSMC_TIME_VR)
-            return with_time(inst, c, function, set, kind, ctype, bind_kind, vr, nvr, in, out, nvalues);
+            return with_time(inst, c, function, set, kind, ctype, vr, nvr, out, nvalues);
     unsigned local[64], *vrs = NULL;
     long n = expand(inst, function, vr, nvr, nvalues, local, sizeof local / sizeof *local, &vrs);
     if (n < 0) return finish(c, fmi3Error);
     if (n == 0) return fmi3OK;
-    int status = ST_OK;
-    if (bind_kind >= 0 && bound(inst, vrs, (size_t)n, bind_kind, set)) {
-        for (long i = 0; i < n; i++) {
-            void *address = inst->slots[vrs[i]].address;
-            if (bind_kind == HOSMC_KIND_REAL && set) *(double *)address = ((const double *)in)[i];
-            else if (bind_kind == HOSMC_KIND_REAL) ((double *)out)[i] = *(const double *)address;
-            else ((fmi3Boolean *)out)[i] = *(const int *)address != 0; /* Boolean slots are outputs */
-        }
-    } else {
-        PyGILState_STATE gil = py.ensure();
-        status = set ? adapter_set(inst, kind, ctype, vrs, (size_t)n, in) : adapter_get(inst, kind, ctype, vrs, (size_t)n, out);
-        py.release(gil);
-    }
+    int status = set ? hosmc_set_values(inst, kind, ctype, vrs, (size_t)n, in)
+                     : hosmc_get_values(inst, kind, ctype, vrs, (size_t)n, out);
     if (vrs != local && vrs != (unsigned *)vr) free(vrs);
     return finish(c, status);
 }
 
-#define GETTER(NAME, TYPE, KIND, CTYPE, BIND)                                                                  \
+#define GETTER(NAME, TYPE, KIND, CTYPE)                                                                        \
     fmi3Status fmi3Get##NAME(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, TYPE v[], size_t nv) { \
-        return values(c, "fmi3Get" #NAME, 0, KIND, CTYPE, BIND, vr, nvr, NULL, v, nv);                        \
+        return values(c, "fmi3Get" #NAME, 0, KIND, CTYPE, vr, nvr, NULL, v, nv);                              \
     }
-#define SETTER(NAME, TYPE, KIND, CTYPE, BIND)                                                                  \
+#define SETTER(NAME, TYPE, KIND, CTYPE)                                                                        \
     fmi3Status fmi3Set##NAME(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const TYPE v[],        \
                              size_t nv) {                                                                      \
-        return values(c, "fmi3Set" #NAME, 1, KIND, CTYPE, BIND, vr, nvr, v, NULL, nv);                        \
+        return values(c, "fmi3Set" #NAME, 1, KIND, CTYPE, vr, nvr, v, NULL, nv);                              \
     }
 
-GETTER(Float64, fmi3Float64, 0, C_DOUBLE, HOSMC_KIND_REAL)
-SETTER(Float64, fmi3Float64, 0, C_DOUBLE, HOSMC_KIND_REAL)
-GETTER(Int32, fmi3Int32, 1, C_INT32, -1)
-SETTER(Int32, fmi3Int32, 1, C_INT32, -1)
-GETTER(Int64, fmi3Int64, 4, C_INT64, -1)
-SETTER(Int64, fmi3Int64, 4, C_INT64, -1)
-GETTER(Boolean, fmi3Boolean, 2, C_BOOL, HOSMC_KIND_BOOLEAN)
-SETTER(Boolean, fmi3Boolean, 2, C_BOOL, -1)
-GETTER(String, fmi3String, 3, C_STRING, -1)
-SETTER(String, fmi3String, 3, C_STRING, -1)
+GETTER(Float64, fmi3Float64, 0, C_DOUBLE)
+SETTER(Float64, fmi3Float64, 0, C_DOUBLE)
+GETTER(Int32, fmi3Int32, 1, C_INT32)
+SETTER(Int32, fmi3Int32, 1, C_INT32)
+GETTER(Int64, fmi3Int64, 4, C_INT64)
+SETTER(Int64, fmi3Int64, 4, C_INT64)
+GETTER(Boolean, fmi3Boolean, 2, C_BOOL)
+SETTER(Boolean, fmi3Boolean, 2, C_BOOL)
+GETTER(String, fmi3String, 3, C_STRING)
+SETTER(String, fmi3String, 3, C_STRING)
 
 /* The types this FMU has no variable of: any value reference is refused by name (the state checked first). */
 static fmi3Status none_of(fmi3Instance c, const char *function, int set, const char *type,
                           const fmi3ValueReference vr[], size_t nvr) {
     int refused;
-    Instance *inst = enter(c, function, set ? MAY_SET : MAY_GET, NULL, &refused);
+    Instance *inst = hosmc_enter(c, function, set ? MAY_SET : MAY_GET, &refused);
     if (!inst) return finish(c, refused);
     if (nvr == 0) return fmi3OK;
-    say(inst, ST_ERROR, "%s: %s: value reference %u is not a %s variable: this FMU has no %s variables", inst->name,
+    hosmc_say(inst, ST_ERROR, "%s: %s: value reference %u is not a %s variable: this FMU has no %s variables", inst->name,
         function, vr ? (unsigned)vr[0] : 0u, type, type);
     return finish(c, fmi3Error);
 }
@@ -467,48 +452,47 @@ fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 h, fmi3Boolean 
                       fmi3Boolean *terminate, fmi3Boolean *early_return, fmi3Float64 *last_successful_time) {
     (void)no_prior;
     int refused;
-    Instance *inst = enter(c, "fmi3DoStep", STEP_MODE, NULL, &refused);
+    Instance *inst = hosmc_enter(c, "fmi3DoStep", ALLOWED.step, &refused);
     if (!inst) return finish(c, refused);
     if (!event_needed || !terminate || !early_return || !last_successful_time) {
-        say(inst, ST_ERROR, "%s: fmi3DoStep: NULL pointer for eventHandlingNeeded, terminateSimulation, earlyReturn "
-            "or lastSuccessfulTime (all four are outputs)", inst->name);
+        hosmc_say(inst, ST_ERROR, "%s: fmi3DoStep: NULL pointer for eventHandlingNeeded, terminateSimulation, "
+                  "earlyReturn or lastSuccessfulTime (all four are outputs)", inst->name);
         return finish(c, fmi3Error);
     }
     *event_needed = fmi3False;
     *terminate = fmi3False;
     *early_return = fmi3False;
     *last_successful_time = t;
-    if (check_step(inst, "fmi3DoStep", t, h) != ST_OK) return finish(c, fmi3Error);
-    PyGILState_STATE gil = py.ensure();
-    int status = step_core(inst, t, h);
+    if (hosmc_check_step(inst, "fmi3DoStep", t, h) != ST_OK) return finish(c, fmi3Error);
+    int status = hosmc_step(inst, t, h);
     if (status <= ST_WARNING) *last_successful_time = inst->time;
-    LEAVE3(gil, settle(inst, status, STEP_MODE)); /* fmi3Discard: still in Step Mode, as before the call */
+    return finish(c, hosmc_settle(inst, status, STEP_MODE)); /* fmi3Discard: still in Step Mode, as before */
 }
 
 /* ---- FMU states (the core keeps them) ----------------------------------------------------------- */
 
 fmi3Status fmi3GetFMUState(fmi3Instance c, fmi3FMUState *s) {
-    return finish(c, get_fmu_state_core(c, "fmi3GetFMUState", s));
+    return finish(c, hosmc_get_fmu_state(c, "fmi3GetFMUState", s));
 }
 
 fmi3Status fmi3SetFMUState(fmi3Instance c, fmi3FMUState s) {
-    return finish(c, set_fmu_state_core(c, "fmi3SetFMUState", s));
+    return finish(c, hosmc_set_fmu_state(c, "fmi3SetFMUState", s));
 }
 
 fmi3Status fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *s) {
-    return finish(c, free_fmu_state_core(c, "fmi3FreeFMUState", s));
+    return finish(c, hosmc_free_fmu_state(c, "fmi3FreeFMUState", s));
 }
 
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance c, fmi3FMUState s, size_t *size) {
-    return finish(c, serialized_size_core(c, "fmi3SerializedFMUStateSize", s, size));
+    return finish(c, hosmc_serialized_size(c, "fmi3SerializedFMUStateSize", s, size));
 }
 
 fmi3Status fmi3SerializeFMUState(fmi3Instance c, fmi3FMUState s, fmi3Byte out[], size_t size) {
-    return finish(c, serialize_core(c, "fmi3SerializeFMUState", s, out, size));
+    return finish(c, hosmc_serialize(c, "fmi3SerializeFMUState", s, out, size));
 }
 
 fmi3Status fmi3DeserializeFMUState(fmi3Instance c, const fmi3Byte in[], size_t size, fmi3FMUState *s) {
-    return finish(c, deserialize_core(c, "fmi3DeserializeFMUState", in, size, s));
+    return finish(c, hosmc_deserialize(c, "fmi3DeserializeFMUState", in, size, s));
 }
 
 /* ---- what this FMU does not provide ------------------------------------------------------------- */
