@@ -59,7 +59,15 @@ empty = work / "no_module"
 shutil.copytree(folder, empty)
 for f in (empty / "resources").glob("ArbfnnHosmc_*.py"):
     f.unlink()
-case("resources without the slave", lambda: instance(unzip=empty))
+
+
+def instantiated_and_freed(**kwargs) -> str:
+    """A native FMU instantiates where the Python one is refused: then it is freed again, and said so."""
+    instance(**kwargs).freeInstance()
+    return "instantiated"
+
+
+case("resources without the slave", lambda: instantiated_and_freed(unzip=empty))
 
 
 

@@ -190,9 +190,20 @@ def test_state_round_trip_and_serialization(fmu3_dir):
     assert first == again == restored
 
 
-def test_the_fmi3_error_paths_in_a_process_of_their_own(fmu3_dir, tmp_path):
-    done = subprocess.run([sys.executable, str(ROOT / "tests" / "fmi3_probe.py"), str(fmu3_dir / "ArbfnnHosmc.fmu"),
-                           str(tmp_path)], capture_output=True, text=True, timeout=300)
+def controller3(fmu3_dir: Path, implementation: str) -> Path:
+    """The FMI 3.0 controller: the Python FMU, or its native build (the same fronts over the native back end)."""
+    if implementation == "python":
+        return fmu3_dir / "ArbfnnHosmc.fmu"
+    from hosmc.runner import builtin_fmu_path
+
+    return builtin_fmu_path(fmu3_dir, "ArbfnnHosmc", 2, fmi=3, implementation="native")
+
+
+@pytest.mark.parametrize("implementation", ["python", "native"])
+def test_the_fmi3_error_paths_in_a_process_of_their_own(fmu3_dir, tmp_path, implementation):
+    done = subprocess.run([sys.executable, str(ROOT / "tests" / "fmi3_probe.py"),
+                           str(controller3(fmu3_dir, implementation)), str(tmp_path)], capture_output=True, text=True,
+                          timeout=300)
     assert done.returncode == 0, done.stderr  # no signal, no traceback
     r = json.loads(done.stdout)
 
@@ -203,7 +214,10 @@ def test_the_fmi3_error_paths_in_a_process_of_their_own(fmu3_dir, tmp_path):
 
     refused("wrong token", "instantiationToken {not-this-fmu} does not match")
     refused("event mode asked", "eventModeUsed = false")
-    refused("resources without the slave", "lacks the slave module")
+    if implementation == "python":
+        refused("resources without the slave", "lacks the slave module")
+    else:  # a native FMU reads no resources: any resourcePath will do
+        assert r["resources without the slave"]["status"] == 0
     assert r["percent in the path"]["status"] == 0  # a path is taken as it is: a%20b is a folder's name
     assert r["model exchange"]["value"] == "NULL" and "co-simulation only" in r["model exchange"]["messages"][0]
     # each refusal names what is wrong, and leads to Terminated (FMI 3.0, 2.3.1: any fmi3Error does)
@@ -214,7 +228,8 @@ def test_the_fmi3_error_paths_in_a_process_of_their_own(fmu3_dir, tmp_path):
                         ("set time", ["independent variable"]),
                         ("Float32", ["no Float32 variables"]),
                         ("enter event mode", ["no Event Mode"]),
-                        ("crafted state", ["1e999 is not finite"]),
+                        ("crafted state", ["1e999 is not finite"] if implementation == "python" else
+                         ["serialized state refused", "shorter than its header"]),
                         ("fixed parameter while stepping", ["law", "fixed parameter"])]:
         refused(case, *words)
         refused(f"{case}: then", "not allowed in state Terminated")
@@ -271,11 +286,12 @@ def test_an_empty_resource_path_is_refused_in_fmi3_words(c_host3, fmu3_dir, tmp_
     assert "fmuResourceLocation" not in done.stderr
 
 
-@pytest.mark.parametrize("unload", [True, False])
-def test_a_c_host_steps_the_fmi3_controller_with_an_empty_environment(c_host3, fmu3_dir, tmp_path, unload):
-    """No PYTHONPATH, no HOSMC_PYTHON, no PATH: the binary finds the interpreter recorded at build, and the
-    outputs equal our master's."""
-    args = _host_args(c_host3, fmu3_dir / "ArbfnnHosmc.fmu", tmp_path / "fmu", 20, "0.1,-0.2")
+@pytest.mark.parametrize("unload, implementation", [(True, "python"), (False, "python"), (True, "native")])
+def test_a_c_host_steps_the_fmi3_controller_with_an_empty_environment(c_host3, fmu3_dir, tmp_path, unload,
+                                                                     implementation):
+    """No PYTHONPATH, no HOSMC_PYTHON, no PATH: the binary finds the interpreter recorded at build (the native
+    one needs none), and the outputs equal our master's with the Python FMU."""
+    args = _host_args(c_host3, controller3(fmu3_dir, implementation), tmp_path / "fmu", 20, "0.1,-0.2")
     for _ in range(3):  # exit-time defects are intermittent: repeat
         done = subprocess.run(args + ([] if unload else ["--no-unload"]), env={}, capture_output=True, text=True,
                               timeout=60)

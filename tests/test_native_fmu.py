@@ -82,6 +82,24 @@ def test_a_closed_loop_of_native_fmus_is_the_python_one(closed_loop_differences,
     assert max(found["metrics"].values()) <= 1e-6, found["metrics"]
 
 
+def in_fmi3(scenario):
+    return replace(scenario, fmus=tuple(replace(f, fmi=3) for f in scenario.fmus))
+
+
+@pytest.mark.parametrize("case", ["T1_arbfnn", "T3_drsmc", "T4_pid", "duffing_tuned"])
+def test_an_fmi3_closed_loop_of_native_fmus_is_the_python_one_and_the_fmi2_one(fmu_dir, case):
+    """The FMI 3.0 native FMUs (the same fronts as the Python FMI 3.0 FMUs, over the native back end) against
+    the Python FMI 3.0 FMUs, and against the native FMI 2.0 run: the same numbers."""
+    scenario = in_fmi3(load_scenario(case))
+    python, c = run_scenario(scenario, fmu_dir), run_scenario(native(scenario), fmu_dir)
+    fmi2 = run_scenario(native(load_scenario(case)), fmu_dir)
+    assert python.completed and c.completed and list(c.frame) == list(python.frame) == list(fmi2.frame)
+    worst = max(float(np.max(np.abs(python.frame[k].to_numpy(float) - c.frame[k].to_numpy(float))))
+                for k in python.frame)
+    assert worst <= 1e-9
+    assert c.frame.equals(fmi2.frame)  # one C model, whichever front
+
+
 def test_reproduce_native_prints_the_python_tables(fmu_dir, tmp_path):
     procs = [subprocess.Popen([sys.executable, "-m", "hosmc", "reproduce", "--out", str(tmp_path / name),
                                "--fmu-dir", str(fmu_dir), "--no-plots", *flags], stdout=subprocess.PIPE,
@@ -106,25 +124,30 @@ def native_fmu(fmu_dir) -> Path:
     return native_build(fmu_dir, "ArbfnnHosmc")
 
 
+@pytest.mark.parametrize("fmi", [2, 3])
 @pytest.mark.parametrize("name", ["ArbfnnHosmc", "CartPole", "Duffing"])
-def test_each_native_fmu_has_its_python_fmus_interface_and_validates(fmu_dir, name):
+def test_each_native_fmu_has_its_python_fmus_interface_and_validates(fmu_dir, name, fmi):
     from fmpy import read_model_description
     from fmpy.validation import validate_fmu
 
     from hosmc.runner import builtin_fmu_path
 
-    native_fmu, python_fmu = native_build(fmu_dir, name), builtin_fmu_path(fmu_dir, name, 2)
+    native_fmu = builtin_fmu_path(fmu_dir, name, 2, fmi=fmi, implementation="native")
+    python_fmu = builtin_fmu_path(fmu_dir, name, 2, fmi=fmi)
     assert validate_fmu(str(native_fmu)) == []
     ours, theirs = read_model_description(str(native_fmu)), read_model_description(str(python_fmu))
     fields = ("name", "valueReference", "type", "causality", "variability", "initial", "unit", "start", "min", "max",
-              "description", "declaredType")
+              "description", "declaredType", "dimensions")
     row = lambda v: tuple(str(getattr(v, f, None)) for f in fields)  # noqa: E731
     assert [row(v) for v in ours.modelVariables] == [row(v) for v in theirs.modelVariables]
     assert ours.guid != theirs.guid and ours.generationTool.startswith("hosmc native")
     with zipfile.ZipFile(native_fmu) as archive:
         names = archive.namelist()
-    assert f"binaries/linux64/{name}.so" in names and not any(n.startswith("resources/") for n in names)
-    assert {f"sources/{s}" for s in ("fmi2_front.c", "hosmc_text.c", "hosmc_params.h", "hosmc_vrs.h")} <= set(names)
+    folder = "linux64" if fmi == 2 else "x86_64-linux"
+    assert f"binaries/{folder}/{name}.so" in names and not any(n.startswith("resources/") for n in names)
+    assert {f"sources/{s}" for s in (f"fmi{fmi}_front.c", "hosmc_instances.c", "native_backend.c", "hosmc_text.c",
+                                     "hosmc_params.h", "hosmc_vrs.h")} <= set(names)
+    assert ("sources/buildDescription.xml" in names) == (fmi == 3)
 
 
 def test_the_binary_links_only_libc_and_libm_and_exports_only_fmi2(native_fmu, tmp_path):
@@ -140,24 +163,31 @@ def test_the_binary_links_only_libc_and_libm_and_exports_only_fmi2(native_fmu, t
     assert exported and all(s.startswith("fmi2") for s in exported)
 
 
-def test_fmpy_rebuilds_the_binary_from_the_sources_alone_and_gets_the_same_numbers(native_fmu, tmp_path):
-    """fmpy's build_platform_binary (CMake, the model description's <SourceFiles>, its own FMI headers) on
-    the FMU with its binary taken out: the rebuilt binary gives the shipped one's numbers, bit for bit."""
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_fmpy_rebuilds_the_binary_from_the_sources_alone_and_gets_the_same_numbers(fmu_dir, tmp_path, fmi):
+    """fmpy's build_platform_binary (CMake, the model description's <SourceFiles> or FMI 3.0's
+    buildDescription.xml, its own FMI headers) on the FMU with its binary taken out: the rebuilt binary gives the
+    shipped one's numbers, bit for bit."""
     from fmpy import simulate_fmu
     from fmpy.build import build_platform_binary
 
+    from hosmc.runner import builtin_fmu_path
+
+    fmu = builtin_fmu_path(fmu_dir, "ArbfnnHosmc", 2, fmi=fmi, implementation="native")
     unzipped = tmp_path / "unzipped"
-    with zipfile.ZipFile(native_fmu) as archive:
+    with zipfile.ZipFile(fmu) as archive:
         for info in archive.infolist():
             if not info.filename.startswith("binaries/"):
                 archive.extract(info, unzipped)
     (tmp_path / "build").mkdir()
     build_platform_binary(unzipped, build_dir=tmp_path / "build")
-    assert (unzipped / "binaries" / "linux64" / "ArbfnnHosmc.so").is_file()
-    start = {"x[1]": 0.1, "x[2]": -0.2, "yd[3]": 0.5}
-    before = simulate_fmu(str(native_fmu), stop_time=0.2, output_interval=0.001, start_values=start)
+    folder = "linux64" if fmi == 2 else "x86_64-linux"
+    assert (unzipped / "binaries" / folder / "ArbfnnHosmc.so").is_file()
+    start = {"x[1]": 0.1, "x[2]": -0.2, "yd[3]": 0.5} if fmi == 2 else {"x": [0.1, -0.2], "yd": [0.0, 0.0, 0.5]}
+    before = simulate_fmu(str(fmu), stop_time=0.2, output_interval=0.001, start_values=start)
     after = simulate_fmu(str(unzipped), stop_time=0.2, output_interval=0.001, start_values=start)
     assert before.dtype.names == after.dtype.names and len(before) == 201
+    assert np.abs(before["u"]).max() > 1.0
     for name in before.dtype.names:
         assert np.array_equal(before[name], after[name]), name
 

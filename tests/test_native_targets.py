@@ -94,3 +94,27 @@ def test_the_fmu_names_each_binary_as_its_fmi_version_does(cross):
     for target, place in (("win64", "binaries/win64/ArbfnnHosmc.dll"),
                           ("aarch64-linux", "binaries/aarch64-linux/ArbfnnHosmc.so")):
         assert (place in names) == (missing(target) is None)
+
+
+def test_the_fmi3_build_names_its_binaries_by_platform_tuple_and_cross_compiles(tmp_path):
+    """FMI 3.0's platform tuples; each cross binary is a shared library of its target, exporting the fmi3 API."""
+    targets = tuple(t for t in TOOLS if missing(t) is None)
+    fmu = build_native_controller(tmp_path / "ArbfnnHosmc.fmu", 2, targets, fmi=3)
+    archive = zipfile.ZipFile(fmu)
+    names = archive.namelist()
+    assert "binaries/x86_64-linux/ArbfnnHosmc.so" in names
+    formats = {"win64": ("binaries/x86_64-windows/ArbfnnHosmc.dll", "x86_64-w64-mingw32-objdump", "-p"),
+               "aarch64-linux": ("binaries/aarch64-linux/ArbfnnHosmc.so", "objdump", "-T")}
+    for target, (place, objdump, option) in formats.items():
+        assert (place in names) == (target in targets)
+        if target not in targets or shutil.which(objdump) is None:
+            continue
+        data = archive.read(place)
+        binary = tmp_path / place.split("/")[-1]
+        binary.write_bytes(data)
+        if target == "win64":
+            assert data[:2] == b"MZ"
+        else:  # ELF, 64-bit, machine 183: AArch64
+            assert data[:5] == b"\x7fELF\x02" and int.from_bytes(data[18:20], "little") == 183
+        dumped = subprocess.run([objdump, option, str(binary)], capture_output=True, text=True).stdout
+        assert "fmi3DoStep" in dumped and "fmi2DoStep" not in dumped
