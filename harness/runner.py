@@ -53,6 +53,11 @@ def use_native(on: bool = True) -> None:
     _NATIVE["on"] = on
 
 
+def native_builds() -> bool:
+    """Whether `--native` made every built-in FMU of this process native (the SSP export's signal sources too)."""
+    return _NATIVE["on"]
+
+
 def builtin_fmu_path(fmu_dir: Path, name: str, n: int | None, enumerations: bool = True,
                      fmi: int | None = None, implementation: str = "python") -> Path:
     """Where a built-in FMU lives in fmu_dir (built there on first use, rebuilt when its sources changed).
@@ -63,15 +68,16 @@ def builtin_fmu_path(fmu_dir: Path, name: str, n: int | None, enumerations: bool
     fmi = fmi or 2
     if fmi == 3:
         fmu_dir = fmu_dir / "fmi3"
-    if (implementation == "native" or _NATIVE["on"]) and enumerations:
+    if implementation == "native" or _NATIVE["on"]:
         from hosmc.builder.native import build_native, is_current_native
 
-        n = n or 2
-        path = fmu_dir / "native" / (f"{name}.fmu" if name != CONTROLLER or n == 2 else f"n{n}/{name}.fmu")
-        if not is_current_native(path, name, n, fmi):
+        n, enumerations = n or 2, enumerations or name != CONTROLLER  # only the controller has an Enumeration
+        folder = fmu_dir / "native" / ("" if enumerations else "integer_law")
+        path = folder / (f"{name}.fmu" if name != CONTROLLER or n == 2 else f"n{n}/{name}.fmu")
+        if not is_current_native(path, name, n, fmi, enumerations):
             say(f"building {path} (native, FMI {fmi}.0{f', n = {n}' if name == CONTROLLER else ''}; once, until "
                 "its sources change)")
-            build_native(name, path, n, fmi=fmi)
+            build_native(name, path, n, fmi=fmi, enumerations=enumerations)
         return path
     if name == CONTROLLER:
         n = n or 2

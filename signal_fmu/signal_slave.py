@@ -75,6 +75,7 @@ class SignalSource(HosmcSlave):
         self._pack = packer(self._y)
         self._start_s = 0.0
         self._signal = None
+        self._built_from: tuple = ()  # the parameter values _signal was made from
         for spec in PARAMETERS:
             self.register_parameter(spec, lambda name=spec.name: self.params[name],
                                     lambda v, name=spec.name: self.params.__setitem__(name, v))
@@ -93,10 +94,14 @@ class SignalSource(HosmcSlave):
         if problems:
             return self._fail("; ".join(str(p) for p in problems))
         self._signal = signal_of(self.params)
+        self._built_from = tuple(self.params.values())
         self._publish(self._start_s)
         return True
 
     def do_step(self, current_time: float, step_size: float) -> bool:
+        if tuple(self.params.values()) != self._built_from:  # a tunable changed while stepping: the signal follows
+            self._signal = signal_of(self.params)
+            self._built_from = tuple(self.params.values())
         self._publish(current_time + step_size)
         return True
 
@@ -107,4 +112,5 @@ class SignalSource(HosmcSlave):
         self.params = dict(state["params"])
         self._start_s = float(state["start_s"])
         self._signal = signal_of(self.params)
+        self._built_from = tuple(self.params.values())
         self._pack(*state["y"])

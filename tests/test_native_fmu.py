@@ -367,3 +367,76 @@ def test_hosmc_build_native_builds_every_fmu_in_c_and_refuses_targets_without_it
         assert model.fmiVersion == "3.0" and model.generationTool.startswith("hosmc native")
         names = zipfile.ZipFile(path).namelist()
         assert "sources/buildDescription.xml" in names and "sources/fmi3_front.c" in names
+
+
+SIGNALS = [{"kind": 0, "amplitude": 2.5}, {"kind": 1, "time_s": 1.0, "amplitude": 3.0, "initial": -1.0},
+           {"kind": 2, "time_s": 0.5, "duration_s": 1.25, "amplitude": 4.0},
+           {"kind": 3, "time_s": 0.75, "slope_per_s": 2.0, "end_time_s": 2.0},
+           {"kind": 4, "amplitude": 0.1, "frequency_rad_s": 3.0, "phase_rad": 0.3, "offset": 0.2}]
+
+
+def signal_rows(fmu: Path, parameters: dict, change: tuple | None = None) -> tuple[list, list[str]]:
+    """y[1..3] after initialization at t0 = 0.25 s and after each of 3000 steps of 1 ms (with `change`, a
+    tunable (name, value) set at step 1500), and the instance's messages."""
+    from hosmc.master.slave import open_slave
+    from hosmc.runner import extracted
+
+    slave = open_slave("signal", fmu, extracted(fmu))
+    try:
+        slave.watch(None)
+        slave.instantiate(0.25, None, parameters)
+        step, read = slave.per_step_calls()
+        rows = [read()]
+        for k in range(3000):
+            if change is not None and k == 1500:
+                slave.set_value(*change)
+            step(0.25 + k * 1e-3, 1e-3)
+            rows.append(read())
+        return rows, list(slave.messages)
+    finally:
+        slave.close()
+
+
+@pytest.mark.parametrize("signal", SIGNALS, ids=["constant", "step", "pulse", "ramp", "sine"])
+def test_the_native_signal_source_is_the_python_one_bit_for_bit(fmu_dir, signal):
+    """Every kind, three outputs (the signal and two derivatives), and a tunable changed while stepping."""
+    from hosmc.builder.package import signal_fmu
+
+    python, native = signal_fmu(fmu_dir, 3), signal_fmu(fmu_dir, 3, native=True)
+    for change in (None, ("amplitude", 7.0) if signal["kind"] != 3 else ("slope_per_s", -1.5)):
+        ours, _ = signal_rows(native, signal, change)
+        theirs, _ = signal_rows(python, signal, change)
+        assert ours == theirs
+        assert len({row for row in ours}) > 1 or signal["kind"] == 0
+
+
+def test_the_native_signal_source_has_the_python_interface_and_refuses_alike(fmu_dir):
+    from fmpy import read_model_description
+    from fmpy.validation import validate_fmu
+
+    from hosmc.builder.package import signal_fmu
+    from hosmc.errors import SimulationError
+
+    python, native = signal_fmu(fmu_dir, 2), signal_fmu(fmu_dir, 2, native=True)
+    assert validate_fmu(str(native)) == []
+    row = lambda v: (v.name, v.valueReference, v.type, v.causality, v.variability, v.start, v.unit, v.description)  # noqa: E731
+    assert [row(v) for v in read_model_description(str(native)).modelVariables] == \
+        [row(v) for v in read_model_description(str(python)).modelVariables]
+    words = []
+    for fmu in (python, native):
+        with pytest.raises(SimulationError) as refused:
+            signal_rows(fmu, {"kind": 2, "duration_s": -1.0})
+        words.append(refused.value.detail)
+    assert "duration_s" in words[0] and words[0] == words[1]
+
+
+def test_export_ssp_native_ships_native_fmus_and_signal_sources(fmu_dir, tmp_path):
+    from fmpy import read_model_description
+
+    done = subprocess.run([sys.executable, "-m", "hosmc", "export-ssp", "T1_arbfnn", "--out", str(tmp_path / "t1"),
+                           "--fmu-dir", str(fmu_dir), "--native"], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    fmus = sorted((tmp_path / "t1" / "resources").glob("*.fmu"))
+    assert len(fmus) >= 3  # the controller, the plant, and a signal source for the reference or the disturbance
+    for fmu in fmus:
+        assert read_model_description(str(fmu)).generationTool.startswith("hosmc native"), fmu.name

@@ -119,3 +119,23 @@ def test_the_exported_ssp_alone_reproduces_hosmc_run_in_libcosim(fmu_dir, tmp_pa
     del execution
     ours = run_scenario(scenario, fmu_dir).frame["plant.theta"].to_numpy()[1:]
     assert np.max(np.abs(np.array(theirs) - ours)) < 1e-6
+
+
+def test_libcosim_runs_the_native_fmus_as_our_master_does(fmu_dir):
+    """The second master with the native builds (the controller's integer-law one, as for the Python FMUs):
+    libcosim and our master agree on them as on the Python FMUs, and the native run is the Python one."""
+    from hosmc.runner import use_native
+
+    scenario = jacobi("T1_arbfnn")
+    python = run_scenario(scenario, fmu_dir)
+    use_native(True)
+    try:
+        ours, theirs = run_scenario(scenario, fmu_dir), run_libcosim(scenario, fmu_dir)
+        paths = fmu_paths(scenario, fmu_dir, enumerations=False)
+    finally:
+        use_native(False)
+    assert {p.parent.name for p in paths.values()} == {"integer_law", "native"}
+    assert ours.completed and len(theirs) == len(ours.frame) == 10001
+    theta = ours.frame["plant.theta"].to_numpy()
+    assert np.abs(theta[1:] - theirs["plant.theta"].to_numpy()[1:]).max() <= 1e-6
+    assert np.abs(theta - python.frame["plant.theta"].to_numpy()).max() <= 1e-9

@@ -1,9 +1,10 @@
 /*
- * The one interface between the native FMUs' shared FMI 2.0 front (fmi2_front.c) and a model: the
- * controller (fmu_src/native/controller_model.c), the cart-pole (plant_fmu/native/), the Duffing oscillator
- * (duffing_fmu/native/). As the Reference FMUs' fronts serve every model.c, the front owns the state
- * machine, the instances, the values by value reference and the FMU states; a model owns its numbers and the
- * words of its own refusals (the Python slave's words, which the back-to-back tests compare).
+ * The one interface between the native back end (native_backend.c, under the FMI 2.0 and 3.0 fronts of
+ * fmu_common/binary/) and a model: the controller (fmu_src/native/controller_model.c), the cart-pole
+ * (plant_fmu/native/), the Duffing oscillator (duffing_fmu/native/), the signal source (signal_fmu/native/). As
+ * the Reference FMUs' fronts serve every model.c, the fronts and the back end own the state machine, the
+ * instances, the values by value reference and the FMU states; a model owns its numbers and the words of its
+ * own refusals (the Python slave's words, which the back-to-back tests compare).
  *
  * Values cross as flat arrays in the generated tables' order: parameters (hosmc_params.h), inputs, Real
  * outputs and Boolean outputs ("flags") in the order of the Python FMU's model description (hosmc_vrs.h).
@@ -23,9 +24,9 @@ size_t hosmc_model_size(void);
 /* every problem of a parameter set, "; "-joined in why (first: the first one's parts; may be NULL) */
 int hosmc_model_check(const double *params, char *why, size_t size, HosmcProblem *first);
 /* at fmi2ExitInitializationMode, with checked parameters: the model's memory (all it will use) and its
- * outputs at the start; 0, or -1 with the reason in why */
-int hosmc_model_init(HosmcModel *m, const double *params, double *outputs, unsigned char *flags, char *why,
-                     size_t size);
+ * outputs at the start time start_s; 0, or -1 with the reason in why */
+int hosmc_model_init(HosmcModel *m, const double *params, double start_s, double *outputs, unsigned char *flags,
+                     char *why, size_t size);
 void hosmc_model_free(HosmcModel *m);
 /* tunable parameters changed while stepping, checked as a whole: applied (the states kept) */
 void hosmc_model_retune(HosmcModel *m, const double *params);

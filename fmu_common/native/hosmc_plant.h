@@ -32,9 +32,9 @@ int hosmc_model_check(const double *params, char *why, size_t size, HosmcProblem
     return hosmc_check_all(&pr, params);
 }
 
-int hosmc_model_init(HosmcModel *m, const double *params, double *outputs, unsigned char *flags, char *why,
-                     size_t size) {
-    (void)why, (void)size;
+int hosmc_model_init(HosmcModel *m, const double *params, double start_s, double *outputs, unsigned char *flags,
+                     char *why, size_t size) {
+    (void)start_s, (void)why, (void)size; /* a plant starts from its parameters' state, at any time */
     memcpy(m->p, params, sizeof m->p);
     hosmc_plant_initial(params, m->state);
     memcpy(outputs, m->state, sizeof m->state);

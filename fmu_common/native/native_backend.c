@@ -89,7 +89,8 @@ int hosmc_backend_event(Instance *inst, int event) {
     if (event != BE_EXIT_INITIALIZATION) return ST_OK;
     char why[HOSMC_WHY_SIZE * 4];
     if (hosmc_model_check(be->v.params, why, sizeof why, NULL) > 0 ||
-        hosmc_model_init(be->model, be->v.params, be->v.outputs, be->v.flags, why, sizeof why) != 0) {
+        hosmc_model_init(be->model, be->v.params, inst->time_known ? inst->time : 0.0, be->v.outputs, be->v.flags, why,
+                         sizeof why) != 0) {
         hosmc_say(inst, ST_ERROR, "%s: %s", inst->name, why);
         return ST_ERROR;
     }
@@ -354,7 +355,8 @@ int hosmc_backend_state_set(Instance *inst, void *object) {
             hosmc_say(inst, ST_ERROR, "%s: out of memory; the instance is unchanged", inst->name);
             return HOSMC_REFUSED;
         }
-        if (hosmc_model_init(fresh, head.v.params, outputs, flags, text, sizeof text) != 0 ||
+        if (hosmc_model_init(fresh, head.v.params, 0.0, outputs, flags, text, sizeof text) != 0 || /* outputs: the
+                                                                                               record's */
             hosmc_model_state_size(fresh) != head.extra ||
             hosmc_model_load(fresh, s->data + sizeof head, (size_t)head.extra) != 0) {
             hosmc_model_free(fresh);

@@ -30,8 +30,9 @@ int hosmc_model_check(const double *params, char *why, size_t size, HosmcProblem
     return hosmc_check(params, why, size, first);
 }
 
-int hosmc_model_init(HosmcModel *m, const double *params, double *outputs, unsigned char *flags, char *why,
-                     size_t size) {
+int hosmc_model_init(HosmcModel *m, const double *params, double start_s, double *outputs, unsigned char *flags,
+                     char *why, size_t size) {
+    (void)start_s; /* the law's outputs are zero until its first step, whenever it starts */
     if (hosmc_law_init(&m->law, params) != 0) {
         snprintf(why, size, "%s", m->law.why);
         return -1;

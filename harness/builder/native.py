@@ -49,7 +49,9 @@ NATIVE_MODELS = {
                                ("hosmc_law.h",)),
     "CartPole": NativeModel(ROOT / "plant_fmu" / "native", ("cart_pole_model.c",), ()),
     "Duffing": NativeModel(ROOT / "duffing_fmu" / "native", ("duffing_model.c",), ()),
+    "SignalSource": NativeModel(ROOT / "signal_fmu" / "native", ("signal_model.c",), ()),  # n: its outputs
 }
+SIGNAL = ("hosmc.signal_fmu", "signal_slave", "SignalSource")
 
 
 def _specs(name: str, n: int):
@@ -57,6 +59,10 @@ def _specs(name: str, n: int):
         from hosmc.fmu_src.parameters import parameter_specs
 
         return parameter_specs(n)
+    if name == "SignalSource":
+        from hosmc.signal_fmu.signal_slave import PARAMETERS
+
+        return PARAMETERS
     import importlib
 
     from hosmc.config.catalog import BUILTIN_FMUS
@@ -193,23 +199,25 @@ def compile_native(sources: Path, out: Path, target: str = "host", files: tuple[
     return out
 
 
-def native_digest(name: str, n: int = 2, fmi: int = 2) -> str:
+def native_digest(name: str, n: int = 2, fmi: int = 2, enumerations: bool = True) -> str:
     """What a native FMU is made from: its C sources, its generated table and the Python FMU's build (whose
     model description it shares)."""
     import hashlib
 
     from hosmc.builder.package import _SOURCES, _digest
 
-    python = _digest(*_SOURCES[name][::2], {"n": n} if name == "ArbfnnHosmc" else {}, True)[1]
+    package, _, class_name = SIGNAL if name == "SignalSource" else _SOURCES[name]
+    args = {"n": n} if name == "ArbfnnHosmc" else {"outputs": n} if name == "SignalSource" else {}
+    python = _digest(package, class_name, args, True, enumerations)[1]
     data = b"".join(path.read_bytes() for path, _ in model_sources(name, fmi))
     return hashlib.sha256(data + parameter_header(name, n).encode() + python.encode() + bytes([fmi])).hexdigest()[:16]
 
 
-def is_current_native(fmu: Path, name: str, n: int = 2, fmi: int = 2) -> bool:
+def is_current_native(fmu: Path, name: str, n: int = 2, fmi: int = 2, enumerations: bool = True) -> bool:
     try:
         with zipfile.ZipFile(fmu) as archive:
             recorded = archive.read("sources/hosmc_build.txt").decode().split("digest=")[1].strip()
-            return recorded == native_digest(name, n, fmi)
+            return recorded == native_digest(name, n, fmi, enumerations)
     except (OSError, KeyError, IndexError, zipfile.BadZipFile):
         return False
 
@@ -228,24 +236,29 @@ def target_place(target: str, fmi: int, identifier: str) -> str:
     return place.replace("binaries/win64/", "binaries/x86_64-windows/") if fmi == 3 else place
 
 
-def build_native(name: str, dest: Path, n: int = 2, targets: tuple[str, ...] = ("host",), fmi: int = 2) -> Path:
+def build_native(name: str, dest: Path, n: int = 2, targets: tuple[str, ...] = ("host",), fmi: int = 2,
+                 enumerations: bool = True) -> Path:
     """A built-in FMU (NATIVE_MODELS), native FMI 2.0 or 3.0 co-simulation, at dest, with a binary for the
-    building machine and for each cross `target` (TARGETS); n: the controller's system order."""
+    building machine and for each cross `target` (TARGETS); n: the controller's system order (the signal
+    source's outputs); `enumerations=False`: the controller's `law` an Integer, as its Python build for libcosim."""
     unknown = [t for t in targets if t not in TARGETS]
     if unknown:
         raise BuildError(f"no target {unknown[0]!r}: one of {', '.join(TARGETS)}")
     if name not in NATIVE_MODELS:
         raise BuildError(f"{name} has no native build: one of {', '.join(NATIVE_MODELS)}")
     from hosmc.builder.fmi3_description import time_value_reference
-    from hosmc.builder.package import build_controller, build_plant, check_fmi
+    from hosmc.builder.package import build_controller, build_package, build_plant, check_fmi
 
     check_fmi(fmi)
     dest = Path(dest)
     with tempfile.TemporaryDirectory(prefix="hosmc_native_") as tmp:
         def python_description(version: int) -> str:
             folder = Path(tmp) / f"python{version}"
-            fmu = build_controller(folder, n, fmi=version) if name == "ArbfnnHosmc" else \
-                build_plant(folder, name, version)
+            if name == "SignalSource":
+                fmu = build_package(*SIGNAL, folder / f"{name}.fmu", {"outputs": n}, fmi=version)
+            else:
+                fmu = build_controller(folder, n, enumerations, fmi=version) if name == "ArbfnnHosmc" else \
+                    build_plant(folder, name, version)
             with zipfile.ZipFile(fmu) as archive:
                 return archive.read("modelDescription.xml").decode("utf-8")
 
@@ -263,7 +276,7 @@ def build_native(name: str, dest: Path, n: int = 2, targets: tuple[str, ...] = (
         (sources / "hosmc_vrs.h").write_text(vrs_header(fmi2_description, _specs(name, n), guid, name, time_vr),
                                              encoding="utf-8")
         (sources / "hosmc_build.txt").write_text(f"# what hosmc built this FMU from (not a source file)\nn={n}\n"
-                                                 f"fmi={fmi}\ndigest={native_digest(name, n, fmi)}\n",
+                                                 f"fmi={fmi}\ndigest={native_digest(name, n, fmi, enumerations)}\n",
                                                  encoding="utf-8")
         if fmi == 3:
             (sources / "buildDescription.xml").write_text(build_description(name, compiled_sources(name, fmi)),

@@ -139,9 +139,16 @@ def is_current(fmu: Path, n: int | None = None, enumerations: bool = True, fmi: 
     return is_built(fmu, package, class_name, {"n": n or 2} if identifier == CONTROLLER else {}, enumerations, fmi)
 
 
-def signal_fmu(fmu_dir: Path, outputs: int) -> Path:
-    """The signal-source FMU with `outputs` outputs (the signal and its derivatives) in fmu_dir/signals/,
-    built there unless current."""
+def signal_fmu(fmu_dir: Path, outputs: int, native: bool = False) -> Path:
+    """The signal-source FMU with `outputs` outputs (the signal and its derivatives) in fmu_dir/signals/ (its
+    native build in signals/native/), built there unless current."""
+    if native:
+        from hosmc.builder.native import build_native, is_current_native
+
+        dest = Path(fmu_dir) / "signals" / "native" / f"SignalSource_{outputs}.fmu"
+        if not is_current_native(dest, "SignalSource", outputs):
+            build_native("SignalSource", dest, outputs)
+        return dest
     dest = Path(fmu_dir) / "signals" / f"SignalSource_{outputs}.fmu"
     if not is_built(dest, "hosmc.signal_fmu", "SignalSource", {"outputs": outputs}):
         build_package("hosmc.signal_fmu", "signal_slave", "SignalSource", dest, {"outputs": outputs})

@@ -157,6 +157,7 @@ def write_ssp(scenario: Scenario, paths: dict[str, Path], out: Path, fmu_dir: Pa
     reference and disturbances go in as SignalSource components (built there); without, the package is the
     system structure alone; `signals` (from signal_components) when the caller has them already."""
     from hosmc.builder.package import signal_fmu
+    from hosmc.runner import native_builds
 
     for spec in scenario.fmus:  # resources/<instance>.fmu must stay inside the package
         if not (spec.name.isidentifier() and spec.name.isascii()):
@@ -168,7 +169,7 @@ def write_ssp(scenario: Scenario, paths: dict[str, Path], out: Path, fmu_dir: Pa
                                 "here; leave `fmi` out or set it to 2")
     if signals is None:
         signals = signal_components(scenario, paths) if fmu_dir is not None else []
-    signal_paths = {name: signal_fmu(fmu_dir, len(targets)) for name, _, targets in signals}
+    signal_paths = {name: signal_fmu(fmu_dir, len(targets), native_builds()) for name, _, targets in signals}
     root = system_structure(scenario, paths, signals, signal_paths)
     ET.indent(root)
     ssd = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
