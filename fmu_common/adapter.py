@@ -1,4 +1,4 @@
-"""The Python half of the hosmc FMU binary (binary/hosmc_core.c with its FMI 2.0 or FMI 3.0 front): one
+"""The Python half of the hosmc FMU binary (binary/python_backend.c under its FMI 2.0 or FMI 3.0 front): one
 Instance per instantiation, driving a pythonfmu `Fmi2Slave` through its Python API.
 
 The C half owns the FMI state machine, the host's callbacks, the GIL and the direct binding; this half owns

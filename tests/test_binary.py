@@ -113,8 +113,10 @@ def test_every_resource_uri_form_instantiates_and_steps(host, controller, form):
     ("inst-me", None, "co-simulation only, and fmuType 0 \\(Model Exchange\\)"),
 ])
 def test_instantiate_refuses_with_a_message(host, controller, command, uri, message):
-    if uri and controller.implementation == "native":
-        pytest.skip("a native FMU reads no resources: it takes any fmuResourceLocation")
+    if uri and controller.implementation == "native":  # it reads no resources: any location instantiates
+        lines, _ = run(host, controller, *INIT, "step=0,0.001", "free", uri=uri)
+        assert lines[0] == "inst instance" and statuses(lines) == [0, 0, 0, 0, 0]
+        return
     lines, err = run(host, controller, command, "step=0,0.001", uri=uri)
     assert lines[0].endswith("NULL") and re.search(message, err), err
     assert statuses(lines) == [3]  # and the NULL component is refused, not dereferenced

@@ -1,5 +1,6 @@
 /*
- * The one protocol between the hosmc FMU binary (fmi2_binary.c) and the Python side of an FMU
+ * The one protocol between the hosmc FMU binary's Python back end (python_backend.c, python_binding.c) and
+ * the Python side of an FMU
  * (fmu_common/adapter.py and fmu_common/slave.py). tests/test_binary_protocol.py checks that the Python
  * constants equal these.
  *
