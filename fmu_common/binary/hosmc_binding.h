@@ -1,8 +1,7 @@
 /*
  * The one protocol between the hosmc FMU binary's Python back end (python_backend.c, python_binding.c) and
- * the Python side of an FMU
- * (fmu_common/adapter.py and fmu_common/slave.py). tests/test_binary_protocol.py checks that the Python
- * constants equal these.
+ * the Python side of an FMU (fmu_common/adapter.py and fmu_common/slave.py); tests/test_binary.py checks that
+ * the Python constants equal these. The state bits are every front's (hosmc_front.h includes this header).
  *
  * Every adapter call returns a tuple (status, payload, messages):
  *   status   an fmi2Status (0..4), or HOSMC_REFUSED: the call was refused before it changed anything
