@@ -224,7 +224,7 @@ def _cmd_compare(args) -> int:
     frame = compare(out, _fmu_dir(args), workers=args.workers, search=not args.no_search,
                     resume=bool(args.resume), progress=args.progress, trials=args.trials,
                     montecarlo_samples=args.montecarlo_samples, overwrite=args.overwrite,
-                    run_timeout_s=args.run_timeout)
+                    run_timeout_s=args.run_timeout, seeds=args.seeds)
     print(f"wrote {out / 'compare.csv'}, {out / 'tradeoff.png'}" + ("" if args.no_search else
                                                                  f", {out / 'matched.csv'}, {out / 'montecarlo.csv'}"))
     return 0 if (frame["status"] == "ok").all() else 2
@@ -385,6 +385,17 @@ def _add_study_options(parser, out_help: str, resume_help: str, what: str) -> No
                              f"(default {RUN_TIMEOUT_S:g})")
 
 
+def _positive_count(text: str) -> int:
+    """An option's whole number, at least 1 (argparse says which option otherwise)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {text}")
+    return value
+
+
 def _positive_seconds(text: str) -> float:
     """An option's value in seconds: finite and positive (argparse says which option otherwise)."""
     value = float(text)
@@ -494,7 +505,10 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=2, help="Dask worker processes (default 2)")
     _add_fmu_dir(p)
     p.add_argument("--no-search", action="store_true", help="skip the matched comparison (the tuned searches)")
-    p.add_argument("--trials", type=int, default=40, help="trials per law and noise level (default 40)")
+    p.add_argument("--trials", type=_positive_count, default=40, help="trials per law, noise level and seed (default "
+                   "40)")
+    p.add_argument("--seeds", type=_positive_count, default=5, help="independent tuner seeds per law and noise level (default "
+                   "5): the table reports the spread over them and claims a winner only where its interval does")
     p.add_argument("--montecarlo-samples", type=int, default=30,
                    help="random plants of the Monte Carlo check of the winners (default 30; 0 skips it)")
     _add_progress(p)

@@ -94,11 +94,12 @@ def test_the_matched_comparison_resumed_continues_its_searches(tmp_path, fmu_dir
     """Issue 29, M10: `hosmc compare --resume` started every search again from zero."""
     from hosmc.studies.matched import matched_comparison
 
-    kwargs = dict(trials=3, workers=1, contenders=["PID"], levels=(0.0,), montecarlo_samples=0, echo=lambda *a: None)
+    kwargs = dict(trials=3, workers=1, seeds=1, contenders=["PID"], levels=(0.0,), montecarlo_samples=0,
+                  echo=lambda *a: None)
     whole = matched_comparison(tmp_path / "whole", fmu_dir, **kwargs)
     killed = tmp_path / "killed"
     matched_comparison(killed, fmu_dir, **kwargs)
-    journal = killed / "matched" / "noise0" / "PID" / "trials.jsonl"
+    journal = killed / "matched" / "noise0" / "PID" / "seed0" / "trials.jsonl"
     lines = journal.read_text().splitlines()
     journal.write_text(lines[0] + "\n")  # killed after trial 0 of the search
     with pytest.raises(ScenarioError, match="--overwrite"):  # not resumed: the journal is not emptied

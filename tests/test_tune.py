@@ -142,23 +142,51 @@ def test_a_scenario_without_the_controller_is_refused(tmp_path):
 def test_the_matched_comparison_gives_every_law_the_same_effort_and_budget(fmu_dir, tmp_path):
     from hosmc.studies.matched import RERUNS, matched_comparison
 
-    matched_comparison(tmp_path, fmu_dir, trials=3, contenders=["ARBFNN-projection", "ESO-STA"],
-                               levels=(0.0, 1e-3), montecarlo_samples=2, echo=lambda *a: None)
-    recorded = pd.read_csv(tmp_path / "matched.csv")
-    assert len(recorded) == 4 and set(recorded["noise_std_rad"]) == {0.0, 1e-3}
+    matched_comparison(tmp_path, fmu_dir, trials=3, seeds=2, contenders=["ARBFNN-projection", "ESO-STA"],
+                       levels=(0.0, 1e-3), montecarlo_samples=2, echo=lambda *a: None)
+    recorded = pd.read_csv(tmp_path / "matched_seeds.csv")
+    assert len(recorded) == 8 and set(recorded["noise_std_rad"]) == {0.0, 1e-3} and set(recorded["seed"]) == {0, 1}
     assert (recorded["trials"] == 3).all() and recorded["search_space"].str.contains("surface_pole").all()
     for _, level in recorded.groupby("noise_std_rad"):
-        assert level["budget_tv_u_per_s"].nunique() == 1  # the same budget for every law at a level
+        assert level["budget_tv_u_per_s"].nunique() == 1  # the same budget for every law and seed at a level
     noisy = recorded[recorded["noise_std_rad"] > 0]["budget_tv_u_per_s"].iloc[0]
     assert noisy > recorded[recorded["noise_std_rad"] == 0]["budget_tv_u_per_s"].iloc[0]  # noise roughens u
-    for law, level in zip(recorded["law"], recorded["noise_std_rad"]):
-        trials = pd.read_csv(tmp_path / "matched" / f"noise{level:g}" / law / "trials.csv")
-        assert len(trials) == 3
+    searched = {}
+    for law, level, seed in zip(recorded["law"], recorded["noise_std_rad"], recorded["seed"]):
+        trials = pd.read_csv(tmp_path / "matched" / f"noise{level:g}" / law / f"seed{seed}" / "trials.csv")
+        assert len(trials) == 3  # every seed's trials recorded
+        searched[(law, level, seed)] = trials.iloc[1:].drop(columns=[c for c in trials if "wall" in c]).round(12)
+    assert not searched[("ESO-STA", 0.0, 0)].equals(searched[("ESO-STA", 0.0, 1)])  # another seed, other trials
     ok = recorded[recorded["best_trial"] >= 0]
     assert ok[["IAE", "tv_u_per_s"]].notna().all().all() and (ok["tv_u_per_s"] <= ok["budget_tv_u_per_s"]).all()
     assert all(key in recorded for key in RERUNS)
+    table = pd.read_csv(tmp_path / "matched.csv")
+    assert len(table) == 4 and (table["seeds"] == 2).all() and all(key in table for key in RERUNS)
+    reference = table[table["law"] == "ESO-STA"]
+    assert (reference["verdict"] == "the reference").all() and (reference["ratio_to_reference"] == 1.0).all()
+    for r in table[table["law"] != "ESO-STA"].itertuples():  # the verdict the seeds within the budget allow
+        ref = reference[reference["noise_std_rad"] == r.noise_std_rad].iloc[0]
+        if min(r.seeds_within_budget, ref["seeds_within_budget"]) < 2:
+            assert r.verdict == "too few seeds to compare ARBFNN-projection with ESO-STA"
+        else:
+            assert r.verdict in ("ARBFNN-projection beats ESO-STA", "ESO-STA beats ARBFNN-projection",
+                                 "no difference detected at this effort")
+            assert r.ratio_ci_low <= r.ratio_to_reference <= r.ratio_ci_high
     noise = tomllib.loads((tmp_path / "matched" / "noise0.001" / "scenarios" / "ESO-STA_noise0.001.toml").read_text())
     assert [n["std"] for n in noise["events"]["noise"]] == [1e-3, 1e-2]
+
+
+@pytest.mark.integration
+def test_the_matched_tables_do_not_depend_on_the_number_of_workers(fmu_dir, tmp_path):
+    from hosmc.studies.matched import matched_comparison
+
+    kwargs = dict(trials=3, seeds=2, contenders=["PID", "ESO-STA"], levels=(0.0,), montecarlo_samples=0,
+                  echo=lambda *a: None)
+    tables = [matched_comparison(tmp_path / f"w{w}", fmu_dir, workers=w, **kwargs) for w in (1, 2)]
+    seeds = [pd.read_csv(tmp_path / f"w{w}" / "matched_seeds.csv") for w in (1, 2)]
+    keep = lambda t: t[[c for c in t if not c.endswith("_wall_s")]]  # noqa: E731
+    pd.testing.assert_frame_equal(keep(tables[0]), keep(tables[1]))
+    pd.testing.assert_frame_equal(keep(seeds[0]), keep(seeds[1]))
 
 
 @pytest.mark.integration

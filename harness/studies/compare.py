@@ -95,7 +95,7 @@ def plot_tradeoff(frame: pd.DataFrame, path: Path) -> None:
 
 def compare(out_dir: Path, fmu_dir: Path, workers: int = 2, search: bool = True, echo=print,
             resume: bool = False, progress: bool = False, trials: int = 40, montecarlo_samples: int = 30,
-            overwrite: bool = False, run_timeout_s: float | None = None) -> pd.DataFrame:
+            overwrite: bool = False, run_timeout_s: float | None = None, seeds: int = 5) -> pd.DataFrame:
     """Every law on T1-T4 (each finished run journalled in out_dir/compare_runs.jsonl; `resume` runs only the
     ones missing there), then the matched comparison (matched.py: matched.csv, montecarlo.csv; `resume`
     continues every search from its own journal)."""
@@ -115,9 +115,9 @@ def compare(out_dir: Path, fmu_dir: Path, workers: int = 2, search: bool = True,
         return tables
     from hosmc.studies.matched import matched_comparison
 
-    echo(f"\nMatched comparison on T1: every law tuned with {trials} trials (hosmc tune), TV(u)/s within the "
-         "paper's ARBFNN gains' at each noise level")
-    matched_comparison(out_dir, fmu_dir, trials=trials, workers=workers, echo=echo, progress=progress,
+    echo(f"\nMatched comparison on T1: every law tuned with {trials} trials (hosmc tune) for each of {seeds} seeds, "
+         "TV(u)/s within the paper's ARBFNN gains' at each noise level")
+    matched_comparison(out_dir, fmu_dir, trials=trials, workers=workers, seeds=seeds, echo=echo, progress=progress,
                        montecarlo_samples=montecarlo_samples, resume=resume, overwrite=overwrite,
                        run_timeout_s=run_timeout_s)
     return tables

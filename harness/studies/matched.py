@@ -1,6 +1,9 @@
 """The matched comparison of `hosmc compare`: every law tuned by `hosmc tune` on Table 1 with the same effort,
-within the same chattering budget, at two sensor-noise levels; winners checked over 30 s and at 2 ms; a
-Monte Carlo study of the best neuro-adaptive law, ESO-STA and the paper's law at their matched gains.
+within the same chattering budget, at two sensor-noise levels, with several independent tuner seeds (one seed
+measures the tuner's luck: its spread between seeds exceeded the gap between laws); each seed's winner checked
+over 30 s at 1 ms and 2 ms; per law the spread over seeds and, against ESO-STA, a ratio whose bootstrap interval
+decides what may be claimed (statistics.py); a Monte Carlo study of the best neuro-adaptive law, ESO-STA and the
+paper's law at their median seed's gains.
 
 Why: a hand grid per law decides the winner by where the grid lies (ESO-STA's moved its surface, ARBFNN's
 did not). Here every law is searched over the same kinds of knobs (`tune.law_space`: the surface pole, the
@@ -96,12 +99,15 @@ def stability(scenario, paths: dict, budget: float) -> dict:
 
 
 def matched_comparison(out_dir: Path, fmu_dir: Path, trials: int = 40, workers: int = 2, scheduler: str | None = None,
-                       seed: int = 0, echo=print, progress: bool = False, contenders=None,
+                       seeds: int = 5, echo=print, progress: bool = False, contenders=None,
                        levels=NOISE_LEVELS_RAD, montecarlo_samples: int = 30, resume: bool = False,
                        overwrite: bool = False, run_timeout_s: float | None = None) -> pd.DataFrame:
-    """Tune every contender at every level with the same effort; write matched.csv (one row per law and level)
-    and montecarlo.csv; return the matched table. With `resume`, every search continues from its journal
-    (matched/noiseL/LAW/trials.jsonl): none of its trials runs twice; a search never started starts."""
+    """Tune every contender at every level with the same effort, once per tuner seed 0 .. seeds - 1; write
+    matched_seeds.csv (one row per law, level and seed: its best trial and the stability of that winner),
+    matched.csv (one row per law and level: the spread over the seeds, the ratio to ESO-STA with its interval,
+    and the verdict; statistics.py) and montecarlo.csv; return the matched table. With `resume`, every search
+    continues from its journal (matched/noiseL/LAW/seedS/trials.jsonl): none of its trials runs twice; a search
+    never started starts. The tables depend on the seeds and trials only, not on the workers."""
     from hosmc.studies.cluster import dask_client
     from hosmc.studies.tune import tune
 
@@ -112,45 +118,100 @@ def matched_comparison(out_dir: Path, fmu_dir: Path, trials: int = 40, workers: 
         for level in levels:
             folder = out_dir / "matched" / f"noise{level:g}"
             budget = _metrics_of(scenario_file(PAPER_LAW, level, folder / "scenarios"), fmu_dir)["tv_u_per_s"]
-            echo(f"noise {level:g} rad: budget TV(u)/s <= {budget:.4g} (the paper's ARBFNN gains)")
+            echo(f"noise {level:g} rad: budget TV(u)/s <= {budget:.4g} (the paper's ARBFNN gains); {seeds} seeds of "
+                 f"{trials} trials per law")
             for name in names:
                 path = scenario_file(name, level, folder / "scenarios")
-                params = CONTENDERS[name][2]
-                start = time.perf_counter()
-                journal = folder / name / "trials.jsonl"
-                table = tune(path, folder / name, fmu_dir, trials=trials, budget_tv=budget, params=params,
-                             seed=seed, client=client, progress=progress, plots=False,
-                             resume=resume and journal.is_file(), overwrite=overwrite, run_timeout_s=run_timeout_s)
-                space = table.attrs["space"]
-                ok = table[table["status"] == "ok"]
-                best = ok.loc[ok["objective"].idxmin()] if len(ok) else None
-                row = {"law": name, "noise_std_rad": level, "trials": len(table), "seed": seed,
-                       "search_space": "; ".join(f"{k} [{lo:.3g}, {hi:.3g}]" for k, (lo, hi) in space.items()),
-                       "budget_tv_u_per_s": budget, "within_budget": len(ok),
-                       "best_trial": int(best["trial"]) if best is not None else -1,
-                       **{m: (best[m] if best is not None else math.nan) for m in ("IAE", "ITAE", "ISE",
-                                                                                    "tv_u_per_s")},
-                       "gains": "-" if best is None else ("the starting gains (trial 0)" if best["trial"] == 0 else
-                                                          ", ".join(f"{k}={best[k]:.4g}" for k in space)),
-                       "search_wall_s": time.perf_counter() - start}
-                if best is not None:
-                    for key, check in reruns(folder / name / "best.toml", fmu_dir, budget, client,
+                for seed in range(seeds):
+                    search = folder / name / f"seed{seed}"
+                    start = time.perf_counter()
+                    table = tune(path, search, fmu_dir, trials=trials, budget_tv=budget, params=CONTENDERS[name][2],
+                                 seed=seed, client=client, progress=progress, plots=False,
+                                 resume=resume and (search / "trials.jsonl").is_file(), overwrite=overwrite,
+                                 run_timeout_s=run_timeout_s)
+                    rows.append(_search_row(name, level, seed, budget, table, time.perf_counter() - start))
+                    if rows[-1]["best_trial"] >= 0:
+                        for key, check in reruns(search / "best.toml", fmu_dir, budget, client,
                                                  run_timeout_s).items():
-                        row[key] = check["stable"]
-                        row[f"{key}_tail_max_abs_e"] = check["tail_max_abs_e"]
-                else:  # no winner to rerun
-                    row.update({key: None for key in RERUNS})
-                rows.append(row)
-                echo(f"  {name:>17}: " + (f"IAE {row['IAE']:.4g} at TV {row['tv_u_per_s']:.3g} ({row['gains']}); "
-                                          if best is not None else "nothing within the budget; ")
-                     + f"{row['within_budget']}/{row['trials']} within budget; "
-                     + ", ".join(f"{k[7:]} " + ("-" if row[k] is None else "stable" if row[k] else "NOT stable")
-                                 for k in RERUNS))
-        table = pd.DataFrame(rows)
+                            rows[-1][key] = check["stable"]
+                            rows[-1][f"{key}_tail_max_abs_e"] = check["tail_max_abs_e"]
+                    else:  # no winner to rerun
+                        rows[-1].update({key: None for key in RERUNS})
+                echo("  " + law_line(summarize(pd.DataFrame([r for r in rows if r["law"] == name and
+                                                             r["noise_std_rad"] == level])).iloc[0]))
+        per_seed = pd.DataFrame(rows)
+        write_csv_atomically(per_seed, out_dir / "matched_seeds.csv")
+        table = summarize(per_seed)
         write_csv_atomically(table, out_dir / "matched.csv")
+        for r in table.itertuples():
+            if r.law != REFERENCE:
+                echo(f"  noise {r.noise_std_rad:g}: {r.law} / {REFERENCE} = {r.ratio_to_reference:.3g} "
+                     f"[{r.ratio_ci_low:.3g}, {r.ratio_ci_high:.3g}]: {r.verdict}")
         if montecarlo_samples and 0.0 in levels:
-            montecarlo(table, out_dir, fmu_dir, client, montecarlo_samples, echo, progress)
+            montecarlo(table, per_seed, out_dir, fmu_dir, client, montecarlo_samples, echo, progress)
     return table
+
+
+REFERENCE = "ESO-STA"  # the strongest baseline: every law's ratio is to it
+
+
+def _search_row(name: str, level: float, seed: int, budget: float, table: pd.DataFrame, wall_s: float) -> dict:
+    """One search's row of matched_seeds.csv: its best trial within the budget (or none)."""
+    space = table.attrs["space"]
+    ok = table[table["status"] == "ok"]
+    best = ok.loc[ok["objective"].idxmin()] if len(ok) else None
+    return {"law": name, "noise_std_rad": level, "seed": seed, "trials": len(table),
+            "search_space": "; ".join(f"{k} [{lo:.3g}, {hi:.3g}]" for k, (lo, hi) in space.items()),
+            "budget_tv_u_per_s": budget, "within_budget": len(ok),
+            "best_trial": int(best["trial"]) if best is not None else -1,
+            **{m: (best[m] if best is not None else math.nan) for m in ("IAE", "ITAE", "ISE", "tv_u_per_s")},
+            "gains": "-" if best is None else ("the starting gains (trial 0)" if best["trial"] == 0 else
+                                               ", ".join(f"{k}={best[k]:.4g}" for k in space)),
+            "search_wall_s": wall_s}
+
+
+def summarize(per_seed: pd.DataFrame, reference: str = REFERENCE) -> pd.DataFrame:
+    """matched.csv: per law and level, the best IAE over the seeds (median, quartiles, range, bootstrap interval
+    of the median), the ratio of its geometric mean to the reference's with its interval, the verdict the
+    interval allows, and how many seeds' winners are stable at 30 s with 1 ms and 2 ms steps."""
+    from hosmc.studies.statistics import ratio_of, spread
+
+    rows = []
+    for (level, name), group in per_seed.groupby(["noise_std_rad", "law"], sort=False):
+        values = group["IAE"].tolist()
+        s = spread(values)
+        ref = per_seed[(per_seed["noise_std_rad"] == level) & (per_seed["law"] == reference)]["IAE"].tolist()
+        r = ratio_of(values, ref) if ref and name != reference else None
+        rows.append({"law": name, "noise_std_rad": level, "seeds": len(group), "trials": int(group["trials"].max()),
+                     "budget_tv_u_per_s": float(group["budget_tv_u_per_s"].iloc[0]),
+                     "seeds_within_budget": int((group["best_trial"] >= 0).sum()),
+                     "IAE_median": s.median, "IAE_q1": s.q1, "IAE_q3": s.q3, "IAE_min": s.low, "IAE_max": s.high,
+                     "IAE_median_ci_low": s.ci_low, "IAE_median_ci_high": s.ci_high,
+                     "ratio_to_reference": r.ratio if r else (1.0 if name == reference else math.nan),
+                     "ratio_ci_low": r.ci_low if r else math.nan, "ratio_ci_high": r.ci_high if r else math.nan,
+                     "verdict": r.verdict(name, reference) if r else ("the reference" if name == reference else
+                                                                     f"no {reference} at this level"),
+                     **{key: int(group[key].fillna(False).astype(bool).sum()) for key in RERUNS if key in group},
+                     "search_wall_s": float(group["search_wall_s"].sum())})
+    return pd.DataFrame(rows)
+
+
+def law_line(r) -> str:
+    """One law's summary at a level, for the terminal."""
+    stable = ", ".join(f"{k[7:]} {int(getattr(r, k, 0))}/{r.seeds}" for k in RERUNS)
+    if not r.seeds_within_budget:
+        return f"{r.law:>17}: nothing within the budget in {r.seeds} seeds"
+    return (f"{r.law:>17}: IAE median {r.IAE_median:.4g} [{r.IAE_median_ci_low:.4g}, {r.IAE_median_ci_high:.4g}], "
+            f"range {r.IAE_min:.4g}-{r.IAE_max:.4g} over {r.seeds_within_budget}/{r.seeds} seeds; stable {stable}")
+
+
+def median_seed(per_seed: pd.DataFrame, law: str, level: float = 0.0) -> int | None:
+    """The seed whose best IAE is the law's median (the lower of the middle two): its typical tuning."""
+    group = per_seed[(per_seed["law"] == law) & (per_seed["noise_std_rad"] == level) & (per_seed["best_trial"] >= 0)]
+    if group.empty:
+        return None
+    ordered = group.sort_values(["IAE", "seed"])
+    return int(ordered.iloc[(len(ordered) - 1) // 2]["seed"])
 
 
 def reruns(path: Path, fmu_dir: Path, budget: float, client, run_timeout_s: float | None = None) -> dict[str, dict]:
@@ -176,25 +237,27 @@ def reruns(path: Path, fmu_dir: Path, budget: float, client, run_timeout_s: floa
     return verdicts
 
 
-def montecarlo(table: pd.DataFrame, out_dir: Path, fmu_dir: Path, client, samples: int, echo, progress: bool) -> None:
-    """The best neuro-adaptive law, ESO-STA and the paper's law at their matched gains (no noise) on the random
-    plants of the montecarlo_uncertainty sweep: falls, IAE median and p90 (montecarlo.csv)."""
+def montecarlo(table: pd.DataFrame, per_seed: pd.DataFrame, out_dir: Path, fmu_dir: Path, client, samples: int,
+               echo, progress: bool) -> None:
+    """The neuro-adaptive law of the lowest median IAE, ESO-STA and the paper's law, each at the gains of its
+    median seed (no noise), on the random plants of the montecarlo_uncertainty sweep: falls, IAE median and p90
+    (montecarlo.csv)."""
     from dataclasses import replace
 
     from hosmc.studies.sweep import expand, load_sweep, run_settings
 
-    clean = table[(table["noise_std_rad"] == 0.0) & (table["best_trial"] >= 0)]
+    clean = table[(table["noise_std_rad"] == 0.0) & (table["seeds_within_budget"] > 0)]
     neuro = clean[clean["law"].isin(NEURO_ADAPTIVE)]
     if neuro.empty:
         return
-    chosen = [neuro.loc[neuro["IAE"].idxmin(), "law"], "ESO-STA", PAPER_LAW]
+    chosen = [neuro.loc[neuro["IAE_median"].idxmin(), "law"], REFERENCE, PAPER_LAW]
     chosen = list(dict.fromkeys(c for c in chosen if c in set(clean["law"])))
     folder = out_dir / "matched" / "noise0"
-    sweep = replace(load_sweep("montecarlo_uncertainty"), samples=samples,
-                    grid={"scenario": [str(folder / name / "best.toml") for name in chosen]})
+    scenarios = {name: str(folder / name / f"seed{median_seed(per_seed, name)}" / "best.toml") for name in chosen}
+    sweep = replace(load_sweep("montecarlo_uncertainty"), samples=samples, grid={"scenario": list(scenarios.values())})
     runs = expand(sweep)
     frame = run_settings(runs, folder, fmu_dir, client=client, progress=progress, description="compare: Monte Carlo")
-    frame["law"] = frame["scenario"].map({str(folder / name / "best.toml"): name for name in chosen})
+    frame["law"] = frame["scenario"].map({path: name for name, path in scenarios.items()})
     ok = frame[frame["status"] == "ok"]
     summary = pd.DataFrame([{"law": name, "runs": int((frame["law"] == name).sum()),
                              "fell": int(frame.loc[frame["law"] == name, "fell"].sum()),
@@ -203,6 +266,6 @@ def montecarlo(table: pd.DataFrame, out_dir: Path, fmu_dir: Path, client, sample
                              "IAE_p90": ok.loc[ok["law"] == name, "IAE"].quantile(0.9)} for name in chosen])
     write_csv_atomically(frame, out_dir / "montecarlo_runs.csv")
     write_csv_atomically(summary, out_dir / "montecarlo.csv")
-    echo(f"Monte Carlo at the matched gains ({samples} random plants, common random numbers):")
+    echo(f"Monte Carlo at each law's median-seed gains ({samples} random plants, common random numbers):")
     for r in summary.itertuples():
         echo(f"  {r.law:>17}: {r.fell}/{r.runs} fell, IAE median {r.IAE_median:.4g}, p90 {r.IAE_p90:.4g}")
