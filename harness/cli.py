@@ -507,8 +507,9 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-search", action="store_true", help="skip the matched comparison (the tuned searches)")
     p.add_argument("--trials", type=_positive_count, default=40, help="trials per law, noise level and seed (default "
                    "40)")
-    p.add_argument("--seeds", type=_positive_count, default=5, help="independent tuner seeds per law and noise level (default "
-                   "5): the table reports the spread over them and claims a winner only where its interval does")
+    p.add_argument("--seeds", type=_positive_count, default=5, help="independent tuner seeds per law and noise "
+                   "level (default 5): the table reports the spread over them and claims a winner only where its "
+                   "interval does")
     p.add_argument("--montecarlo-samples", type=int, default=30,
                    help="random plants of the Monte Carlo check of the winners (default 30; 0 skips it)")
     _add_progress(p)
