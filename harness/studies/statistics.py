@@ -1,6 +1,7 @@
 """What a comparison of tuned laws may claim: per law the spread of its best IAE over independent tuning
-seeds, and against a reference law the ratio of their geometric means with a bootstrap confidence interval. A claim "X beats Y" is made
-only where the interval excludes 1; otherwise the words are "no difference detected at this effort".
+seeds, and against a reference law the ratio of their geometric means with a bootstrap confidence interval.
+A claim "X beats Y" is made only where the interval excludes 1; otherwise the words are "no difference
+detected at this effort".
 
 Why the bootstrap: with five to ten seeds per law, the best-of-search IAE is far from normal (one unlucky seed
 doubles it), and percentile intervals of the median and of the ratio need no such assumption.
