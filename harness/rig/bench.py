@@ -8,17 +8,15 @@ per control frame that answers its latest measurement, and sends that measuremen
 from __future__ import annotations
 
 import gc
-import sys
 import time
 from pathlib import Path
 
 from hosmc.errors import SimulationError
-from hosmc.master.execution import frozen_heap, whole_steps
+from hosmc.master.execution import frozen_heap
 from hosmc.rig.config import Rig
-from hosmc.rig.controller import EXIT_OVERRUNS
 from hosmc.rig.record import RigRecord
-from hosmc.rig.side import Inbox, exit_status, make_side, now_s, stop_on_signals
-from hosmc.rig.timing import Clock, percentiles_us, pin
+from hosmc.rig.side import finish, now_s, prepare, stop_on_signals
+from hosmc.rig.timing import percentiles_us
 
 TRACE = ["time", "step", "control_seq", "fresh", "late_us", "round_trip_us", "step_us", "slack_us"]
 RESEND_S = 0.02  # lockstep: a measurement not answered in this time is sent again
@@ -28,18 +26,10 @@ def run_bench(rig: Rig, paths: dict[str, Path], out: Path, lockstep: bool = Fals
               busy: bool | None = None, cpu: int | None = None, rt_priority: int | None = None,
               max_overruns: int | None = None) -> int:
     """Serve the bench side; results in `out`; the exit status (0, 1 failed, 4 overruns, 128 + signal)."""
-    duration = duration_s or rig.duration_s
-    steps = whole_steps(duration, rig.period_s)
-    if steps is None:
-        raise ValueError(f"the duration {duration} s is not a whole number of periods of {rig.period_s} s")
-    instance, link, incoming, outgoing = make_side(rig, paths, "bench")
+    side = prepare(rig, paths, "bench", duration_s, busy, cpu, rt_priority)
+    steps, instance, link, incoming, outgoing, inbox, clock, sources = (
+        side.steps, side.instance, side.link, side.incoming, side.outgoing, side.inbox, side.clock, side.sources)
     record = RigRecord(out, ["time"] + instance.columns, TRACE)
-    inbox = Inbox(incoming)
-    clock = Clock(rig.period_s, rig.wait == "busy" if busy is None else busy)
-    notes = pin(cpu, rt_priority)
-    for note in notes:
-        print(f"note: {note}", file=sys.stderr)
-    sources = [instance.output(f.source.partition(".")[2]) for f in outgoing.values]
     sent_at: dict[int, float] = {}  # measurement sequence -> when it was sent (the round trip, with an echo)
     t0, h = rig.scenario.run.start_time_s, rig.period_s
     late, round_trips, step_cost = [], [], []
@@ -141,15 +131,7 @@ def run_bench(rig: Rig, paths: dict[str, Path], out: Path, lockstep: bool = Fals
             instance.close()
         if stop:
             stopped = f"stopped by signal {stop.signum} at step {k}"
-    summary = {
-        "rig": rig.name, "role": "bench", "completed": stopped == "completed", "stopped": stopped, "steps": k,
-        "period_s": rig.period_s, "lockstep": lockstep, "fmu": str(paths[rig.bench]),
-        "frames": {**inbox.summary(), "refused_sends": link.refused},
-        "timing": {"overruns": overruns, "wait": "busy" if clock.busy else "sleep",
-                   "wake_late": percentiles_us(late), "round_trip": percentiles_us(round_trips),
-                   "step": percentiles_us(step_cost), "notes": notes},
-    }
-    record.commit(summary)
-    if stopped != "completed":
-        print(f"{'stopped' if not failed else 'failed'}: {stopped}", file=sys.stderr)
-    return exit_status(stop, failed, stopped.endswith("allowed"), EXIT_OVERRUNS)
+    summary = side.summary(rig, paths, stopped, k, lockstep, {},
+                           {"overruns": overruns, "wake_late": percentiles_us(late),
+                            "round_trip": percentiles_us(round_trips), "step": percentiles_us(step_cost)})
+    return finish(record, summary, stop, failed)

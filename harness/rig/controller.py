@@ -9,41 +9,32 @@ from __future__ import annotations
 
 import gc
 import math
-import sys
 import time
 from pathlib import Path
 
 from hosmc.errors import SimulationError
-from hosmc.master.execution import frozen_heap, whole_steps
+from hosmc.master.execution import frozen_heap
 from hosmc.rig.config import Rig
 from hosmc.rig.failsafe import HOLD, RUN, SAFE, FailSafe
 from hosmc.rig.record import RigRecord
-from hosmc.rig.side import Inbox, exit_status, make_side, now_s, stop_on_signals
-from hosmc.rig.timing import Clock, percentiles_us, pin
+from hosmc.rig.side import finish, now_s, prepare, stop_on_signals
+from hosmc.rig.timing import percentiles_us
 
 TRACE = ["time", "step", "seq", "fresh", "failsafe", "late_us", "receive_us", "step_us", "send_us", "slack_us"]
-EXIT_OVERRUNS = 4  # as `hosmc run --real-time --max-overruns`
 
 
 def run_controller(rig: Rig, paths: dict[str, Path], out: Path, lockstep: bool = False, duration_s: float | None = None,
                    busy: bool | None = None, cpu: int | None = None, rt_priority: int | None = None,
                    max_overruns: int | None = None) -> int:
     """Run the controller side; results in `out`; the exit status (0, 1 failed, 4 overruns, 128 + signal)."""
-    duration = duration_s or rig.duration_s
-    steps = whole_steps(duration, rig.period_s)
-    if steps is None:
-        raise ValueError(f"the duration {duration} s is not a whole number of periods of {rig.period_s} s")
-    instance, link, incoming, outgoing = make_side(rig, paths, "controller")
+    side = prepare(rig, paths, "controller", duration_s, busy, cpu, rt_priority)
+    steps, instance, link, outgoing, inbox, clock = (side.steps, side.instance, side.link, side.outgoing,
+                                                     side.inbox, side.clock)
     fs = rig.failsafe
     failsafe = FailSafe(fs.stale_after, fs.resume_after, fs.safe_value, round(fs.ramp_s / rig.period_s), fs.on_resume)
     sent_columns = [f"sent.{f.source}" for f in outgoing.values]
     record = RigRecord(out, ["time"] + instance.columns, TRACE + sent_columns)
-    inbox = Inbox(incoming)
-    clock = Clock(rig.period_s, rig.wait == "busy" if busy is None else busy)
-    notes = pin(cpu, rt_priority)
-    for note in notes:
-        print(f"note: {note}", file=sys.stderr)
-    sources = [instance.output(f.source.partition(".")[2]) for f in outgoing.values]
+    sources = side.sources
     t0, h = rig.scenario.run.start_time_s, rig.period_s
     counts = {"clipped": 0, "overruns": 0, "lockstep_resent": 0}
     late, loop_cost, step_cost = [], [], []
@@ -152,19 +143,10 @@ def run_controller(rig: Rig, paths: dict[str, Path], out: Path, lockstep: bool =
             instance.close()
         if stop:
             stopped = f"stopped by signal {stop.signum} at step {k}: the safe output was sent"
-    overran = stopped.endswith("allowed")
-    summary = {
-        "rig": rig.name, "role": "controller", "completed": stopped == "completed", "stopped": stopped,
-        "steps": k, "period_s": rig.period_s, "lockstep": lockstep, "fmu": str(paths[rig.controller]),
-        "frames": {**inbox.summary(), "clipped_values": counts["clipped"], "resent": counts["lockstep_resent"],
-                   "refused_sends": link.refused},
-        "failsafe": {"events": failsafe.events, "safe_periods": failsafe.safe_periods,
-                     "stale_after": fs.stale_after, "resume_after": fs.resume_after},
-        "timing": {"overruns": counts["overruns"], "wait": "busy" if clock.busy else "sleep",
-                   "wake_late": percentiles_us(late), "loop": percentiles_us(loop_cost),
-                   "step": percentiles_us(step_cost), "notes": notes},
-    }
-    record.commit(summary)
-    if stopped != "completed":
-        print(f"{'stopped' if not failed else 'failed'}: {stopped}", file=sys.stderr)
-    return exit_status(stop, failed, overran, EXIT_OVERRUNS)
+    summary = side.summary(rig, paths, stopped, k, lockstep,
+                           {"clipped_values": counts["clipped"], "resent": counts["lockstep_resent"]},
+                           {"overruns": counts["overruns"], "wake_late": percentiles_us(late),
+                            "loop": percentiles_us(loop_cost), "step": percentiles_us(step_cost)},
+                           failsafe={"events": failsafe.events, "safe_periods": failsafe.safe_periods,
+                                     "stale_after": fs.stale_after, "resume_after": fs.resume_after})
+    return finish(record, summary, stop, failed)

@@ -8,15 +8,18 @@ import sys
 import threading
 import time
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 
 from hosmc.config.catalog import BUILTIN_FMUS
 from hosmc.config.checks import scenario_problems, with_item_values
 from hosmc.errors import ScenarioError
+from hosmc.master.execution import whole_steps
 from hosmc.master.slave import named_variables, open_slave
 from hosmc.rig.config import Rig, check_variables, load_rig
 from hosmc.rig.frames import Layout, SequenceTracker
 from hosmc.rig.instance import RigInstance
+from hosmc.rig.timing import Clock, pin
 from hosmc.rig.udp import Link
 from hosmc.runner import extracted, fmu_paths
 
@@ -129,11 +132,62 @@ def stop_on_signals():
             signal.signal(s, handler)
 
 
-def exit_status(stop: Stop, failed: bool, overran: bool, overruns_status: int) -> int:
+EXIT_OVERRUNS = 4  # as `hosmc run --real-time --max-overruns`
+
+
+@dataclass
+class Side:
+    """One side's parts, ready for its loop: the steps to run, the FMU instance and the link, both layouts,
+    the inbox, the clock, the OS's refusals of --cpu / --rt-priority, and where the outgoing values come from."""
+
+    role: str
+    steps: int
+    instance: RigInstance
+    link: Link
+    incoming: Layout
+    outgoing: Layout
+    inbox: Inbox
+    clock: Clock
+    notes: list[str]
+    sources: list[int]  # the instance's output index of each outgoing value field
+
+    def summary(self, rig: Rig, paths: dict[str, Path], stopped: str, steps: int, lockstep: bool, frames: dict,
+                timing: dict, **more) -> dict:
+        """metrics.json: what every side reports, and `more`."""
+        name = rig.controller if self.role == "controller" else rig.bench
+        return {"rig": rig.name, "role": self.role, "completed": stopped == "completed", "stopped": stopped,
+                "steps": steps, "period_s": rig.period_s, "lockstep": lockstep, "fmu": str(paths[name]),
+                "frames": {**self.inbox.summary(), **frames, "refused_sends": self.link.refused}, **more,
+                "timing": {**timing, "wait": "busy" if self.clock.busy else "sleep", "notes": self.notes}}
+
+
+def prepare(rig: Rig, paths: dict[str, Path], role: str, duration_s: float | None, busy: bool | None,
+            cpu: int | None, rt_priority: int | None) -> Side:
+    """Everything a side's loop needs before its first frame (the link bound: a port in use is refused here)."""
+    duration = duration_s or rig.duration_s
+    steps = whole_steps(duration, rig.period_s)
+    if steps is None:
+        raise ValueError(f"the duration {duration} s is not a whole number of periods of {rig.period_s} s")
+    instance, link, incoming, outgoing = make_side(rig, paths, role)
+    notes = pin(cpu, rt_priority)
+    for note in notes:
+        print(f"note: {note}", file=sys.stderr)
+    sources = [instance.output(f.source.partition(".")[2]) for f in outgoing.values]
+    return Side(role, steps, instance, link, incoming, outgoing, Inbox(incoming),
+                Clock(rig.period_s, rig.wait == "busy" if busy is None else busy), notes, sources)
+
+
+def finish(record, summary: dict, stop: Stop, failed: bool) -> int:
+    """Commit the results; say why the run stopped early; the exit status (0, 1 failed, 4 overruns, 128 +
+    signal)."""
+    record.commit(summary)
+    stopped = summary["stopped"]
+    if stopped != "completed":
+        print(f"{'stopped' if not failed else 'failed'}: {stopped}", file=sys.stderr)
     if stop:
         return 128 + int(stop.signum)
-    if overran:
-        return overruns_status
+    if stopped.endswith("allowed"):
+        return EXIT_OVERRUNS
     return 1 if failed else 0
 
 
