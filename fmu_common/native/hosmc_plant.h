@@ -22,15 +22,11 @@ struct HosmcModel {
     double state[HOSMC_PLANT_STATES];
 };
 
+#include "hosmc_parameters_model.h"
+
 static void hosmc_plant_initial(const double *params, double *state);
 
 size_t hosmc_model_size(void) { return sizeof(HosmcModel); }
-
-int hosmc_model_check(const double *params, char *why, size_t size, HosmcProblem *first) {
-    HosmcProblems pr = {why, size, 0, 0, first};
-    why[0] = '\0';
-    return hosmc_check_all(&pr, params);
-}
 
 int hosmc_model_init(HosmcModel *m, const double *params, double start_s, double *outputs, unsigned char *flags,
                      char *why, size_t size) {
@@ -40,15 +36,6 @@ int hosmc_model_init(HosmcModel *m, const double *params, double start_s, double
     memcpy(outputs, m->state, sizeof m->state);
     hosmc_model_flags(params, outputs, flags);
     return 0;
-}
-
-void hosmc_model_free(HosmcModel *m) { (void)m; }
-
-void hosmc_model_retune(HosmcModel *m, const double *params) { memcpy(m->p, params, sizeof m->p); }
-
-void hosmc_model_retune_refused(char *out, size_t size, const char *all, const HosmcProblem *first, double t) {
-    (void)first;
-    snprintf(out, size, "at t = %g s: %s", t, all);
 }
 
 size_t hosmc_model_state_size(const HosmcModel *m) { return sizeof m->state; }

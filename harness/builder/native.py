@@ -28,7 +28,7 @@ from hosmc.errors import BuildError
 ROOT = NATIVE_SOURCES.parents[1]
 # every native FMU's shared files: (folder under fmu_common/, files); the front is fmi{2,3}_front.c
 COMMON_SOURCES = (("native", ("hosmc_text.c", "native_backend.c")), ("binary", ("hosmc_instances.c",)))
-COMMON_HEADERS = (("native", ("hosmc_text.h", "hosmc_model.h", "hosmc_plant.h")),
+COMMON_HEADERS = (("native", ("hosmc_text.h", "hosmc_model.h", "hosmc_plant.h", "hosmc_parameters_model.h")),
                   ("binary", ("hosmc_front.h", "hosmc_backend.h", "hosmc_binding.h")))
 FMI_HEADERS = {2: ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"),
                3: ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")}

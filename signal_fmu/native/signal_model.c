@@ -19,13 +19,9 @@ struct HosmcModel {
     double p[HOSMC_NPARAMS];
 };
 
-size_t hosmc_model_size(void) { return sizeof(HosmcModel); }
+#include "hosmc_parameters_model.h"
 
-int hosmc_model_check(const double *params, char *why, size_t size, HosmcProblem *first) {
-    HosmcProblems pr = {why, size, 0, 0, first};
-    why[0] = '\0';
-    return hosmc_check_all(&pr, params);
-}
+size_t hosmc_model_size(void) { return sizeof(HosmcModel); }
 
 /* signals.<Kind>.derivative(t, order) of the signal the parameters describe (signal_slave.signal_of) */
 static double derivative(const double *p, double t, int order) {
@@ -64,15 +60,6 @@ int hosmc_model_init(HosmcModel *m, const double *params, double start_s, double
     memcpy(m->p, params, sizeof m->p);
     publish(m->p, start_s, outputs);
     return 0;
-}
-
-void hosmc_model_free(HosmcModel *m) { (void)m; }
-
-void hosmc_model_retune(HosmcModel *m, const double *params) { memcpy(m->p, params, sizeof m->p); }
-
-void hosmc_model_retune_refused(char *out, size_t size, const char *all, const HosmcProblem *first, double t) {
-    (void)first;
-    snprintf(out, size, "at t = %g s: %s", t, all);
 }
 
 int hosmc_model_step(HosmcModel *m, const double *inputs, double t, double h, double *outputs,
