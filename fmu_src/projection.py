@@ -1,10 +1,19 @@
 """Keeping g_hat = g_0 + W_g' Psi(x) within [g_min, g_max] for every x: the three rules of `g_projection`.
 
-Because every activation lies in (0, 1], W_g' Psi(x) lies between -||W_g^-||_1 and ||W_g^+||_1 (the sums of
-the negative and of the positive weights), and comes arbitrarily close to each bound. So the weights for
-which g_min <= g_hat <= g_max holds at *every* state form the convex set
+Every activation lies in (0, 1], so W_g' Psi lies between -||W_g^-||_1 and ||W_g^+||_1 (the sums of the
+negative and of the positive weights) for every activation vector Psi in (0, 1]^m. The set
 
-    C = { W : ||W^-||_1 <= g_0 - g_min  and  ||W^+||_1 <= g_max - g_0 }.
+    C = { W : ||W^-||_1 <= g_0 - g_min  and  ||W^+||_1 <= g_max - g_0 }
+
+is exactly the set of weights for which g_min <= g_hat <= g_max holds for *every such vector*. That implies
+the bounds at every state, but it is stricter than "at every state": the activations a state can produce are
+a small part of (0, 1]^m (Gaussian bumps far apart are never all near 1 at once), so a weight vector outside
+C may still keep g_hat in bounds over the whole operating range (one found by the matched comparison keeps
+g_hat within [0.79, 1.56] everywhere and is moved all the same). C is a sufficient condition, and what the
+stability argument assumes is correspondingly strong: the ideal weights W* lie in C (not merely keep g in
+bounds on the states the plant visits). The exact set, {W : g_min <= g_0 + W' Psi(x) <= g_max for x in a
+region}, is an intersection of half-spaces, one pair per x: its projection is a quadratic program, not done
+here.
 
 - `rescale_into` (g_projection = 0, the default, as in every table so far): scale the negative weights, or
   the positive ones, back onto the boundary. It lands in C, but it is not the Euclidean projection: it does

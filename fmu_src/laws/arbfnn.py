@@ -50,7 +50,8 @@ class ArbfnnController(Controller):
     """ARBFNN-CROSMC: u = [N - f_hat - k_{r-1} s^(r-2) - k_r s^(r-1) - R - varsigma_hat] / g_hat.
 
     f_hat = W_f' Psi(x), g_hat = g_0 + W_g' Psi(x) with g_0 the nominal g_n(0); W_g is kept so that
-    g_min <= g_hat <= g_max for every x (rescaled, or projected: `g_projection`, projection.py), or g_hat is
+    g_min <= g_hat <= g_max for every activation vector, so at every x (rescaled, or projected onto that set,
+    which is stricter than needed: `g_projection`, projection.py), or g_hat is
     clipped at the current state only. Adaptation (docs/control-laws.md, from V of eq. 32 with e = y - y_d):
     dW_f/dt = drive Psi / gamma_f, dW_g/dt = drive Psi u / gamma_g, d varsigma_hat/dt = drive / gamma_delta.
     With reaching_law = 1 (not in the paper) the reaching term k_r drive becomes super-twisting on the drive:
@@ -90,9 +91,10 @@ class ArbfnnController(Controller):
               min_exclusive=True),
             P("leakage", LEAKAGE_NONE, "Leakage of the estimator states: 0 = none (paper), 1 = sigma-modification, "
               "2 = e-modification", kind="integer", min=0, max=2, tunable=False),
-            P("g_projection", G_RESCALE, "How g_hat is kept in [g_min, g_max]: 0 = W_g rescaled into the set where "
-              "it holds for every x (default, the tables'), 1 = Euclidean projection of W_g onto that set (the "
-              "parameter projection of adaptive control), 2 = g_hat clipped at the current state only",
+            P("g_projection", G_RESCALE, "How g_hat is kept in [g_min, g_max]: 0 = W_g rescaled into the set C "
+              "where it holds for every activation vector, so at every x (default, the tables'), 1 = Euclidean "
+              "projection of W_g onto C (the parameter projection of adaptive control; C is smaller than the "
+              "set that keeps the bounds at every x: projection.py), 2 = g_hat clipped at the current state only",
               kind="integer", min=0, max=2, tunable=False),
             P("reaching_law", REACHING_LINEAR, "Reaching term of the ARBFNN law: 0 = k_r drive (paper), 1 = "
               "super-twisting on the drive, k_r |drive|^(1/2) sign(drive) + v, v' = sta_beta sign(drive) (not in "
