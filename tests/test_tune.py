@@ -8,6 +8,7 @@ import sys
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -174,6 +175,13 @@ def test_the_matched_comparison_gives_every_law_the_same_effort_and_budget(fmu_d
             assert r.ratio_ci_low <= r.ratio_to_reference <= r.ratio_ci_high
     noise = tomllib.loads((tmp_path / "matched" / "noise0.001" / "scenarios" / "ESO-STA_noise0.001.toml").read_text())
     assert [n["std"] for n in noise["events"]["noise"]] == [1e-3, 1e-2]
+    curve = pd.read_csv(tmp_path / "matched_convergence.csv")
+    assert len(curve) == 2 * 2 * 3 and set(curve["trial"]) == {0, 1, 2}  # law x level x trial
+    for (law, level), c in curve.groupby(["law", "noise_std_rad"]):
+        best = c.sort_values("trial")["min"].dropna().to_numpy()
+        assert (np.diff(best) <= 0).all()  # the best so far never gets worse
+        seeds_best = recorded[(recorded["law"] == law) & (recorded["noise_std_rad"] == level)]["IAE"].min()
+        assert math.isnan(seeds_best) or c[c["trial"] == 2]["min"].iloc[0] == pytest.approx(seeds_best)
 
 
 @pytest.mark.integration

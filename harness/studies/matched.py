@@ -113,7 +113,7 @@ def matched_comparison(out_dir: Path, fmu_dir: Path, trials: int = 40, workers: 
 
     out_dir = Path(out_dir)
     names = list(contenders or CONTENDERS)
-    rows = []
+    rows, curves = [], []
     with dask_client(workers, scheduler) as client:
         for level in levels:
             folder = out_dir / "matched" / f"noise{level:g}"
@@ -130,6 +130,7 @@ def matched_comparison(out_dir: Path, fmu_dir: Path, trials: int = 40, workers: 
                                  resume=resume and (search / "trials.jsonl").is_file(), overwrite=overwrite,
                                  run_timeout_s=run_timeout_s)
                     rows.append(_search_row(name, level, seed, budget, table, time.perf_counter() - start))
+                    curves.append(best_so_far(table, name, level, seed))
                     if rows[-1]["best_trial"] >= 0:
                         for key, check in reruns(search / "best.toml", fmu_dir, budget, client,
                                                  run_timeout_s).items():
@@ -141,6 +142,7 @@ def matched_comparison(out_dir: Path, fmu_dir: Path, trials: int = 40, workers: 
                                                              r["noise_std_rad"] == level])).iloc[0]))
         per_seed = pd.DataFrame(rows)
         write_csv_atomically(per_seed, out_dir / "matched_seeds.csv")
+        write_csv_atomically(convergence(pd.concat(curves, ignore_index=True)), out_dir / "matched_convergence.csv")
         table = summarize(per_seed)
         write_csv_atomically(table, out_dir / "matched.csv")
         for r in table.itertuples():
@@ -168,6 +170,22 @@ def _search_row(name: str, level: float, seed: int, budget: float, table: pd.Dat
             "gains": "-" if best is None else ("the starting gains (trial 0)" if best["trial"] == 0 else
                                                ", ".join(f"{k}={best[k]:.4g}" for k in space)),
             "search_wall_s": wall_s}
+
+
+def best_so_far(table: pd.DataFrame, name: str, level: float, seed: int) -> pd.DataFrame:
+    """One search's convergence: after each trial, the best objective within the budget so far (NaN before the
+    first such trial)."""
+    ordered = table.sort_values("trial")
+    objective = ordered["objective"].where(ordered["status"] == "ok")
+    return pd.DataFrame({"law": name, "noise_std_rad": level, "seed": seed, "trial": ordered["trial"].to_numpy(),
+                         "best_so_far": objective.cummin().ffill().to_numpy()})
+
+
+def convergence(curves: pd.DataFrame) -> pd.DataFrame:
+    """matched_convergence.csv: per law, level and trial count, the median over the seeds of the best so far
+    and its range (min, max): whether more trials would still change the table."""
+    grouped = curves.groupby(["law", "noise_std_rad", "trial"], sort=False)["best_so_far"]
+    return pd.DataFrame({"median": grouped.median(), "min": grouped.min(), "max": grouped.max()}).reset_index()
 
 
 def summarize(per_seed: pd.DataFrame, reference: str = REFERENCE) -> pd.DataFrame:
