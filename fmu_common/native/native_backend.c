@@ -120,14 +120,22 @@ static int kind_fits(int version, int kind, int type) {
 
 static const char *article(const char *word) { return strchr("AEIOU", word[0]) ? "an" : "a"; }
 
-static int variable_of(Instance *inst, const char *function, unsigned vr, int kind) {
+/* the call's name, for a refusal only (a call that is served formats nothing) */
+static void function_name(const Instance *inst, int set, int kind, char *out, size_t size) {
+    snprintf(out, size, "%s%s%s", inst->front->prefix, set ? "Set" : "Get", type_name(inst->front->version, kind));
+}
+
+static int variable_of(Instance *inst, int set, unsigned vr, int kind) {
     int version = inst->front->version;
+    char function[32];
     if (vr >= HOSMC_NVRS || hosmc_vr_class[vr] == 0 || kind < 0 || kind > 4) {
+        function_name(inst, set, kind < 0 || kind > 4 ? 0 : kind, function, sizeof function);
         hosmc_say(inst, ST_ERROR, "%s: %s: no variable has value reference %u", inst->name, function, vr);
         return -1;
     }
     int type = hosmc_vr_type[vr];
     if (!kind_fits(version, kind, type)) {
+        function_name(inst, set, kind, function, sizeof function);
         const char *actual = type_name(version, type), *wanted = type_name(version, kind);
         char shown[64];
         if (version == 3 && type == 4) snprintf(shown, sizeof shown, "an Enumeration (Int64)");
@@ -150,15 +158,9 @@ static double read_value(const Backend *be, unsigned vr) {
     }
 }
 
-static void function_name(const Instance *inst, int set, int kind, char *out, size_t size) {
-    snprintf(out, size, "%s%s%s", inst->front->prefix, set ? "Set" : "Get", type_name(inst->front->version, kind));
-}
-
 int hosmc_backend_get(Instance *inst, int kind, int ctype, const unsigned vr[], size_t n, void *values) {
-    char function[32];
-    function_name(inst, 0, kind, function, sizeof function);
     for (size_t i = 0; i < n; i++)
-        if (variable_of(inst, function, vr[i], kind)) return HOSMC_REFUSED;
+        if (variable_of(inst, 0, vr[i], kind)) return HOSMC_REFUSED;
     const Backend *be = inst->backend;
     for (size_t i = 0; i < n; i++) {
         double v = read_value(be, vr[i]);
@@ -201,13 +203,13 @@ static double value_at(int ctype, const void *values, size_t i) {
 }
 
 int hosmc_backend_set(Instance *inst, int kind, int ctype, const unsigned vr[], size_t n, const void *values) {
-    char function[32];
-    function_name(inst, 1, kind, function, sizeof function);
     Backend *be = inst->backend;
+    char function[32];
     for (size_t i = 0; i < n; i++) { /* every value checked before any is stored: a refusal changes nothing */
-        if (variable_of(inst, function, vr[i], kind) || ctype == C_STRING) return HOSMC_REFUSED;
+        if (variable_of(inst, 1, vr[i], kind) || ctype == C_STRING) return HOSMC_REFUSED;
         const char *why = settable(inst, vr[i]);
         if (why) {
+            function_name(inst, 1, kind, function, sizeof function);
             hosmc_say(inst, ST_ERROR, "%s: %s: %s (value reference %u) %s", inst->name, function, hosmc_vr_names[vr[i]],
                       vr[i], why);
             return HOSMC_REFUSED;
@@ -215,6 +217,7 @@ int hosmc_backend_set(Instance *inst, int kind, int ctype, const unsigned vr[], 
         char own[HOSMC_WHY_SIZE * 2]; /* while stepping, a value's own problems refuse the call itself */
         if (hosmc_vr_class[vr[i]] == VR_PARAM && inst->state == HOSMC_STEP_COMPLETE &&
             hosmc_check_value(hosmc_vr_index[vr[i]], value_at(ctype, values, i), own, sizeof own) > 0) {
+            function_name(inst, 1, kind, function, sizeof function);
             hosmc_say(inst, ST_ERROR, "%s: %s: %s (refused while stepping; previous values kept)", inst->name,
                       function, own);
             return HOSMC_REFUSED;

@@ -98,10 +98,12 @@ def run_bench(rig: Rig, paths: dict[str, Path], out: Path, lockstep: bool = Fals
                     woke = time.perf_counter()
                     t = t0 + k * h
                     instance.commence(t)
+                    round_trip = 0.0  # the control that answers a measurement, since that measurement left
                     if frame is not None:
                         instance.take_frame(frame[3])
                         if incoming.echo is not None and frame[1] in sent_at:
-                            round_trips.append(woke - sent_at[frame[1]])
+                            round_trip = woke - sent_at[frame[1]]
+                            round_trips.append(round_trip)
                     instance.advance(t, h)
                     stepped = time.perf_counter()
                     if not lockstep:
@@ -114,8 +116,7 @@ def run_bench(rig: Rig, paths: dict[str, Path], out: Path, lockstep: bool = Fals
                     step_cost.append(stepped - woke)
                     record.result.write(instance.row(t_next))
                     record.trace.write((t_next, k, frame[0] if frame else -1, frame is not None, lateness * 1e6,
-                                        (woke - sent_at.get(frame[1], woke)) * 1e6 if frame and incoming.echo
-                                        else 0.0, (stepped - woke) * 1e6, slack * 1e6))
+                                        round_trip * 1e6, (stepped - woke) * 1e6, slack * 1e6))
                     frame = None
                     k += 1
                     if max_overruns is not None and overruns > max_overruns:
