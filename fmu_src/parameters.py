@@ -25,6 +25,7 @@ LEAKAGE_NONE, LEAKAGE_SIGMA, LEAKAGE_E = 0, 1, 2
 G_RESCALE, G_PROJECT, G_CLIP = 0, 1, 2  # g_projection (projection.py)
 REACHING_LINEAR, REACHING_TWISTING = 0, 1  # reaching_law of the ARBFNN law
 ESTIMATOR_INTEGRAL, ESTIMATOR_ESO = 0, 1  # uncertainty_estimator of the ARBFNN law
+PRIOR_NONE, PRIOR_NOMINAL = 0, 1  # f_prior of the ARBFNN law
 
 
 def parameter_specs(n: int) -> list[ParamSpec]:

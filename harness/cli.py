@@ -219,12 +219,14 @@ def _cmd_sweep(args) -> int:
 
 def _cmd_compare(args) -> int:
     from hosmc.studies.compare import compare
+    from hosmc.studies.matched import checked_choice
 
+    args.tasks, args.laws = checked_choice(args.tasks, args.laws)
     out = _study_folder(args)
     frame = compare(out, _fmu_dir(args), workers=args.workers, search=not args.no_search,
                     resume=bool(args.resume), progress=args.progress, trials=args.trials,
                     montecarlo_samples=args.montecarlo_samples, overwrite=args.overwrite,
-                    run_timeout_s=args.run_timeout, seeds=args.seeds)
+                    run_timeout_s=args.run_timeout, seeds=args.seeds, tasks=tuple(args.tasks), contenders=args.laws)
     print(f"wrote {out / 'compare.csv'}, {out / 'tradeoff.png'}" + ("" if args.no_search else
                                                                  f", {out / 'matched.csv'}, {out / 'montecarlo.csv'}"))
     return 0 if (frame["status"] == "ok").all() else 2
@@ -385,6 +387,14 @@ def _add_study_options(parser, out_help: str, resume_help: str, what: str) -> No
                              f"(default {RUN_TIMEOUT_S:g})")
 
 
+def _names(text: str) -> list[str]:
+    """An option's comma-separated names (checked against what they name where they are used)."""
+    names = [name.strip() for name in text.split(",") if name.strip()]
+    if not names:
+        raise argparse.ArgumentTypeError(f"must name at least one, got {text!r}")
+    return names
+
+
 def _positive_count(text: str) -> int:
     """An option's whole number, at least 1 (argparse says which option otherwise)."""
     try:
@@ -512,6 +522,12 @@ def make_parser() -> argparse.ArgumentParser:
                    "interval does")
     p.add_argument("--montecarlo-samples", type=int, default=30,
                    help="random plants of the Monte Carlo check of the winners (default 30; 0 skips it)")
+    p.add_argument("--tasks", type=_names, default=["T1"], metavar="T1,T2,...",
+                   help="the matched comparison's tasks, comma-separated, of T1, T2, T3, duffing (default T1; the "
+                   "Monte Carlo check is T1's)")
+    p.add_argument("--laws", type=_names, default=None, metavar="LAW,...",
+                   help="the matched comparison's contenders, comma-separated (default every one; ESO-STA, the "
+                   "reference of every ratio, is added when missing)")
     _add_progress(p)
     p.set_defaults(func=_cmd_compare)
 

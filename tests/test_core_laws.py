@@ -256,6 +256,19 @@ def test_eso_estimates_the_lumped_disturbance():
     assert c.z_eso[n] == pytest.approx(0.7, abs=0.02)  # d = f + (g - b0) u = 0.7
 
 
+def test_eso_estimates_only_what_the_nominal_model_misses():
+    """With the cart-pole model the observer's d is the plant's f - f_n: here a constant 0.7 added to the
+    nominal plant itself (g = g_n), so z_{n+1} -> 0.7 and not the gravity term."""
+    from hosmc.fmu_src.nominal import CartPoleModel
+
+    n, model = 2, CartPoleModel()
+    c = make_controller(n, dict(law=6, nominal_model=1, r=1, lambda_0=5.0, lambda_I=0.0, k_1=5.0, sta_beta=20.0,
+                                eso_bandwidth=60.0))
+    closed_loop(c, n, 6.0, f=lambda x: model.f(x) + 0.7, g=model.g, reference=lambda t: [0.0, 0.0, 0.0],
+                y0=0.2)
+    assert c.z_eso[n] == pytest.approx(0.7, abs=0.02)
+
+
 @pytest.mark.parametrize("law,gains", NEW_LAWS)
 def test_state_round_trip_of_the_new_laws(law, gains):
     a = make_controller(2, dict(law=law, **gains))
@@ -265,3 +278,19 @@ def test_state_round_trip_of_the_new_laws(law, gains):
     for k in range(100):
         x, yd = [0.1 * math.cos(k * H), 0.05], sine_reference(k * H, 3)
         assert a.step(x, yd, H) == b.step(x, yd, H)
+
+
+def test_the_nominal_prior_leaves_the_network_only_what_the_model_misses():
+    """f_prior = 1: f_hat = f_n(x) + W_f' Psi. On a plant that is the nominal model itself the law starts right
+    (a smaller error than learning f from zero weights), and the weights learn less."""
+    from hosmc.fmu_src.nominal import CartPoleModel
+
+    model, n = CartPoleModel(), 2
+    runs = {}
+    for prior in (0, 1):
+        c = make_controller(n, dict(law=1, nominal_model=1, r=2, alpha_0=0.5, lambda_0=1.25, lambda_I=1.0, k_1=100.0,
+                                    k_2=150.0, g_projection=1, f_prior=prior))
+        outs = closed_loop(c, n, 3.0, f=model.f, g=model.g, reference=lambda t: [0.0, 0.0, 0.0], y0=0.1)
+        runs[prior] = (sum(abs(o.e) for o in outs) * H, float(np.abs(c.weights[0]).sum()), outs[0].f_hat)
+    assert runs[1][2] == pytest.approx(model.f([0.1, 0.0])) and runs[0][2] == 0.0
+    assert runs[1][0] < runs[0][0] and runs[1][1] < runs[0][1]

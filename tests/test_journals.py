@@ -99,7 +99,7 @@ def test_the_matched_comparison_resumed_continues_its_searches(tmp_path, fmu_dir
     whole = matched_comparison(tmp_path / "whole", fmu_dir, **kwargs)
     killed = tmp_path / "killed"
     matched_comparison(killed, fmu_dir, **kwargs)
-    journal = killed / "matched" / "noise0" / "PID" / "seed0" / "trials.jsonl"
+    journal = killed / "matched" / "T1" / "noise0" / "PID" / "seed0" / "trials.jsonl"
     lines = journal.read_text().splitlines()
     journal.write_text(lines[0] + "\n")  # killed after trial 0 of the search
     with pytest.raises(ScenarioError, match="--overwrite"):  # not resumed: the journal is not emptied

@@ -33,7 +33,7 @@ def native(scenario):
 
 def closed_loops() -> list[tuple[str, object]]:
     cases = [(f"{r['scenario']} {r.get('law_name', '')}", r) for r in table_runs()]
-    cases += [(f"T1 {name}", {"run": 0, "sample": 0, "seed": 0, "scenario": base,
+    cases += [(f"T1 {name}", {"run": 0, "sample": 0, "seed": 0, "scenario": f"T1_{base}",
                               **{f"controller.{k}": v for k, v in settings.items()}})
               for name, (base, settings, _) in CONTENDERS.items()]
     return cases + [(name, name) for name in ("duffing_arbfnn", "duffing_tuned")]

@@ -107,6 +107,7 @@ def draw_parameters(rng: np.random.Generator, n: int, law: int) -> dict:
                  leakage=int(rng.integers(0, 3)), leakage_gain=log(1e-3, 0.5), g_projection=int(rng.integers(0, 3)),
                  reaching_law=int(rng.integers(0, 2)), composite_gain=0.0 if rng.random() < 0.5 else log(0.01, 100),
                  composite_filter_s=log(0.005, 0.1), uncertainty_estimator=int(rng.integers(0, 2)),
+                 f_prior=int(rng.integers(0, 2)),
                  rbf_inputs=inputs, rbf_per_dim=int(rng.integers(1, 6 if inputs < 4 else 4)),
                  rbf_width=0.0 if rng.random() < 0.3 else log(0.3, 4.0))
         for i in range(1, n + 1):

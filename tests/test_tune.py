@@ -25,6 +25,9 @@ def test_every_law_has_a_log_space_and_the_surface_is_one_pole():
         assert space and all(0 < lo < hi for lo, hi in space.values())
     assert "surface_pole" in law_space(LAW_ARBFNN, 3) and {"k_1", "k_2", "k_3"} <= set(law_space(LAW_ARBFNN, 3))
     assert "surface_pole" not in law_space(LAW_PID, 2) and "eso_bandwidth" in law_space(LAW_ESO_STA, 1)
+    eso = law_space(LAW_ESO_STA, 1)  # issue 28: no integral surface, and no bandwidth that rings at 2 ms
+    assert "lambda_0" in eso and "surface_pole" not in eso and eso["eso_bandwidth"][1] * 0.002 <= 1.0
+    assert "surface_pole" in law_space(LAW_ESO_STA, 1, {"surface_pole": 2.0})  # the pole overrides lambda_0
 
 
 def test_the_equivalent_pole_reproduces_a_pole_placed_surface():
@@ -147,14 +150,14 @@ def test_the_matched_comparison_gives_every_law_the_same_effort_and_budget(fmu_d
                        levels=(0.0, 1e-3), montecarlo_samples=2, echo=lambda *a: None)
     recorded = pd.read_csv(tmp_path / "matched_seeds.csv")
     assert len(recorded) == 8 and set(recorded["noise_std_rad"]) == {0.0, 1e-3} and set(recorded["seed"]) == {0, 1}
-    assert (recorded["trials"] == 3).all() and recorded["search_space"].str.contains("surface_pole").all()
+    assert (recorded["trials"] == 3).all() and recorded["search_space"].str.contains("surface_pole|lambda_0").all()
     for _, level in recorded.groupby("noise_std_rad"):
         assert level["budget_tv_u_per_s"].nunique() == 1  # the same budget for every law and seed at a level
     noisy = recorded[recorded["noise_std_rad"] > 0]["budget_tv_u_per_s"].iloc[0]
     assert noisy > recorded[recorded["noise_std_rad"] == 0]["budget_tv_u_per_s"].iloc[0]  # noise roughens u
     searched = {}
     for law, level, seed in zip(recorded["law"], recorded["noise_std_rad"], recorded["seed"]):
-        trials = pd.read_csv(tmp_path / "matched" / f"noise{level:g}" / law / f"seed{seed}" / "trials.csv")
+        trials = pd.read_csv(tmp_path / "matched" / "T1" / f"noise{level:g}" / law / f"seed{seed}" / "trials.csv")
         assert len(trials) == 3  # every seed's trials recorded
         searched[(law, level, seed)] = trials.iloc[1:].drop(columns=[c for c in trials if "wall" in c]).round(12)
     assert not searched[("ESO-STA", 0.0, 0)].equals(searched[("ESO-STA", 0.0, 1)])  # another seed, other trials
@@ -173,7 +176,8 @@ def test_the_matched_comparison_gives_every_law_the_same_effort_and_budget(fmu_d
             assert r.verdict in ("ARBFNN-projection beats ESO-STA", "ESO-STA beats ARBFNN-projection",
                                  "no difference detected at this effort")
             assert r.ratio_ci_low <= r.ratio_to_reference <= r.ratio_ci_high
-    noise = tomllib.loads((tmp_path / "matched" / "noise0.001" / "scenarios" / "ESO-STA_noise0.001.toml").read_text())
+    noise = tomllib.loads((tmp_path / "matched" / "T1" / "noise0.001" / "scenarios" / "ESO-STA_noise0.001.toml")
+                          .read_text())
     assert [n["std"] for n in noise["events"]["noise"]] == [1e-3, 1e-2]
     curve = pd.read_csv(tmp_path / "matched_convergence.csv")
     assert len(curve) == 2 * 2 * 3 and set(curve["trial"]) == {0, 1, 2}  # law x level x trial
@@ -214,3 +218,39 @@ def test_tune_refuses_a_parameter_the_law_does_not_use_and_a_start_that_gives_no
                  "--fmu-dir", str(fmu_dir), "--no-plots", "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert "--budget-tv" in err and "trial 0" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.integration
+def test_the_matched_comparison_on_other_tasks_keeps_each_tasks_budget_and_scenario(fmu_dir, tmp_path):
+    """Issue 28: a conclusion that is not one plant's. The tracking task T2 and the Duffing plant start from
+    their own scenario files and budgets; a contender with no scenario of its kind there (PID on Duffing)
+    sits the task out instead of running on another plant."""
+    from hosmc.studies.matched import matched_comparison
+
+    said = []
+    table = matched_comparison(tmp_path, fmu_dir, trials=2, seeds=1, contenders=["PID", "ESO-STA"], levels=(0.0,),
+                               montecarlo_samples=0, tasks=("T2", "duffing"), echo=said.append)
+    recorded = pd.read_csv(tmp_path / "matched_seeds.csv")
+    assert set(zip(recorded["task"], recorded["law"])) == {("T2", "PID"), ("T2", "ESO-STA"), ("duffing", "ESO-STA")}
+    assert any("PID" in line and "no duffing scenario" in line for line in said)
+    assert recorded.groupby("task")["budget_tv_u_per_s"].nunique().eq(1).all()
+    assert recorded.groupby("task")["budget_tv_u_per_s"].first().nunique() == 2  # each task its own budget
+    duffing = tomllib.loads((tmp_path / "matched" / "duffing" / "noise0" / "scenarios" / "ESO-STA_noise0.toml")
+                            .read_text())
+    assert duffing["system"]["fmus"]["plant"]["fmu"] == "Duffing"
+    assert duffing["system"]["fmus"]["controller"]["parameters"]["law"] == "ESO-STA"
+    assert (tmp_path / "matched" / "T2" / "noise0" / "PID" / "seed0" / "trials.csv").is_file()
+    assert list(table["task"]) == ["T2", "T2", "duffing"] and list(table.columns[:2]) == ["task", "law"]
+    assert set(pd.read_csv(tmp_path / "matched_convergence.csv")["task"]) == {"T2", "duffing"}
+
+
+def test_compare_refuses_an_unknown_task_or_law_and_adds_the_reference(capsys):
+    from hosmc.cli import main
+    from hosmc.studies.matched import checked_choice
+
+    assert main(["compare", "--tasks", "T1,T9", "--out", "unused"]) == 2
+    assert "--tasks: no 'T9'; one of T1, T2, T3, duffing" in capsys.readouterr().err
+    assert main(["compare", "--laws", "PID,Foo", "--out", "unused"]) == 2
+    assert "--laws: no 'Foo'" in capsys.readouterr().err
+    assert checked_choice(["T2", "T2"], ["PID"]) == (("T2",), ["PID", "ESO-STA"])
+    assert checked_choice(["T1"], None) == (("T1",), None)

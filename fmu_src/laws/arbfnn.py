@@ -19,12 +19,24 @@ from ..parameters import (
     G_RESCALE,
     LEAKAGE_E,
     LEAKAGE_NONE,
+    PRIOR_NOMINAL,
+    PRIOR_NONE,
     REACHING_LINEAR,
     REACHING_TWISTING,
 )
 from ..projection import project_onto, rescale_into
 from ..rbf import RbfLayer
-from .base import SURFACE_SPACE, Command, Controller, ControllerError, reaching_space, root, sign, twisting_space
+from .base import (
+    ESO_BANDWIDTH_SPACE,
+    SURFACE_SPACE,
+    Command,
+    Controller,
+    ControllerError,
+    reaching_space,
+    root,
+    sign,
+    twisting_space,
+)
 from .registry import LAW_ARBFNN
 
 
@@ -49,9 +61,9 @@ class ArbfnnSample(NamedTuple):
 class ArbfnnController(Controller):
     """ARBFNN-CROSMC: u = [N - f_hat - k_{r-1} s^(r-2) - k_r s^(r-1) - R - varsigma_hat] / g_hat.
 
-    f_hat = W_f' Psi(x), g_hat = g_0 + W_g' Psi(x) with g_0 the nominal g_n(0); W_g is kept so that
-    g_min <= g_hat <= g_max for every activation vector, so at every x (rescaled, or projected onto that set,
-    which is stricter than needed: `g_projection`, projection.py), or g_hat is
+    f_hat = W_f' Psi(x) (+ f_n(x) with f_prior = 1), g_hat = g_0 + W_g' Psi(x) with g_0 the nominal g_n(0);
+    W_g is kept so that g_min <= g_hat <= g_max for every activation vector, so at every x (rescaled, or
+    projected onto that set, which is stricter than needed: `g_projection`, projection.py), or g_hat is
     clipped at the current state only. Adaptation (docs/control-laws.md, from V of eq. 32 with e = y - y_d):
     dW_f/dt = drive Psi / gamma_f, dW_g/dt = drive Psi u / gamma_g, d varsigma_hat/dt = drive / gamma_delta.
     With reaching_law = 1 (not in the paper) the reaching term k_r drive becomes super-twisting on the drive:
@@ -78,6 +90,11 @@ class ArbfnnController(Controller):
         "ARBFNN-twisting": ({"g_projection": 1, "reaching_law": 1, "k_2": 5.0, "sta_beta": 20.0}, None),
         "ARBFNN-composite": ({"g_projection": 1, "composite_gain": 10.0}, None),
         "ARBFNN-ESO": ({"g_projection": 1, "uncertainty_estimator": 1, "eso_bandwidth": 20.0}, None),
+        # the nominal model as f_hat's prior (issue #28: what made ESO-STA as strong as a textbook one)
+        "ARBFNN-nominal": ({"g_projection": 1, "f_prior": 1}, None),
+        "ARBFNN-composite-nominal": ({"g_projection": 1, "composite_gain": 10.0, "f_prior": 1}, None),
+        "ARBFNN-ESO-nominal": ({"g_projection": 1, "uncertainty_estimator": 1, "eso_bandwidth": 20.0, "f_prior": 1},
+                               None),
     }
 
     @classmethod
@@ -106,6 +123,10 @@ class ArbfnnController(Controller):
             P("uncertainty_estimator", ESTIMATOR_INTEGRAL, "Lumped-uncertainty estimate of the ARBFNN law: 0 = "
               "varsigma_hat, d/dt = drive / gamma_delta (paper), 1 = an ESO (bandwidth eso_bandwidth) estimating "
               "what the network leaves of y^(n)", kind="integer", min=0, max=1, tunable=False),
+            P("f_prior", PRIOR_NONE, "Prior of the ARBFNN law's f_hat: 0 = none, the network learns all of f from "
+              "zero weights (paper), 1 = the nominal model's f_n(x), the network learns what it misses (not in the "
+              "paper; with nominal_model = 0, f_n = 0 and both are the same)", kind="integer", min=0, max=1,
+              tunable=False),
             P("leakage_gain", 0.01, "Leakage gain (1/s for sigma-modification)", min=0.0),
             P("rbf_inputs", min(n, 2), f"Number of leading state components [y, y', ...] fed to the RBF network "
               f"(1..{n})", kind="integer", min=1, max=n, tunable=False),
@@ -139,7 +160,7 @@ class ArbfnnController(Controller):
             space["composite_gain"] = (0.01, 1000.0)
         if values.get("uncertainty_estimator", 0) == ESTIMATOR_ESO:  # the ESO replaces varsigma_hat: its bandwidth
             del space["gamma_delta"]
-            space["eso_bandwidth"] = (5.0, 1000.0)
+            space["eso_bandwidth"] = ESO_BANDWIDTH_SPACE
         return space
 
     def _setup(self, v: Mapping[str, float]) -> None:
@@ -151,6 +172,7 @@ class ArbfnnController(Controller):
         self.twisting, self.sta_beta = int(v["reaching_law"]) == REACHING_TWISTING, v["sta_beta"]
         self.kappa, self.tau = v["composite_gain"], v["composite_filter_s"]
         self.eso = int(v["uncertainty_estimator"]) == ESTIMATOR_ESO
+        self.f_prior = int(v["f_prior"]) == PRIOR_NOMINAL
         if self.eso:  # the gains of the observer only when it is used (eso_bandwidth is checked for it only)
             w = v["eso_bandwidth"]
             self.eso_gains = [math.comb(self.n + 1, i) * w ** i for i in range(1, self.n + 2)]
@@ -176,6 +198,8 @@ class ArbfnnController(Controller):
     def _control(self, x, yd, e, s) -> Command:
         psi = self.rbf.activations(x)
         f_hat, g_part = (self.weights @ psi).tolist()
+        if self.f_prior:  # the network learns what the nominal model misses
+            f_hat += self.model.f(x)
         g_hat = self.g_prior + g_part
         if self.g_rule == G_CLIP:
             g_hat = min(self.g_max, max(self.g_min, g_hat))

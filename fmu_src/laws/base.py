@@ -103,6 +103,9 @@ def root(v: float) -> float:
 
 
 SURFACE_SPACE = {"surface_pole": (0.2, 20.0)}  # the surface by its pole: the one knob a control engineer turns
+# an extended-state observer's bandwidth: omega_0 h <= 1 at a 2 ms step, beyond which the Euler observer rings and
+# the loop fails at 2 ms (every ESO-STA winner of issue #28's check above 549 1/s did)
+ESO_BANDWIDTH_SPACE = (5.0, 500.0)
 
 
 def reaching_space(r: int) -> dict[str, tuple[float, float]]:

@@ -7,6 +7,7 @@ from typing import NamedTuple
 
 from ...fmu_common.parameters import ParameterProblem, power_problems
 from ...fmu_common.parameters import ParamSpec as P
+from .base import ESO_BANDWIDTH_SPACE, SURFACE_SPACE, twisting_space
 from .registry import LAW_ESO_STA
 from .sta import StaController
 
@@ -17,9 +18,14 @@ class EsoStaStates(NamedTuple):
 
 
 class EsoStaController(StaController):
-    """Super-twisting with an extended-state observer estimating the lumped disturbance d = y^(n) - b0 u:
-    observer error poles all at -eso_bandwidth, driven by the measured y only, b0 = the nominal g_n(0).
-    u = [N - z_{n+1} - reaching - v] / b0."""
+    """Super-twisting with an extended-state observer estimating what the nominal model misses,
+    d = y^(n) - f_n(x) - g_n(x) u: observer error poles all at -eso_bandwidth, driven by the measured y only.
+    u = [N - f_n(x) - z_{n+1} - reaching - v] / g_n(x), g_n kept within [g_min, g_max].
+
+    Why the nominal model: an observer that must also estimate the part of y^(n) the model knows (the
+    pendulum's gravity term) spends its bandwidth on it, and a lower bandwidth then leaves a larger error
+    (the weaker baseline issue #28 found). With nominal_model = 0 (f_n = 0, g_n = g_0) it is the model-free
+    ADRC form, d = y^(n) - g_0 u."""
 
     law = LAW_ESO_STA
     starting_gains = {"r": 1, "lambda_0": 5.0, "lambda_I": 0.0, "k_1": 5.0, "sta_beta": 20.0,
@@ -36,13 +42,17 @@ class EsoStaController(StaController):
 
     @classmethod
     def search_space(cls, r: int, values: Mapping[str, float]) -> dict[str, tuple[float, float]]:
-        return {**super().search_space(r, values), "eso_bandwidth": (5.0, 1000.0)}
+        """The surface e' + lambda_0 e without an integral (the observer and v already hold a constant
+        disturbance; an integral sliding surface only slows the loop), the super-twisting gains, the bandwidth.
+        For n > 2 the other lambda_i keep their values (`hosmc tune --params` searches them); a scenario that
+        sets surface_pole (which overrides lambda_i) has the surface searched by its pole."""
+        surface = SURFACE_SPACE if values.get("surface_pole", 0.0) > 0 else {"lambda_0": (0.4, 40.0)}
+        return {**surface, **twisting_space(r), "eso_bandwidth": ESO_BANDWIDTH_SPACE}
 
     def _setup(self, v: Mapping[str, float]) -> None:
         super()._setup(v)
         w = v["eso_bandwidth"]
         self.eso_gains = [math.comb(self.n + 1, i) * w ** i for i in range(1, self.n + 2)]
-        self.b0 = self.model.g0_prior
         if not hasattr(self, "z_eso"):
             self.z_eso = [0.0] * (self.n + 1)
             self._eso_started = False
@@ -51,17 +61,19 @@ class EsoStaController(StaController):
         if not self._eso_started:  # start the observer on the first measurement, d = 0
             self.z_eso = list(x[: self.n]) + [0.0]
             self._eso_started = True
-        return self.z_eso[self.n]
+        self._f_model = self.model.f(x)
+        return self._f_model + self.z_eso[self.n]
 
     def _gain(self, x) -> float:
-        return self.b0
+        self._g_model = self.bounded_gain(x)
+        return self._g_model
 
     def _adapted(self, h, drive, u, pending, hold) -> EsoStaStates:
         v_sta = super()._adapted(h, drive, u, pending, hold).v_sta
         z, n = self.z_eso, self.n
         innovation = self._y - z[0]
         new = [z[i] + h * (z[i + 1] + self.eso_gains[i] * innovation) for i in range(n)]
-        new[n - 1] += h * self.b0 * u
+        new[n - 1] += h * (self._f_model + self._g_model * u)
         new.append(z[n] + h * self.eso_gains[n] * innovation)
         return EsoStaStates(v_sta, new)
 

@@ -300,7 +300,7 @@ int hosmc_law_step(HosmcLaw *law, const double *x, const double *yd, double h, H
     s[r - 1] = top;
 
     /* the law's control (the laws' _control) */
-    double u_raw, drive, f_est, g_est, terms, *psi = law->scratch;
+    double u_raw, drive, f_est, g_est, terms, f_model = 0.0, *psi = law->scratch;
     int eso = 0;
     switch (law->law) {
     case HOSMC_LAW_DROSMC:
@@ -332,8 +332,9 @@ int hosmc_law_step(HosmcLaw *law, const double *x, const double *yd, double h, H
                 law->observer[N] = 0.0;
                 law->observer_on = 1;
             }
-            f_est = law->observer[N];
-            g_est = law->g_prior;
+            f_model = model_f(law, x); /* the observer estimates what the nominal model misses */
+            f_est = f_model + law->observer[N];
+            g_est = bounded_gain(law, x);
         }
         u_raw = (shared_term(law, e, s, yd[N]) - f_est - terms - law->v_sta) / g_est;
         break;
@@ -356,6 +357,7 @@ int hosmc_law_step(HosmcLaw *law, const double *x, const double *yd, double h, H
             f_hat += law->weights[l] * psi[l];
             g_part += law->weights[law->m + l] * psi[l];
         }
+        if ((int)p[P_f_prior] == HOSMC_PRIOR_NOMINAL) f_hat += model_f(law, x); /* arbfnn._control */
         double g_hat = law->g_prior + g_part;
         if ((int)p[P_g_projection] == HOSMC_G_CLIP) g_hat = py_min(law->g_max, py_max(law->g_min, g_hat));
         double n_term = shared_term(law, e, s, yd[N]);
@@ -397,7 +399,7 @@ int hosmc_law_step(HosmcLaw *law, const double *x, const double *yd, double h, H
         double innovation = x[0] - o[0];
         for (int i = 0; i < N; i++) observer[i] = o[i] + h * (o[i + 1] + law->eso_gains[i] * innovation);
         if (law->law == HOSMC_LAW_ESO_STA)
-            observer[N - 1] += h * law->g_prior * u;
+            observer[N - 1] += h * (f_model + g_est * u);
         else
             observer[N - 1] += h * (f_est + g_est * u);
         observer[N] = o[N] + h * law->eso_gains[N] * innovation;

@@ -75,7 +75,8 @@ def params_header(n: int) -> str:
     constants = {
         "SURFACE_ZETA": table.SURFACE_ZETA, "LEAKAGE_E": table.LEAKAGE_E, "G_PROJECT": table.G_PROJECT,
         "G_CLIP": table.G_CLIP, "REACHING_TWISTING": table.REACHING_TWISTING,
-        "ESTIMATOR_ESO": table.ESTIMATOR_ESO, "NOMINAL_CARTPOLE": NOMINAL_CARTPOLE,
+        "ESTIMATOR_ESO": table.ESTIMATOR_ESO, "PRIOR_NOMINAL": table.PRIOR_NOMINAL,
+        "NOMINAL_CARTPOLE": NOMINAL_CARTPOLE,
         **{"LAW_" + re.sub(r"\W+", "_", law.name).upper(): law.number for law in registry.LAWS},
     }
     extra += [f"#define HOSMC_{k} {v}" for k, v in constants.items()]

@@ -9,8 +9,8 @@ The ARBFNN variants (zeta surface, faster lumped-uncertainty estimation, leakage
 with each table's paper gains, so that the paper-faithful law stays the default and stays reproducible.
 
 A law that switches at the sample rate can always show a lower error, so the matched comparison
-(matched.py) tunes every law with `hosmc tune` on T1 with the same effort and the same chattering budget,
-at two noise levels, and checks the winners over 30 s and at 2 ms.
+(matched.py) tunes every law with `hosmc tune` on T1 (and T2, T3, Duffing on request) with the same effort and
+the same chattering budget, at two noise levels, and checks the winners over 30 s and at 2 ms.
 """
 from __future__ import annotations
 
@@ -95,7 +95,8 @@ def plot_tradeoff(frame: pd.DataFrame, path: Path) -> None:
 
 def compare(out_dir: Path, fmu_dir: Path, workers: int = 2, search: bool = True, echo=print,
             resume: bool = False, progress: bool = False, trials: int = 40, montecarlo_samples: int = 30,
-            overwrite: bool = False, run_timeout_s: float | None = None, seeds: int = 5) -> pd.DataFrame:
+            overwrite: bool = False, run_timeout_s: float | None = None, seeds: int = 5,
+            tasks: tuple[str, ...] = ("T1",), contenders: list[str] | None = None) -> pd.DataFrame:
     """Every law on T1-T4 (each finished run journalled in out_dir/compare_runs.jsonl; `resume` runs only the
     ones missing there), then the matched comparison (matched.py: matched.csv, montecarlo.csv; `resume`
     continues every search from its own journal)."""
@@ -115,11 +116,11 @@ def compare(out_dir: Path, fmu_dir: Path, workers: int = 2, search: bool = True,
         return tables
     from hosmc.studies.matched import matched_comparison
 
-    echo(f"\nMatched comparison on T1: every law tuned with {trials} trials (hosmc tune) for each of {seeds} seeds, "
-         "TV(u)/s within the paper's ARBFNN gains' at each noise level")
+    echo(f"\nMatched comparison on {', '.join(tasks)}: every law tuned with {trials} trials (hosmc tune) for each "
+         f"of {seeds} seeds, TV(u)/s within the paper's ARBFNN gains' at each noise level")
     matched_comparison(out_dir, fmu_dir, trials=trials, workers=workers, seeds=seeds, echo=echo, progress=progress,
                        montecarlo_samples=montecarlo_samples, resume=resume, overwrite=overwrite,
-                       run_timeout_s=run_timeout_s)
+                       run_timeout_s=run_timeout_s, tasks=tasks, contenders=contenders)
     return tables
 
 

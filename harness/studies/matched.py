@@ -1,4 +1,5 @@
-"""The matched comparison of `hosmc compare`: every law tuned by `hosmc tune` on Table 1 with the same effort,
+"""The matched comparison of `hosmc compare`: every law tuned by `hosmc tune` with the same effort, on Table 1
+and, where asked (`tasks`), on the tracking task T2, the r = 3 set-point T3 and the Duffing plant,
 within the same chattering budget, at two sensor-noise levels, with several independent tuner seeds (one seed
 measures the tuner's luck: its spread between seeds exceeded the gap between laws); each seed's winner checked
 over 30 s at 1 ms and 2 ms; per law the spread over seeds and, against ESO-STA, a ratio whose bootstrap interval
@@ -33,38 +34,60 @@ RERUNS = {"stable_30s_1ms": (30.0, 0.001), "stable_30s_2ms": (30.0, 0.002)}
 STABLE_ERROR_RAD = 0.01
 PAPER_LAW = "ARBFNN-CROSMC"
 NEURO_ADAPTIVE = ("ARBFNN-CROSMC", "ARBFNN-projection", "ARBFNN-zeta", "ARBFNN-twisting", "ARBFNN-composite",
-                  "ARBFNN-ESO")
-# name: (Table 1 scenario it starts from, parameters set on its controller, parameters to tune or None = the
-# law's default space). The starting gains are trial 0 of each search.
+                  "ARBFNN-ESO", "ARBFNN-nominal", "ARBFNN-composite-nominal", "ARBFNN-ESO-nominal")
+TASKS = ("T1", "T2", "T3", "duffing")  # the built-in scenarios <task>_<kind> a search starts from
+# name: (the kind of built-in scenario it starts from, parameters set on its controller, parameters to tune or
+# None = the law's default space). The starting gains are trial 0 of each search.
 def _own(settings: dict) -> dict:
     """compare.py's "controller.X" settings as the controller's own parameters."""
     return {key.split(".", 1)[1]: value for key, value in settings.items()}
 
 
 CONTENDERS = {
-    "PID": ("T1_pid", {}, None),
-    "DROSMC": ("T1_drsmc", {}, None),
-    "ARBFNN-CROSMC": ("T1_arbfnn", {}, None),
-    **{name: ("T1_arbfnn", settings, params) for law in LAWS  # the variants each law's module declares
+    "PID": ("pid", {}, None),
+    "DROSMC": ("drsmc", {}, None),
+    "ARBFNN-CROSMC": ("arbfnn", {}, None),
+    **{name: ("arbfnn", settings, params) for law in LAWS  # the variants each law's module declares
        for name, (settings, params) in law_class(law.number).matched_variants.items()},
-    **{name: ("T1_arbfnn", _own(settings), None) for name, settings in NEW_LAWS.items()},  # STA, QC-HOSM, ESO-STA
+    **{name: ("arbfnn", _own(settings), None) for name, settings in NEW_LAWS.items()},  # STA, QC-HOSM, ESO-STA
 }
 
 
-def scenario_file(name: str, level: float, folder: Path) -> Path:
-    """The contender's Table 1 scenario at a noise level, written out (the input of its search)."""
-    base, settings, _ = CONTENDERS[name]
-    data = read_toml(BUILTIN_DIR / f"{base}.toml")
+def base_scenario(name: str, task: str = "T1") -> str | None:
+    """The built-in scenario a contender's search on a task starts from; None where there is none (the
+    Duffing plant has no PID or DROSMC file: those contenders sit that task out)."""
+    base = f"{task}_{CONTENDERS[name][0]}"
+    return base if (BUILTIN_DIR / f"{base}.toml").is_file() else None
+
+
+def checked_choice(tasks: list[str], laws: list[str] | None) -> tuple[tuple[str, ...], list[str] | None]:
+    """`--tasks` and `--laws` as the study takes them (ESO-STA, the reference, added to a choice of laws);
+    ScenarioError naming the first unknown one and what is known."""
+    from hosmc.errors import ScenarioError
+
+    for option, names, known in (("--tasks", tasks, TASKS), ("--laws", laws or [], list(CONTENDERS))):
+        unknown = [name for name in names if name not in known]
+        if unknown:
+            raise ScenarioError("(command line)", option, f"no {unknown[0]!r}; one of {', '.join(known)}")
+    if laws is not None and REFERENCE not in laws:
+        laws = [*laws, REFERENCE]
+    return tuple(dict.fromkeys(tasks)), (list(dict.fromkeys(laws)) if laws is not None else None)
+
+
+def scenario_file(name: str, level: float, folder: Path, task: str = "T1") -> Path:
+    """The contender's scenario of a task at a noise level, written out (the input of its search)."""
+    _, settings, _ = CONTENDERS[name]
+    data = read_toml(BUILTIN_DIR / f"{base_scenario(name, task)}.toml")
     data["system"]["fmus"]["controller"].setdefault("parameters", {}).update(settings)
-    data["name"] = data["label"] = f"{name} (noise {level:g} rad)"
+    data["name"] = data["label"] = f"{name} on {task} (noise {level:g})"
     if level > 0:
         data.setdefault("events", {})["noise"] = [
             {"target": "controller.x[1]", "std": level, "seed": 1},
             {"target": "controller.x[2]", "std": 10.0 * level, "seed": 2}]
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"{name}_noise{level:g}.toml"
-    path.write_text(dumps(data, f"hosmc compare: {name} on Table 1 with sensor noise {level:g} rad (theta) and "
-                                f"{10 * level:g} rad/s (omega)"), encoding="utf-8")
+    path.write_text(dumps(data, f"hosmc compare: {name} on {task} with sensor noise {level:g} (x[1]) and "
+                                f"{10 * level:g} (x[2]), in the output's units"), encoding="utf-8")
     return path
 
 
@@ -101,13 +124,15 @@ def stability(scenario, paths: dict, budget: float) -> dict:
 def matched_comparison(out_dir: Path, fmu_dir: Path, trials: int = 40, workers: int = 2, scheduler: str | None = None,
                        seeds: int = 5, echo=print, progress: bool = False, contenders=None,
                        levels=NOISE_LEVELS_RAD, montecarlo_samples: int = 30, resume: bool = False,
-                       overwrite: bool = False, run_timeout_s: float | None = None) -> pd.DataFrame:
-    """Tune every contender at every level with the same effort, once per tuner seed 0 .. seeds - 1; write
-    matched_seeds.csv (one row per law, level and seed: its best trial and the stability of that winner),
-    matched.csv (one row per law and level: the spread over the seeds, the ratio to ESO-STA with its interval,
-    and the verdict; statistics.py) and montecarlo.csv; return the matched table. With `resume`, every search
-    continues from its journal (matched/noiseL/LAW/seedS/trials.jsonl): none of its trials runs twice; a search
-    never started starts. The tables depend on the seeds and trials only, not on the workers."""
+                       overwrite: bool = False, run_timeout_s: float | None = None,
+                       tasks: tuple[str, ...] = ("T1",)) -> pd.DataFrame:
+    """Tune every contender on every task at every level with the same effort, once per tuner seed 0 .. seeds - 1;
+    write matched_seeds.csv (one row per task, law, level and seed: its best trial and the stability of that
+    winner), matched.csv (one row per task, law and level: the spread over the seeds, the ratio to ESO-STA with
+    its interval, and the verdict; statistics.py) and, for T1, montecarlo.csv; return the matched table. With
+    `resume`, every search continues from its journal (matched/TASK/noiseL/LAW/seedS/trials.jsonl): none of its
+    trials runs twice; a search never started starts. The tables depend on the seeds and trials only, not on the
+    workers."""
     from hosmc.studies.cluster import dask_client
     from hosmc.studies.tune import tune
 
@@ -115,13 +140,16 @@ def matched_comparison(out_dir: Path, fmu_dir: Path, trials: int = 40, workers: 
     names = list(contenders or CONTENDERS)
     rows, curves = [], []
     with dask_client(workers, scheduler) as client:
-        for level in levels:
-            folder = out_dir / "matched" / f"noise{level:g}"
-            budget = _metrics_of(scenario_file(PAPER_LAW, level, folder / "scenarios"), fmu_dir)["tv_u_per_s"]
-            echo(f"noise {level:g} rad: budget TV(u)/s <= {budget:.4g} (the paper's ARBFNN gains); {seeds} seeds of "
-                 f"{trials} trials per law")
+        for task, level in ((task, level) for task in tasks for level in levels):
+            folder = out_dir / "matched" / task / f"noise{level:g}"
+            budget = _metrics_of(scenario_file(PAPER_LAW, level, folder / "scenarios", task), fmu_dir)["tv_u_per_s"]
+            echo(f"{task}, noise {level:g}: budget TV(u)/s <= {budget:.4g} (the paper's ARBFNN gains); {seeds} seeds "
+                 f"of {trials} trials per law")
             for name in names:
-                path = scenario_file(name, level, folder / "scenarios")
+                if base_scenario(name, task) is None:
+                    echo(f"  {name:>17}: no {task} scenario of its kind, not searched")
+                    continue
+                path = scenario_file(name, level, folder / "scenarios", task)
                 for seed in range(seeds):
                     search = folder / name / f"seed{seed}"
                     start = time.perf_counter()
@@ -129,8 +157,9 @@ def matched_comparison(out_dir: Path, fmu_dir: Path, trials: int = 40, workers: 
                                  seed=seed, client=client, progress=progress, plots=False,
                                  resume=resume and (search / "trials.jsonl").is_file(), overwrite=overwrite,
                                  run_timeout_s=run_timeout_s)
-                    rows.append(_search_row(name, level, seed, budget, table, time.perf_counter() - start))
-                    curves.append(best_so_far(table, name, level, seed))
+                    rows.append({"task": task, **_search_row(name, level, seed, budget, table,
+                                                             time.perf_counter() - start)})
+                    curves.append(best_so_far(table, name, level, seed).assign(task=task))
                     if rows[-1]["best_trial"] >= 0:
                         for key, check in reruns(search / "best.toml", fmu_dir, budget, client,
                                                  run_timeout_s).items():
@@ -138,8 +167,8 @@ def matched_comparison(out_dir: Path, fmu_dir: Path, trials: int = 40, workers: 
                             rows[-1][f"{key}_tail_max_abs_e"] = check["tail_max_abs_e"]
                     else:  # no winner to rerun
                         rows[-1].update({key: None for key in RERUNS})
-                echo("  " + law_line(summarize(pd.DataFrame([r for r in rows if r["law"] == name and
-                                                             r["noise_std_rad"] == level])).iloc[0]))
+                echo("  " + law_line(summarize(pd.DataFrame([r for r in rows if r["law"] == name and r["task"] ==
+                                                             task and r["noise_std_rad"] == level])).iloc[0]))
         per_seed = pd.DataFrame(rows)
         write_csv_atomically(per_seed, out_dir / "matched_seeds.csv")
         write_csv_atomically(convergence(pd.concat(curves, ignore_index=True)), out_dir / "matched_convergence.csv")
@@ -147,10 +176,11 @@ def matched_comparison(out_dir: Path, fmu_dir: Path, trials: int = 40, workers: 
         write_csv_atomically(table, out_dir / "matched.csv")
         for r in table.itertuples():
             if r.law != REFERENCE:
-                echo(f"  noise {r.noise_std_rad:g}: {r.law} / {REFERENCE} = {r.ratio_to_reference:.3g} "
+                echo(f"  {r.task}, noise {r.noise_std_rad:g}: {r.law} / {REFERENCE} = {r.ratio_to_reference:.3g} "
                      f"[{r.ratio_ci_low:.3g}, {r.ratio_ci_high:.3g}]: {r.verdict}")
-        if montecarlo_samples and 0.0 in levels:
-            montecarlo(table, per_seed, out_dir, fmu_dir, client, montecarlo_samples, echo, progress)
+        if montecarlo_samples and 0.0 in levels and "T1" in tasks:  # the random plants are T1's pendulum
+            montecarlo(table[table["task"] == "T1"], per_seed[per_seed["task"] == "T1"], out_dir, fmu_dir, client,
+                       montecarlo_samples, echo, progress)
     return table
 
 
@@ -184,23 +214,27 @@ def best_so_far(table: pd.DataFrame, name: str, level: float, seed: int) -> pd.D
 def convergence(curves: pd.DataFrame) -> pd.DataFrame:
     """matched_convergence.csv: per law, level and trial count, the median over the seeds of the best so far
     and its range (min, max): whether more trials would still change the table."""
-    grouped = curves.groupby(["law", "noise_std_rad", "trial"], sort=False)["best_so_far"]
+    grouped = curves.groupby(["task", "law", "noise_std_rad", "trial"], sort=False)["best_so_far"]
     return pd.DataFrame({"median": grouped.median(), "min": grouped.min(), "max": grouped.max()}).reset_index()
 
 
 def summarize(per_seed: pd.DataFrame, reference: str = REFERENCE) -> pd.DataFrame:
-    """matched.csv: per law and level, the best IAE over the seeds (median, quartiles, range, bootstrap interval
+    """matched.csv: per task, law and level, the best IAE over the seeds (median, quartiles, range, bootstrap interval
     of the median), the ratio of its geometric mean to the reference's with its interval, the verdict the
     interval allows, and how many seeds' winners are stable at 30 s with 1 ms and 2 ms steps."""
     from hosmc.studies.statistics import ratio_of, spread
 
     rows = []
-    for (level, name), group in per_seed.groupby(["noise_std_rad", "law"], sort=False):
+    if "task" not in per_seed:
+        per_seed = per_seed.assign(task="T1")
+    for (task, level, name), group in per_seed.groupby(["task", "noise_std_rad", "law"], sort=False):
         values = group["IAE"].tolist()
         s = spread(values)
-        ref = per_seed[(per_seed["noise_std_rad"] == level) & (per_seed["law"] == reference)]["IAE"].tolist()
+        ref = per_seed[(per_seed["task"] == task) & (per_seed["noise_std_rad"] == level) &
+                       (per_seed["law"] == reference)]["IAE"].tolist()
         r = ratio_of(values, ref) if ref and name != reference else None
-        rows.append({"law": name, "noise_std_rad": level, "seeds": len(group), "trials": int(group["trials"].max()),
+        rows.append({"task": task, "law": name, "noise_std_rad": level, "seeds": len(group),
+                     "trials": int(group["trials"].max()),
                      "budget_tv_u_per_s": float(group["budget_tv_u_per_s"].iloc[0]),
                      "seeds_within_budget": int((group["best_trial"] >= 0).sum()),
                      "IAE_median": s.median, "IAE_q1": s.q1, "IAE_q3": s.q3, "IAE_min": s.low, "IAE_max": s.high,
@@ -270,7 +304,7 @@ def montecarlo(table: pd.DataFrame, per_seed: pd.DataFrame, out_dir: Path, fmu_d
         return
     chosen = [neuro.loc[neuro["IAE_median"].idxmin(), "law"], REFERENCE, PAPER_LAW]
     chosen = list(dict.fromkeys(c for c in chosen if c in set(clean["law"])))
-    folder = out_dir / "matched" / "noise0"
+    folder = out_dir / "matched" / "T1" / "noise0"
     scenarios = {name: str(folder / name / f"seed{median_seed(per_seed, name)}" / "best.toml") for name in chosen}
     sweep = replace(load_sweep("montecarlo_uncertainty"), samples=samples, grid={"scenario": list(scenarios.values())})
     runs = expand(sweep)
