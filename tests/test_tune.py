@@ -166,6 +166,7 @@ def test_the_matched_comparison_gives_every_law_the_same_effort_and_budget(fmu_d
     assert all(key in recorded for key in RERUNS)
     table = pd.read_csv(tmp_path / "matched.csv")
     assert len(table) == 4 and (table["seeds"] == 2).all() and all(key in table for key in RERUNS)
+    assert (tmp_path / "matched.png").stat().st_size > 10_000
     reference = table[table["law"] == "ESO-STA"]
     assert (reference["verdict"] == "the reference").all() and (reference["ratio_to_reference"] == 1.0).all()
     for r in table[table["law"] != "ESO-STA"].itertuples():  # the verdict the seeds within the budget allow

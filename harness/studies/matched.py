@@ -134,6 +134,7 @@ def matched_comparison(out_dir: Path, fmu_dir: Path, trials: int = 40, workers: 
     trials runs twice; a search never started starts. The tables depend on the seeds and trials only, not on the
     workers."""
     from hosmc.studies.cluster import dask_client
+    from hosmc.studies.plots import matched_figure
     from hosmc.studies.tune import tune
 
     out_dir = Path(out_dir)
@@ -174,6 +175,7 @@ def matched_comparison(out_dir: Path, fmu_dir: Path, trials: int = 40, workers: 
         write_csv_atomically(convergence(pd.concat(curves, ignore_index=True)), out_dir / "matched_convergence.csv")
         table = summarize(per_seed)
         write_csv_atomically(table, out_dir / "matched.csv")
+        matched_figure(per_seed, table, out_dir / "matched.png")
         for r in table.itertuples():
             if r.law != REFERENCE:
                 echo(f"  {r.task}, noise {r.noise_std_rad:g}: {r.law} / {REFERENCE} = {r.ratio_to_reference:.3g} "

@@ -1,4 +1,4 @@
-"""Pictures of a run: what a user of control software looks at first."""
+"""Pictures of a run, and of the matched comparison: what a user of control software looks at first."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -78,5 +78,58 @@ def response_figure(result_csv: Path, scenario: Scenario, units: dict[str, str],
     top.set_title(f"{scenario.label}: {scenario.name}{overrides_text(scenario)}", fontsize=10)
     fig.tight_layout()
     fig.savefig(out_png, dpi=110)
+    plt.close(fig)
+    return out_png
+
+
+
+def matched_panels(per_seed: pd.DataFrame, table: pd.DataFrame) -> list[dict]:
+    """What matched_figure draws, per task and noise level: the laws with a winner, ordered by median best IAE,
+    each with its seeds' best IAE and whether each winner holds at 2 ms over 30 s."""
+    if "task" not in per_seed:
+        per_seed, table = per_seed.assign(task="T1"), table.assign(task="T1")
+    panels = []
+    for task, level in table[["task", "noise_std_rad"]].drop_duplicates().itertuples(index=False):
+        rows = table[(table["task"] == task) & (table["noise_std_rad"] == level) & (table["seeds_within_budget"] > 0)]
+        laws = []
+        for r in rows.sort_values(["IAE_median", "law"]).itertuples():
+            seeds = per_seed[(per_seed["task"] == task) & (per_seed["noise_std_rad"] == level) &
+                             (per_seed["law"] == r.law) & (per_seed["best_trial"] >= 0)]
+            held = [bool(h) for h in seeds["stable_30s_2ms"].fillna(False)] if "stable_30s_2ms" in seeds else \
+                [False] * len(seeds)
+            laws.append({"law": r.law, "IAE": seeds["IAE"].tolist(), "held_2ms": held,
+                         "median": r.IAE_median, "ci": (r.IAE_median_ci_low, r.IAE_median_ci_high)})
+        budget = float(table[(table["task"] == task) & (table["noise_std_rad"] == level)]["budget_tv_u_per_s"].iloc[0])
+        panels.append({"task": task, "noise_std_rad": level, "budget_tv_u_per_s": budget, "laws": laws})
+    return panels
+
+
+def matched_figure(per_seed: pd.DataFrame, table: pd.DataFrame, out_png: Path) -> Path:
+    """The matched comparison at a glance (matched.png): per task and noise level, each law's best IAE of every
+    tuner seed (filled: its winner holds at 2 ms over 30 s; hollow: it does not), the median's bootstrap interval
+    as a bar, the laws ordered by median. Why: a ranking of medians hides how far the seeds spread."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = matched_panels(per_seed, table)
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels) + 1.5, 5.2), squeeze=False)
+    for ax, panel in zip(axes[0], panels):
+        for i, law in enumerate(panel["laws"]):
+            ax.scatter([i] * len(law["IAE"]), law["IAE"], s=28, edgecolors="C0", zorder=3,
+                       facecolors=["C0" if h else "none" for h in law["held_2ms"]])
+            ax.plot([i, i], list(law["ci"]), color="0.4", lw=4, alpha=0.5)
+            ax.scatter([i], [law["median"]], marker="_", s=300, color="black", zorder=4)
+        ax.set_xticks(range(len(panel["laws"])), [law["law"] for law in panel["laws"]], rotation=60, ha="right",
+                      fontsize=8)
+        ax.set_yscale("log")
+        ax.set_title(f"{panel['task']}, noise {panel['noise_std_rad']:g}: budget TV(u)/s "
+                     f"{panel['budget_tv_u_per_s']:.3g}", fontsize=9)
+        ax.grid(alpha=0.3, which="both", axis="y")
+    axes[0][0].set_ylabel("best IAE of a tuner seed (filled: holds at 2 ms over 30 s)")
+    fig.suptitle("matched comparison: every law tuned alike, one dot per seed, the median and its 95 % interval")
+    fig.tight_layout()
+    fig.savefig(out_png, dpi=100)
     plt.close(fig)
     return out_png
