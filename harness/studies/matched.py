@@ -129,7 +129,7 @@ def matched_comparison(out_dir: Path, fmu_dir: Path, trials: int = 40, workers: 
     """Tune every contender on every task at every level with the same effort, once per tuner seed 0 .. seeds - 1;
     write matched_seeds.csv (one row per task, law, level and seed: its best trial and the stability of that
     winner), matched.csv (one row per task, law and level: the spread over the seeds, the ratio to ESO-STA with
-    its interval, and the verdict; statistics.py) and, for T1, montecarlo.csv; return the matched table. With
+    its interval, and the verdict; statistics.py), matched.png and, for T1, montecarlo.csv; return the table. With
     `resume`, every search continues from its journal (matched/TASK/noiseL/LAW/seedS/trials.jsonl): none of its
     trials runs twice; a search never started starts. The tables depend on the seeds and trials only, not on the
     workers."""
