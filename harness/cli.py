@@ -515,8 +515,9 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=2, help="Dask worker processes (default 2)")
     _add_fmu_dir(p)
     p.add_argument("--no-search", action="store_true", help="skip the matched comparison (the tuned searches)")
-    p.add_argument("--trials", type=_positive_count, default=40, help="trials per law, noise level and seed (default "
-                   "40)")
+    p.add_argument("--trials", type=_positive_count, default=120, help="trials per law, noise level and seed "
+                   "(default 120, from which the medians over the seeds stop falling: matched_convergence.csv; "
+                   "40 for a quick look that measures the search's effort as much as the laws)")
     p.add_argument("--seeds", type=_positive_count, default=5, help="independent tuner seeds per law and noise "
                    "level (default 5): the table reports the spread over them and claims a winner only where its "
                    "interval does")

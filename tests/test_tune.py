@@ -255,3 +255,15 @@ def test_compare_refuses_an_unknown_task_or_law_and_adds_the_reference(capsys):
     assert "--laws: no 'Foo'" in capsys.readouterr().err
     assert checked_choice(["T2", "T2"], ["PID"]) == (("T2",), ["PID", "ESO-STA"])
     assert checked_choice(["T1"], None) == (("T1",), None)
+
+
+@pytest.mark.integration
+def test_tune_starts_from_a_scenario_with_a_gain_of_zero(fmu_dir, tmp_path):
+    """Issue 28's T3 study stopped in optuna: T3's k_1 = 0 cannot be told on a log-scaled range. Trial 0 runs
+    the scenario unchanged and records k_1 = 0; the sampler is told the range's low end."""
+    from hosmc.studies.tune import tune
+
+    table = tune("T3_arbfnn", tmp_path, fmu_dir, trials=3, batch=2, workers=1, plots=False)
+    assert len(table) == 3 and table.loc[table["trial"] == 0, "k_1"].iloc[0] == 0.0
+    assert (table.loc[table["trial"] > 0, "k_1"] >= table.attrs["space"]["k_1"][0]).all()
+    assert table.loc[table["trial"] == 0, "IAE"].iloc[0] == pytest.approx(1.3412, abs=1e-4)  # the paper's T3 run

@@ -94,7 +94,7 @@ def plot_tradeoff(frame: pd.DataFrame, path: Path) -> None:
 
 
 def compare(out_dir: Path, fmu_dir: Path, workers: int = 2, search: bool = True, echo=print,
-            resume: bool = False, progress: bool = False, trials: int = 40, montecarlo_samples: int = 30,
+            resume: bool = False, progress: bool = False, trials: int = 120, montecarlo_samples: int = 30,
             overwrite: bool = False, run_timeout_s: float | None = None, seeds: int = 5,
             tasks: tuple[str, ...] = ("T1",), contenders: list[str] | None = None) -> pd.DataFrame:
     """Every law on T1-T4 (each finished run journalled in out_dir/compare_runs.jsonl; `resume` runs only the

@@ -121,7 +121,7 @@ def stability(scenario, paths: dict, budget: float) -> dict:
     return {"stable": stable, "tail_max_abs_e": float(e), "tail_tv_u_per_s": tv, "completed": result.completed}
 
 
-def matched_comparison(out_dir: Path, fmu_dir: Path, trials: int = 40, workers: int = 2, scheduler: str | None = None,
+def matched_comparison(out_dir: Path, fmu_dir: Path, trials: int = 120, workers: int = 2, scheduler: str | None = None,
                        seeds: int = 5, echo=print, progress: bool = False, contenders=None,
                        levels=NOISE_LEVELS_RAD, montecarlo_samples: int = 30, resume: bool = False,
                        overwrite: bool = False, run_timeout_s: float | None = None,

@@ -205,7 +205,9 @@ def tune(scenario_path: str | Path, out_dir: Path, fmu_dir: Path, trials: int = 
         if client is None:
             client = stack.enter_context(dask_client(workers, scheduler))
         shown = stack.enter_context(bar(trials, f"tune {objective}", progress, unit="trial"))
-        study.enqueue_trial(dict(plan.own))
+        # trial 0 told as the scenario's own values; one the log-scaled range cannot hold (a gain of 0, as T3's
+        # k_1) as the range's low end, the nearest it has (the run itself is the scenario, unchanged)
+        study.enqueue_trial({k: v if v > 0 else plan.space[k][0] for k, v in plan.own.items()})
         number = 0
         while number < trials:
             size = 1 if number == 0 else min(batch, trials - number)
@@ -214,7 +216,7 @@ def tune(scenario_path: str | Path, out_dir: Path, fmu_dir: Path, trials: int = 
             frame = run_settings(runs, path.parent, fmu_dir, journal=journal, client=client, shown=shown,
                                  progress=False, resume=resume, run_timeout_s=run_timeout_s or RUN_TIMEOUT_S)
             for trial, row in zip(asked, frame.to_dict("records")):
-                record(trial, row, trial.params)
+                record(trial, row, plan.own if row["run"] == 0 else trial.params)
             number += size
             write_csv_atomically(pd.DataFrame(rows), out_dir / "trials.csv")  # an interrupted tune keeps these
             best = _best(rows)
