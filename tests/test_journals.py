@@ -78,7 +78,9 @@ def test_a_tuning_killed_midway_resumes_without_running_a_trial_twice(tmp_path, 
     assert main(["tune", str(SHORT), "--resume", str(killed), *args]) == 0
     err = capsys.readouterr().err
     assert "line 5 was cut short" in err
-    assert sum(int(n) for n in re.findall(r"resuming: (\d+) of", err)) == 4  # trials 0-3 told from the journal
+    # trials 0-3 told from the journal, said once (not once per batch: a resumed compare had hundreds of lines)
+    assert re.findall(r"resuming: .*", err) == [f"resuming: 4 of 7 trials recorded in {killed / 'trials.jsonl'}, "
+                                                "3 to run"]
     resumed = pd.read_csv(killed / "trials.csv")
     columns = [c for c in whole if c != "wall_time_s"]
     pd.testing.assert_frame_equal(resumed[columns], whole[columns])

@@ -330,10 +330,12 @@ def pack(runs: list[dict], base_dir: Path, fmu_dir: Path, shipment: Shipment) ->
 def run_settings(runs: list[dict], base_dir: Path, fmu_dir: Path, workers: int = 2, scheduler: str | None = None,
                  progress: bool = True, journal: Path | Journal | None = None, resume: bool = False,
                  description: str = "sweep", client=None, shown=None, overwrite: bool = False,
-                 run_timeout_s: float = RUN_TIMEOUT_S, no_worker_wait_s: float = NO_WORKER_WAIT_S) -> pd.DataFrame:
+                 run_timeout_s: float = RUN_TIMEOUT_S, no_worker_wait_s: float = NO_WORKER_WAIT_S,
+                 say_resume: bool = True) -> pd.DataFrame:
     """Runs given by their settings (see `expand`) on Dask; one row each, in the order given. With a
     `journal` (a path, or a Journal kept across calls), each finished row is appended to it; with `resume`,
-    the runs it holds are not run again. A `client` (see `dask_client`) is used instead of a new cluster, and
+    the runs it holds are not run again (said on stderr unless `say_resume` is False: a caller that calls
+    in batches, as tune, says it once). A `client` (see `dask_client`) is used instead of a new cluster, and
     `shown` (a progress bar) instead of a new bar. Never waits for ever (cluster.settle: a per-run time limit, and a
     bounded wait for workers)."""
 
@@ -343,8 +345,9 @@ def run_settings(runs: list[dict], base_dir: Path, fmu_dir: Path, workers: int =
         book.check(runs)
     pending = [r for r in runs if book is None or r["run"] not in book.done]
     rows = [book.done[r["run"]] for r in runs if book is not None and r["run"] in book.done]
-    if book is not None and rows and resume:  # said even without a bar: it explains why fewer runs follow
-        sys.stderr.write(f"resuming: {len(rows)} of {len(runs)} runs recorded in {book.path}, {len(pending)} to run\n")
+    if book is not None and rows and resume and say_resume:  # said without a bar: why fewer runs follow
+        sys.stderr.write(f"resuming: {len(rows)} of {len(runs)} runs recorded in {book.path}, {len(pending)} to "
+                         "run\n")
     fmu_dir = Path(fmu_dir)
     if pending:
         from hosmc.studies.shipment import Shipment, ship

@@ -17,6 +17,7 @@ picks other tunable real parameters too: their range is a decade either side of 
 from __future__ import annotations
 
 import math
+import sys
 import time
 import warnings
 from collections.abc import Mapping
@@ -174,6 +175,9 @@ def tune(scenario_path: str | Path, out_dir: Path, fmu_dir: Path, trials: int = 
     distributions = {name: optuna.distributions.FloatDistribution(lo, hi, log=True)
                      for name, (lo, hi) in plan.space.items()}
     journal = Journal(out_dir / "trials.jsonl", resume=resume, overwrite=overwrite)
+    if resume and journal.done:  # once, not once per batch (a resumed compare has hundreds of batches)
+        sys.stderr.write(f"resuming: {len(journal.done)} of {trials} trials recorded in {journal.path}, "
+                         f"{max(trials - len(journal.done), 0)} to run\n")
     rows: list[dict] = []
     budget = budget_tv
     start = time.perf_counter()
@@ -214,7 +218,8 @@ def tune(scenario_path: str | Path, out_dir: Path, fmu_dir: Path, trials: int = 
             asked = [study.ask(distributions) for _ in range(size)]
             runs = [settings(number + i, None if number + i == 0 else t.params) for i, t in enumerate(asked)]
             frame = run_settings(runs, path.parent, fmu_dir, journal=journal, client=client, shown=shown,
-                                 progress=False, resume=resume, run_timeout_s=run_timeout_s or RUN_TIMEOUT_S)
+                                 progress=False, resume=resume, run_timeout_s=run_timeout_s or RUN_TIMEOUT_S,
+                                 say_resume=False)
             for trial, row in zip(asked, frame.to_dict("records")):
                 record(trial, row, plan.own if row["run"] == 0 else trial.params)
             number += size
