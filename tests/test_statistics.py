@@ -41,4 +41,6 @@ def test_spread_and_intervals_are_reproducible_and_say_too_few_seeds():
     s = spread(values + [math.nan])
     assert s.seeds == 7 and s.low <= s.q1 <= s.median <= s.q3 <= s.high and s.ci_low <= s.median <= s.ci_high
     assert ratio_of([0.05], [0.07, 0.08]).verdict("A", "B") == "too few seeds to compare A with B"
+    assert ratio_of([math.nan] * 3, [0.07, 0.08]).verdict("A", "B") == "A found nothing within the budget"
+    assert ratio_of([0.05, 0.06], []).verdict("A", "B") == "B found nothing within the budget"
     assert math.isnan(ratio_of([], [0.1]).ratio)

@@ -171,7 +171,9 @@ def test_the_matched_comparison_gives_every_law_the_same_effort_and_budget(fmu_d
     assert (reference["verdict"] == "the reference").all() and (reference["ratio_to_reference"] == 1.0).all()
     for r in table[table["law"] != "ESO-STA"].itertuples():  # the verdict the seeds within the budget allow
         ref = reference[reference["noise_std_rad"] == r.noise_std_rad].iloc[0]
-        if min(r.seeds_within_budget, ref["seeds_within_budget"]) < 2:
+        if min(r.seeds_within_budget, ref["seeds_within_budget"]) == 0:
+            assert r.verdict.endswith("found nothing within the budget")
+        elif min(r.seeds_within_budget, ref["seeds_within_budget"]) < 2:
             assert r.verdict == "too few seeds to compare ARBFNN-projection with ESO-STA"
         else:
             assert r.verdict in ("ARBFNN-projection beats ESO-STA", "ESO-STA beats ARBFNN-projection",

@@ -177,7 +177,9 @@ def matched_comparison(out_dir: Path, fmu_dir: Path, trials: int = 120, workers:
         write_csv_atomically(table, out_dir / "matched.csv")
         matched_figure(per_seed, table, out_dir / "matched.png")
         for r in table.itertuples():
-            if r.law != REFERENCE:
+            if r.law != REFERENCE and not math.isfinite(r.ratio_to_reference):
+                echo(f"  {r.task}, noise {r.noise_std_rad:g}: {r.law}: {r.verdict}")
+            elif r.law != REFERENCE:
                 echo(f"  {r.task}, noise {r.noise_std_rad:g}: {r.law} / {REFERENCE} = {r.ratio_to_reference:.3g} "
                      f"[{r.ratio_ci_low:.3g}, {r.ratio_ci_high:.3g}]: {r.verdict}")
         if montecarlo_samples and 0.0 in levels and "T1" in tasks:  # the random plants are T1's pendulum

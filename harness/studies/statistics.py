@@ -69,6 +69,8 @@ class Ratio:
     ci_high: float
 
     def verdict(self, law: str, reference: str) -> str:
+        if min(self.seeds) == 0:  # no ratio at all: say whose search found nothing, not "too few seeds"
+            return f"{law if self.seeds[0] == 0 else reference} found nothing within the budget"
         if min(self.seeds) < 2 or not (math.isfinite(self.ci_low) and math.isfinite(self.ci_high)):
             return f"too few seeds to compare {law} with {reference}"
         if self.ci_high < 1.0:
