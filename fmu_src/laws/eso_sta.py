@@ -57,29 +57,21 @@ class EsoStaController(StaController):
             self.z_eso = [0.0] * (self.n + 1)
             self._eso_started = False
 
-    def _lumped_estimate(self, x) -> float:
+    def _cancelled(self, x, f_n: float) -> float:
         if not self._eso_started:  # start the observer on the first measurement, d = 0
             self.z_eso = list(x[: self.n]) + [0.0]
             self._eso_started = True
-        self._f_model = self.model.f(x)
-        return self._f_model + self.z_eso[self.n]
-
-    def _gain(self, x) -> float:
-        self._g_model = self.bounded_gain(x)
-        return self._g_model
+        return f_n + self.z_eso[self.n]
 
     def _adapted(self, h, drive, u, pending, hold) -> EsoStaStates:
         v_sta = super()._adapted(h, drive, u, pending, hold).v_sta
+        y, f_n, g_n = pending  # the sample's measured y and nominal model (StaController._control)
         z, n = self.z_eso, self.n
-        innovation = self._y - z[0]
+        innovation = y - z[0]
         new = [z[i] + h * (z[i + 1] + self.eso_gains[i] * innovation) for i in range(n)]
-        new[n - 1] += h * (self._f_model + self._g_model * u)
+        new[n - 1] += h * (f_n + g_n * u)
         new.append(z[n] + h * self.eso_gains[n] * innovation)
         return EsoStaStates(v_sta, new)
-
-    def step(self, x, yd, h):
-        self._y = x[0] if math.isfinite(x[0]) else 0.0  # the observer's measurement (a NaN is refused later)
-        return super().step(x, yd, h)
 
     def _adapted_check(self, adapted: EsoStaStates) -> float:
         return adapted.v_sta + sum(adapted.z_eso)

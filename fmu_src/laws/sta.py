@@ -36,18 +36,16 @@ class StaController(Controller):
         if not hasattr(self, "v_sta"):
             self.v_sta = 0.0
 
-    def _lumped_estimate(self, x) -> float:
-        """The f the law cancels: the nominal model's (the observer's estimate in ESO-STA)."""
-        return self.model.f(x)
-
-    def _gain(self, x) -> float:
-        return self.bounded_gain(x)
+    def _cancelled(self, x, f_n: float) -> float:
+        """The f the law cancels: the nominal model's f_n (ESO-STA adds its observer's estimate)."""
+        return f_n
 
     def _control(self, x, yd, e, s) -> Command:
         drive, reaching = self._reaching(s, root)
-        f_est, g_est = self._lumped_estimate(x), self._gain(x)
-        u_raw = (self.surface.shared_term(e, s, yd[self.n]) - f_est - reaching - self.v_sta) / g_est
-        return Command(u_raw, drive, f_est, g_est)
+        f_n, g_n = self.model.f(x), self.bounded_gain(x)
+        f_est = self._cancelled(x, f_n)
+        u_raw = (self.surface.shared_term(e, s, yd[self.n]) - f_est - reaching - self.v_sta) / g_n
+        return Command(u_raw, drive, f_est, g_n, (x[0], f_n, g_n))  # the sample ESO-STA's observer steps on
 
     def _adapted(self, h, drive, u, pending, hold) -> StaStates:
         return StaStates(self.v_sta if hold else self.v_sta + h * self.sta_beta * sign(drive))
