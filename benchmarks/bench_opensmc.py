@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -67,8 +68,10 @@ def peer(gains: dict):
     from opensmc.reaching.super_twisting import SuperTwisting
 
     from hosmc.fmu_src.nominal import CartPoleModel
+    from hosmc.fmu_src.parameters import default_values
 
-    model = CartPoleModel()
+    model, defaults = CartPoleModel(), default_values(2)
+    g_min, g_max = defaults["g_min"], defaults["g_max"]  # T1 keeps the FMU's defaults, as hosmc's ESO-STA does
     eso = ExtendedStateObserver(epsilon=1.0 / gains["bandwidth"], b_input=1.0, dt=H_S)
     sta = SuperTwisting(k1=gains["k1"], k2=gains["k2"], dt=H_S)
     c, started = gains["c"], [False]
@@ -79,7 +82,7 @@ def peer(gains: dict):
             started[0] = True
         sigma_hat = float(eso.state_estimates[2])
         s = x[1] + c * x[0]
-        f_n, g_n = model.f(x), min(5.0, max(0.2, model.g(x)))  # g within hosmc's default [g_min, g_max]
+        f_n, g_n = model.f(x), min(g_max, max(g_min, model.g(x)))
         u = (-f_n - c * x[1] - sigma_hat + sta.compute(s)) / g_n
         eso.estimate(t, x, f_n + g_n * u, y=x[0])  # the observer's virtual input: y'' = f_n + g_n u + sigma
         return u
@@ -131,26 +134,20 @@ def _search(args) -> dict:
             "wall_s": time.perf_counter() - start}
 
 
-def budgets(fmu_dir: Path, levels) -> dict[float, float]:
+def budgets(fmu_dir: Path, levels, folder: Path) -> dict[float, float]:
     """The TV(u)/s budget of `hosmc compare` at each level (the paper's ARBFNN gains on T1)."""
-    import tempfile
-
     from hosmc.studies.matched import PAPER_LAW, _metrics_of, scenario_file
 
-    folder = Path(tempfile.mkdtemp(prefix="hosmc_peer_"))
     return {level: _metrics_of(scenario_file(PAPER_LAW, level, folder), fmu_dir)["tv_u_per_s"] for level in levels}
 
 
-def loop_check(fmu_dir: Path) -> tuple[float, float]:
+def loop_check(fmu_dir: Path, folder: Path) -> tuple[float, float]:
     """hosmc's ESO-STA at its starting gains: IAE in this loop and with the FMUs (`hosmc run`)."""
-    import tempfile
-
     from hosmc.fmu_src.laws.eso_sta import EsoStaController
     from hosmc.studies.matched import _metrics_of, scenario_file
 
     here = closed_loop(hosmc_eso_sta(EsoStaController.starting_gains), 0.0)["IAE"]
-    path = scenario_file("ESO-STA", 0.0, Path(tempfile.mkdtemp(prefix="hosmc_peer_")))
-    return here, _metrics_of(path, fmu_dir)["IAE"]
+    return here, _metrics_of(scenario_file("ESO-STA", 0.0, folder), fmu_dir)["IAE"]
 
 
 def main() -> None:
@@ -165,10 +162,11 @@ def main() -> None:
     args = parser.parse_args()
     levels = [float(v) for v in args.levels.split(",")]
     fmu_dir = default_fmu_dir()
-    here, fmus = loop_check(fmu_dir)
+    with tempfile.TemporaryDirectory(prefix="hosmc_peer_") as scenarios:  # the scenario files of both checks
+        here, fmus = loop_check(fmu_dir, Path(scenarios))
+        limits = budgets(fmu_dir, levels, Path(scenarios))
     print(f"loop check, hosmc ESO-STA at its starting gains: IAE {here:.6g} in this loop, {fmus:.6g} with the FMUs "
           f"(relative difference {abs(here - fmus) / fmus:.1e})")
-    limits = budgets(fmu_dir, levels)
     start = time.perf_counter()
     with ProcessPoolExecutor(2) as pool:
         rows = list(pool.map(_search, [(s, args.trials, level, limits[level]) for level in levels
